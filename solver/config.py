@@ -1,0 +1,222 @@
+"""Simulation configuration: plain dataclasses in SI units, loadable from YAML.
+
+Every field has a unit in its comment. Unknown keys are refused (a typo must not silently fall
+back to a default), and values are range-checked by `validate()`.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+R_GAS = 8.314462618  # J/(mol K)
+P_ATM = 101325.0  # Pa
+
+
+class ConfigError(ValueError):
+    """A configuration value is unknown, of the wrong type or out of range."""
+
+
+@dataclass
+class GasPreset:
+    molar_mass: float  # kg/mol
+    gamma: float  # heat capacity ratio cp/cv (isentropic outlet flow)
+
+
+GASES = {
+    "helium": GasPreset(molar_mass=0.0040026, gamma=5.0 / 3.0),
+    "air": GasPreset(molar_mass=0.0289647, gamma=1.4),
+}
+
+
+@dataclass
+class MeshConfig:
+    path: str = "icosphere:4"  # file (OBJ/STL/PLY/GLB) or "icosphere:SUBDIV"
+    size: float = 0.28  # m, largest extent of the shape the mesh is scaled to (start shape)
+    fill_holes: bool = False  # try to close small holes instead of refusing an open mesh
+
+
+@dataclass
+class ShellConfig:
+    mass: float = 0.003  # kg, rubber shell mass (lumped per vertex by area)
+    structural_compliance: float = 1.0e-4  # m/N, XPBD compliance of edge springs
+    bending_compliance: float = 1.0e-2  # m/N, XPBD compliance of bending springs
+    volume_compliance: float = 0.0  # m^3/Pa, XPBD compliance of the global volume constraint
+    rest_shape_follows_gas: bool = True  # spring rest lengths scale with (V0/V_rest)^(1/3)
+    prestrain: float = 0.02  # 1, springs rest this much shorter than the inflated shape: the
+    #                          membrane tension that keeps a pressurised balloon taut
+
+
+@dataclass
+class GasConfig:
+    species: str = "helium"  # "helium" or "air"
+    temperature: float = 293.15  # K
+    ambient_pressure: float = P_ATM  # Pa
+    excess_pressure: float = 3000.0  # Pa, pressure the rubber holds once stretched (METHOD.md §3)
+    initial_excess_pressure: float = 0.0  # Pa at start; 0 = slack balloon at ambient pressure
+    rest_volume_follows_gas: bool = True  # False holds V0 fixed (rigid vessel)
+    ambient_density: float = 1.204  # kg/m^3 (air at 20 C), for buoyancy and drag
+
+
+@dataclass
+class OutletConfig:
+    area: float = 2.0e-5  # m^2 (5 mm diameter neck)
+    discharge_coefficient: float = 1.0  # C_d of the orifice (paper: 1)
+    flow_model: str = "bernoulli"  # "bernoulli" (paper, Mach < 0.3) or "isentropic"
+    vertex: int = -1  # start outlet vertex; -1 = lowest vertex (-z) of the start mesh
+
+
+@dataclass
+class ForceConfig:
+    gravity: tuple = (0.0, 0.0, -9.80665)  # m/s^2, world frame (z up, REP 103)
+    buoyancy: bool = True
+    drag_coefficient: float = 0.47  # sphere C_d (paper 0.5)
+    wind: tuple = (0.0, 0.0, 0.0)  # m/s, ambient air velocity
+    reaction_distribution: str = "geodesic"  # "geodesic" (METHOD.md §6) or "uniform" (simple PBD)
+    geodesic_method: str = "heat"  # "heat" (potpourri3d) or "dijkstra" (scipy, edge graph)
+    geodesic_sigma: float = 0.3  # fraction of the equivalent radius
+    geodesic_power: float = 1.2  # exponent p of exp(-(d/sigma)^p)
+    geodesic_radius: float = 1.5  # fraction of the equivalent radius; weights are 0 beyond it
+
+
+@dataclass
+class SolverConfig:
+    device: str = "auto"  # "auto", "cuda", "cuda:N" or "cpu"
+    dt: float = 1.0 / 60.0  # s, one frame
+    substeps: int = 4
+    iterations: int = 10
+    method: str = "gauss_seidel"  # spring projection: "gauss_seidel" (graph-coloured) or "jacobi"
+    relaxation: float = 1.5  # Jacobi over-relaxation of the averaged spring corrections
+    cuda_graph: bool = True  # capture a frame as a CUDA graph on cuda devices
+
+
+@dataclass
+class SimConfig:
+    mesh: MeshConfig = field(default_factory=MeshConfig)
+    shell: ShellConfig = field(default_factory=ShellConfig)
+    gas: GasConfig = field(default_factory=GasConfig)
+    outlet: OutletConfig = field(default_factory=OutletConfig)
+    forces: ForceConfig = field(default_factory=ForceConfig)
+    solver: SolverConfig = field(default_factory=SolverConfig)
+
+    # ---- construction -------------------------------------------------------------------
+    @classmethod
+    def from_dict(cls, data: dict[str, Any] | None) -> "SimConfig":
+        cfg = cls()
+        for section, values in (data or {}).items():
+            if not hasattr(cfg, section) or section.startswith("_"):
+                raise ConfigError(f"unknown config section '{section}' "
+                                  f"(known: {', '.join(f.name for f in dataclasses.fields(cls))})")
+            target = getattr(cfg, section)
+            if not isinstance(values, dict):
+                raise ConfigError(f"section '{section}' must be a mapping, got {type(values).__name__}")
+            for key, value in values.items():
+                set_field(target, section, key, value)
+        cfg.validate()
+        return cfg
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> "SimConfig":
+        with open(path) as f:
+            return cls.from_dict(yaml.safe_load(f))
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def replace(self, **sections: dict[str, Any]) -> "SimConfig":
+        """A copy with some fields changed: cfg.replace(solver={"iterations": 5})."""
+        merged = self.to_dict()
+        for section, values in sections.items():
+            if section not in merged:
+                raise ConfigError(f"unknown config section '{section}'")
+            merged[section].update(values)
+        return SimConfig.from_dict(merged)
+
+    # ---- checks ---------------------------------------------------------------------------
+    def validate(self) -> None:
+        def positive(section, name, value, allow_zero=False):
+            ok = math.isfinite(value) and (value >= 0 if allow_zero else value > 0)
+            if not ok:
+                raise ConfigError(f"{section}.{name} must be {'>= 0' if allow_zero else '> 0'} "
+                                  f"and finite, got {value!r}")
+
+        positive("mesh", "size", self.mesh.size)
+        positive("shell", "mass", self.shell.mass)
+        if not 0.0 <= self.shell.prestrain < 0.5:
+            raise ConfigError(f"shell.prestrain must be in [0, 0.5), got {self.shell.prestrain!r}")
+        for name in ("structural_compliance", "bending_compliance", "volume_compliance"):
+            positive("shell", name, getattr(self.shell, name), allow_zero=True)
+        if self.gas.species not in GASES:
+            raise ConfigError(f"gas.species must be one of {sorted(GASES)}, got {self.gas.species!r}")
+        positive("gas", "temperature", self.gas.temperature)
+        positive("gas", "ambient_pressure", self.gas.ambient_pressure)
+        positive("gas", "excess_pressure", self.gas.excess_pressure, allow_zero=True)
+        positive("gas", "initial_excess_pressure", self.gas.initial_excess_pressure, allow_zero=True)
+        positive("gas", "ambient_density", self.gas.ambient_density, allow_zero=True)
+        positive("outlet", "area", self.outlet.area)
+        if not 0.0 < self.outlet.discharge_coefficient <= 1.0:
+            raise ConfigError("outlet.discharge_coefficient must be in (0, 1], "
+                              f"got {self.outlet.discharge_coefficient!r}")
+        if self.outlet.flow_model not in ("bernoulli", "isentropic"):
+            raise ConfigError("outlet.flow_model must be 'bernoulli' or 'isentropic', "
+                              f"got {self.outlet.flow_model!r}")
+        for name in ("gravity", "wind"):
+            vec = getattr(self.forces, name)
+            if len(vec) != 3 or not all(math.isfinite(float(c)) for c in vec):
+                raise ConfigError(f"forces.{name} must be three finite numbers, got {vec!r}")
+        positive("forces", "drag_coefficient", self.forces.drag_coefficient, allow_zero=True)
+        if self.forces.reaction_distribution not in ("geodesic", "uniform"):
+            raise ConfigError("forces.reaction_distribution must be 'geodesic' or 'uniform', "
+                              f"got {self.forces.reaction_distribution!r}")
+        if self.forces.geodesic_method not in ("heat", "dijkstra"):
+            raise ConfigError("forces.geodesic_method must be 'heat' or 'dijkstra', "
+                              f"got {self.forces.geodesic_method!r}")
+        for name in ("geodesic_sigma", "geodesic_power", "geodesic_radius"):
+            positive("forces", name, getattr(self.forces, name))
+        positive("solver", "dt", self.solver.dt)
+        for name in ("substeps", "iterations"):
+            value = getattr(self.solver, name)
+            if not isinstance(value, int) or value < 1 or value > 1000:
+                raise ConfigError(f"solver.{name} must be an integer in 1..1000, got {value!r}")
+        if self.solver.method not in ("gauss_seidel", "jacobi"):
+            raise ConfigError("solver.method must be 'gauss_seidel' or 'jacobi', "
+                              f"got {self.solver.method!r}")
+        if not 0.0 < self.solver.relaxation < 2.0:
+            raise ConfigError(f"solver.relaxation must be in (0, 2), got {self.solver.relaxation!r}")
+        dev = self.solver.device
+        if not (dev in ("auto", "cpu", "cuda") or (dev.startswith("cuda:") and dev[5:].isdigit())):
+            raise ConfigError(f"solver.device must be 'auto', 'cpu', 'cuda' or 'cuda:N', got {dev!r}")
+
+
+def set_field(target: Any, section: str, key: str, value: Any) -> None:
+    """Set one field with a type check; unknown names are an error, not a silent default."""
+    fields = {f.name: f for f in dataclasses.fields(target)}
+    if key not in fields:
+        raise ConfigError(f"unknown parameter '{section}.{key}' (known in '{section}': "
+                          f"{', '.join(sorted(fields))})")
+    current = getattr(target, key)
+    try:
+        if isinstance(current, bool):
+            if not isinstance(value, bool):
+                raise TypeError
+        elif isinstance(current, int):
+            if isinstance(value, bool) or int(value) != value:
+                raise TypeError
+            value = int(value)
+        elif isinstance(current, float):
+            if isinstance(value, bool):
+                raise TypeError
+            value = float(value)
+        elif isinstance(current, tuple):
+            value = tuple(float(c) for c in value)
+        elif isinstance(current, str):
+            if not isinstance(value, str):
+                raise TypeError
+    except (TypeError, ValueError):
+        raise ConfigError(f"{section}.{key} must be of type {type(current).__name__}, "
+                          f"got {value!r}") from None
+    setattr(target, key, value)

@@ -1,0 +1,201 @@
+"""Constraint projection (METHOD.md §1-2): distance springs and the global volume, XPBD.
+
+Springs: Jacobi over vertices. Each vertex gathers its springs (CSR) and evaluates every one of
+them exactly as its other end does (same operands, same order), so both ends agree on the
+multiplier without atomics. A spring's multiplier step is scaled by relaxation / max(degree of
+its ends); both ends move by equal and opposite mass-weighted amounts, so the corrections conserve
+linear and angular momentum, and the multiplier records what was applied (XPBD stays consistent).
+
+Volume: V = (1/3) sum_i p_i . grad_i V (Euler's theorem, V is cubic in p), so one gather over each
+vertex's triangles gives both the gradient and its share of V; a column sum gives V and
+sum w |grad V|^2, one thread forms the multiplier step, every vertex applies it.
+"""
+import warp as wp
+
+from .types import Body, Params
+
+
+@wp.kernel
+def project_springs(
+    # Model:
+    params: Params,
+    inv_dt2: float,
+    inv_mass_rest: wp.array(dtype=float),
+    spring_offsets: wp.array(dtype=int),
+    spring_other: wp.array(dtype=int),
+    spring_index: wp.array(dtype=int),
+    rest_length: wp.array(dtype=float),
+    jacobi_scale: wp.array(dtype=float),
+    report: int,
+    # State in:
+    body: wp.array(dtype=Body),
+    p_in: wp.array(dtype=wp.vec3),
+    lambda_in: wp.array(dtype=float),
+    # State out:
+    p_out: wp.array(dtype=wp.vec3),
+    lambda_out: wp.array(dtype=float),
+    residual: wp.array(dtype=float),
+):
+    i = wp.tid()
+    b = body[0]
+    mass_scale = float(b.mass_scale)
+    rest_scale = float(b.rest_scale)
+    w_i = inv_mass_rest[i] / mass_scale
+    p_i = p_in[i]
+    dp = wp.vec3(0.0)
+    worst = float(0.0)
+    for e in range(spring_offsets[i], spring_offsets[i + 1]):
+        j = spring_other[e]
+        s = spring_index[e]
+        w_j = inv_mass_rest[j] / mass_scale
+        d = p_i - p_in[j]
+        length = wp.length(d)
+        rest = rest_length[s] * rest_scale
+        alpha = params.bending_compliance
+        if s < params.n_structural:
+            alpha = params.structural_compliance
+        alpha_t = alpha * inv_dt2
+        denom = wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t  # same sum at both ends
+        lam = lambda_in[s]
+        dlam = float(0.0)
+        if length > 1.0e-12 and denom > 0.0:
+            c = length - rest
+            dlam = (-c - alpha_t * lam) / denom * params.relaxation * jacobi_scale[s]
+            dp += (w_i * dlam / length) * d
+            if report != 0:
+                worst = wp.max(worst, wp.abs(c) / rest)
+        if i < j:
+            lambda_out[s] = lam + dlam  # one writer per spring: the lower-numbered end
+    p_out[i] = p_i + dp
+    if report != 0:
+        wp.atomic_max(residual, 0, worst)  # max is order-independent: still deterministic
+
+
+@wp.kernel
+def volume_gradient(
+    # Model:
+    inv_mass_rest: wp.array(dtype=float),
+    face_offsets: wp.array(dtype=int),
+    face_pair: wp.array(dtype=wp.vec2i),
+    # State in:
+    body: wp.array(dtype=Body),
+    p: wp.array(dtype=wp.vec3),
+    # State out:
+    grad: wp.array(dtype=wp.vec3),
+    columns: wp.array2d(dtype=wp.float64),  # (2, N): p.grad/3, w |grad|^2
+):
+    i = wp.tid()
+    p_i = p[i]
+    g = wp.vec3(0.0)
+    for s in range(face_offsets[i], face_offsets[i + 1]):
+        jk = face_pair[s]
+        g += wp.cross(p[jk[0]], p[jk[1]])
+    g = g / 6.0
+    grad[i] = g
+    columns[0, i] = wp.float64(wp.dot(p_i, g)) / wp.float64(3.0)
+    columns[1, i] = wp.float64(inv_mass_rest[i] * wp.dot(g, g)) / body[0].mass_scale
+
+
+@wp.kernel
+def volume_multiplier(params: Params, inv_dt2: wp.float64, sums: wp.array(dtype=wp.float64),
+                      body: wp.array(dtype=Body)):
+    b = body[0]
+    alpha_t = params.volume_compliance * inv_dt2
+    c = sums[0] - b.rest_volume
+    denom = sums[1] + alpha_t
+    dlam = wp.float64(0.0)
+    if denom > wp.float64(0.0):
+        dlam = (-c - alpha_t * b.volume_lambda) / denom
+    b.volume_dlambda = dlam
+    b.volume_lambda = b.volume_lambda + dlam
+    body[0] = b
+
+
+@wp.kernel
+def project_volume(inv_mass_rest: wp.array(dtype=float), body: wp.array(dtype=Body),
+                   grad: wp.array(dtype=wp.vec3), p: wp.array(dtype=wp.vec3)):
+    i = wp.tid()
+    b = body[0]
+    p[i] = p[i] + float(b.volume_dlambda / b.mass_scale) * inv_mass_rest[i] * grad[i]
+
+
+@wp.func
+def project_spring(
+    params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=float), springs: wp.array(dtype=wp.vec2i),
+    rest_length: wp.array(dtype=float), s: int, mass_scale: float, rest_scale: float,
+    p: wp.array(dtype=wp.vec3), lam: wp.array(dtype=float),
+):
+    """Exact XPBD projection of spring s, in place; returns |C| / L0 before the projection."""
+    ab = springs[s]
+    w_a = inv_mass_rest[ab[0]] / mass_scale
+    w_b = inv_mass_rest[ab[1]] / mass_scale
+    d = p[ab[0]] - p[ab[1]]
+    length = wp.length(d)
+    rest = rest_length[s] * rest_scale
+    alpha = params.bending_compliance
+    if s < params.n_structural:
+        alpha = params.structural_compliance
+    alpha_t = alpha * inv_dt2
+    denom = w_a + w_b + alpha_t
+    strain = float(0.0)
+    if length > 1.0e-12 and denom > 0.0:
+        c = length - rest
+        dlam = (-c - alpha_t * lam[s]) / denom
+        lam[s] = lam[s] + dlam
+        n = d / length
+        p[ab[0]] = p[ab[0]] + (w_a * dlam) * n
+        p[ab[1]] = p[ab[1]] - (w_b * dlam) * n
+        strain = wp.abs(c) / rest
+    return strain
+
+
+@wp.kernel
+def project_springs_colour(
+    # Model:
+    params: Params,
+    inv_dt2: float,
+    inv_mass_rest: wp.array(dtype=float),
+    springs: wp.array(dtype=wp.vec2i),  # sorted by colour: no two springs of a colour share a vertex
+    rest_length: wp.array(dtype=float),
+    first: int,  # first spring of this colour
+    report: int,
+    # State in / out:
+    body: wp.array(dtype=Body),
+    p: wp.array(dtype=wp.vec3),
+    lam: wp.array(dtype=float),
+    residual: wp.array(dtype=float),
+):
+    """Gauss-Seidel over colours on the GPU: the springs of one colour in parallel."""
+    b = body[0]
+    strain = project_spring(params, inv_dt2, inv_mass_rest, springs, rest_length, first + wp.tid(),
+                            float(b.mass_scale), float(b.rest_scale), p, lam)
+    if report != 0:
+        wp.atomic_max(residual, 0, strain)
+
+
+@wp.kernel
+def project_springs_serial(
+    # Model:
+    params: Params,
+    inv_dt2: float,
+    inv_mass_rest: wp.array(dtype=float),
+    springs: wp.array(dtype=wp.vec2i),
+    rest_length: wp.array(dtype=float),
+    count: int,
+    report: int,
+    # State in / out:
+    body: wp.array(dtype=Body),
+    p: wp.array(dtype=wp.vec3),
+    lam: wp.array(dtype=float),
+    residual: wp.array(dtype=float),
+):
+    """The same sweep in one CPU thread (one launch instead of one per colour). Springs within a
+    colour are independent, so the serial order gives the coloured sweep's result."""
+    b = body[0]
+    worst = float(0.0)
+    for s in range(count):
+        strain = project_spring(params, inv_dt2, inv_mass_rest, springs, rest_length, s,
+                                float(b.mass_scale), float(b.rest_scale), p, lam)
+        worst = wp.max(worst, strain)
+    if report != 0:
+        residual[0] = wp.max(residual[0], worst)

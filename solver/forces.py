@@ -1,0 +1,130 @@
+"""External forces: gravity, buoyancy, drag and the outlet's reaction (METHOD.md §4, §6).
+
+Each vertex gathers over its own triangles (CSR), so there are no atomics and the result is the
+same bit for bit on every run.
+"""
+import warp as wp
+
+from .types import REACTION_GEODESIC, Body, Control, Params
+
+
+@wp.func
+def vertex_normal(i: int, x: wp.array(dtype=wp.vec3), face_offsets: wp.array(dtype=int),
+                  face_pair: wp.array(dtype=wp.vec2i)):
+    """Area-weighted outward normal at vertex i (unit)."""
+    xi = x[i]
+    acc = wp.vec3(0.0)
+    for s in range(face_offsets[i], face_offsets[i + 1]):
+        jk = face_pair[s]
+        acc += wp.cross(x[jk[0]] - xi, x[jk[1]] - xi)
+    return wp.normalize(acc)
+
+
+@wp.kernel
+def surface_pass(
+    # Model:
+    face_offsets: wp.array(dtype=int),
+    face_pair: wp.array(dtype=wp.vec2i),
+    geodesic_factor: wp.array(dtype=float),  # exp(-(d/sigma)^p), 0 beyond the radius
+    # Control:
+    control: wp.array(dtype=Control),
+    # State in:
+    x: wp.array(dtype=wp.vec3),
+    # State out:
+    normal: wp.array(dtype=wp.vec3),
+    weight_columns: wp.array2d(dtype=wp.float64),  # (1, N) reaction weight per vertex
+    outlet_frame: wp.array(dtype=wp.vec3d),
+):
+    i = wp.tid()
+    o = control[0].outlet_vertex
+    n_i = vertex_normal(i, x, face_offsets, face_pair)
+    n_exit = vertex_normal(o, x, face_offsets, face_pair)
+    normal[i] = n_i
+    # Geodesic weight (METHOD.md §6): near the outlet and facing the same way as it.
+    weight_columns[0, i] = wp.float64(geodesic_factor[i] * wp.max(0.0, wp.dot(n_i, n_exit)))
+    if i == o:
+        outlet_frame[0] = wp.vec3d(x[i])
+        outlet_frame[1] = wp.vec3d(n_i)
+
+
+@wp.kernel
+def apply_forces(
+    # Model:
+    params: Params,
+    dt: float,
+    mass_rest: wp.array(dtype=float),  # kg, shell share per vertex
+    face_offsets: wp.array(dtype=int),
+    face_pair: wp.array(dtype=wp.vec2i),
+    # Control:
+    control: wp.array(dtype=Control),
+    # State in:
+    body: wp.array(dtype=Body),
+    x: wp.array(dtype=wp.vec3),
+    weight_columns: wp.array2d(dtype=wp.float64),
+    # State in / out:
+    v: wp.array(dtype=wp.vec3),
+    # State out:
+    moments: wp.array2d(dtype=wp.float64),  # (MOMENT_COLUMNS, N)
+):
+    """v += dt f / m for every vertex, and the vertex's row of the moment table."""
+    i = wp.tid()
+    b = body[0]
+    share = mass_rest[i] / float(params.shell_mass)  # by-mass share of whole-body forces
+    m = mass_rest[i] * float(b.mass_scale)  # shell + its share of the gas
+    g = wp.vec3(params.gravity)
+    f = m * g
+    if params.buoyancy != 0:
+        f -= float(params.ambient_density * b.volume) * g * share
+
+    # Drag: each face meeting the flow resists with its projected area (sum = frontal area).
+    xi = x[i]
+    com = wp.vec3(b.com)
+    omega = wp.vec3(b.omega)
+    wind = wp.vec3(control[0].wind)
+    half_rho_cd = float(wp.float64(0.5) * params.ambient_density * params.drag_coefficient)
+    for s in range(face_offsets[i], face_offsets[i + 1]):
+        jk = face_pair[s]
+        xj = x[jk[0]]
+        xk = x[jk[1]]
+        centre = (xi + xj + xk) / 3.0
+        vf = (v[i] + v[jk[0]] + v[jk[1]]) / 3.0 + wp.cross(omega, centre - com) - wind
+        speed = wp.length(vf)
+        if speed > 0.0:
+            area_normal = 0.5 * wp.cross(xj - xi, xk - xi)  # |.| = area
+            facing = wp.dot(area_normal, vf) / speed  # projected area of this face
+            if facing > 0.0:
+                f -= (half_rho_cd * facing * speed / 3.0) * vf
+
+    # Outlet reaction: translational part spread over vertices, normalised to the jet's total.
+    thrust = wp.vec3(b.thrust)
+    if params.reaction_mode == REACTION_GEODESIC and b.weight_sum > wp.float64(0.0):
+        f += float(weight_columns[0, i] / b.weight_sum) * thrust
+    else:
+        f += share * thrust
+
+    vi = v[i] + dt * f / m
+    v[i] = vi
+
+    # Moments about the previous CoM (a nearby reference keeps float64 sums well conditioned).
+    r = wp.vec3d(xi) - b.com
+    md = wp.float64(m)
+    vd = wp.vec3d(vi)
+    fd = wp.vec3d(f)
+    moments[0, i] = md
+    moments[1, i] = md * r[0]
+    moments[2, i] = md * r[1]
+    moments[3, i] = md * r[2]
+    moments[4, i] = md * r[0] * r[0]
+    moments[5, i] = md * r[1] * r[1]
+    moments[6, i] = md * r[2] * r[2]
+    moments[7, i] = md * r[0] * r[1]
+    moments[8, i] = md * r[0] * r[2]
+    moments[9, i] = md * r[1] * r[2]
+    lin = md * vd
+    ang = md * wp.cross(r, vd)
+    tau = wp.cross(r, fd)
+    for k in range(3):
+        moments[10 + k, i] = lin[k]
+        moments[13 + k, i] = ang[k]
+        moments[16 + k, i] = tau[k]
+        moments[19 + k, i] = fd[k]

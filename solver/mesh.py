@@ -1,0 +1,199 @@
+"""Meshes in: load, check that they can hold gas, scale; and the topology the solver needs.
+
+Everything here is NumPy on the host and runs once per mesh.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+
+class MeshError(ValueError):
+    """A mesh cannot be used as a closed balloon shell; the message says what and where."""
+
+
+@dataclass
+class ShellMesh:
+    vertices: np.ndarray  # (N,3) float64, m
+    faces: np.ndarray  # (F,3) int32, outward (counter-clockwise seen from outside)
+    source: str
+
+    @property
+    def volume(self) -> float:
+        v = self.vertices[self.faces]
+        return float(np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum() / 6.0)
+
+
+def icosphere(subdivisions: int, radius: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    m = trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius)
+    return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int32)
+
+
+def load_mesh(path: str, size: float, fill_holes: bool = False) -> ShellMesh:
+    """Load a closed shell, merged by position, checked, centred and scaled so its largest
+    extent is `size` metres. `path` may be "icosphere:SUBDIV"."""
+    if path.startswith("icosphere:"):
+        try:
+            sub = int(path.split(":", 1)[1])
+        except ValueError:
+            raise MeshError(f"'{path}': expected icosphere:SUBDIVISIONS, e.g. icosphere:4") from None
+        if not 0 <= sub <= 9:
+            raise MeshError(f"'{path}': subdivisions must be in 0..9")
+        v, f = icosphere(sub, radius=0.5 * size)
+        return ShellMesh(v, f, path)
+    p = Path(path)
+    if not p.is_file():
+        raise MeshError(f"mesh file '{path}' does not exist")
+    try:
+        loaded = trimesh.load(str(p), force="mesh", process=True, merge_tex=True, merge_norm=True)
+    except Exception as exc:  # trimesh raises many types; the user needs the file and the reason
+        raise MeshError(f"mesh file '{path}' could not be read: {exc}") from None
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+        raise MeshError(f"mesh file '{path}' holds no triangles")
+    mesh = loaded
+    mesh.merge_vertices(merge_tex=True, merge_norm=True)  # UV seams split vertices; gas needs one surface
+    check_shell(mesh, path, fill_holes)
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int32)
+    extent = float((v.max(0) - v.min(0)).max())
+    if extent <= 0:
+        raise MeshError(f"mesh file '{path}' has zero extent")
+    v = (v - 0.5 * (v.max(0) + v.min(0))) * (size / extent)
+    return ShellMesh(v, f, str(p))
+
+
+def check_shell(mesh: trimesh.Trimesh, name: str, fill_holes: bool) -> None:
+    """Refuse meshes that cannot hold gas; repair only what is safe (winding, small holes)."""
+    areas = mesh.area_faces
+    bad = np.flatnonzero(areas <= 1e-12 * max(float(areas.max()), 1e-300))
+    if len(bad):
+        mesh.update_faces(areas > 1e-12 * float(areas.max()))
+        mesh.remove_unreferenced_vertices()
+    if not mesh.is_watertight and fill_holes:
+        trimesh.repair.fill_holes(mesh)
+    if not mesh.is_watertight:
+        edges = mesh.edges_sorted
+        unique, counts = np.unique(edges, axis=0, return_counts=True)
+        open_edges = unique[counts == 1]
+        nonmanifold = unique[counts > 2]
+        where = []
+        if len(open_edges):
+            pts = mesh.vertices[open_edges[:, 0]]
+            where.append(f"{len(open_edges)} boundary edges (e.g. near {np.round(pts[0], 4).tolist()})")
+        if len(nonmanifold):
+            where.append(f"{len(nonmanifold)} non-manifold edges shared by > 2 faces")
+        hint = "" if fill_holes else "; set fill_holes to try closing small holes"
+        raise MeshError(f"mesh '{name}' is not closed, so it cannot hold gas: "
+                        f"{', '.join(where) or 'not watertight'}{hint}")
+    bodies = mesh.body_count
+    if bodies != 1:
+        raise MeshError(f"mesh '{name}' has {bodies} separate pieces; a balloon must be one closed surface")
+    if not mesh.is_winding_consistent:
+        flipped = find_flipped_faces(mesh.faces)
+        raise MeshError(f"mesh '{name}' has inconsistently wound faces (some normals point inward): "
+                        f"{len(flipped)} faces disagree with a neighbour, e.g. face(s) "
+                        f"{flipped[:5].tolist()}; fix the winding in the source file")
+    if mesh.volume < 0:
+        mesh.invert()  # consistently inside-out: flipping every face is an exact repair
+
+
+def find_flipped_faces(faces: np.ndarray) -> np.ndarray:
+    """Faces that share an edge traversed in the same direction by a neighbour (winding breaks)."""
+    faces = np.asarray(faces, dtype=np.int64)
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    fid = np.tile(np.arange(len(faces)), 3)
+    key = e[:, 0] * (int(faces.max()) + 1) + e[:, 1]
+    _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
+    return np.unique(fid[counts[inv] > 1])
+
+
+@dataclass
+class Topology:
+    """Connectivity the kernels gather over (CSR: row i lists what touches vertex i)."""
+    springs: np.ndarray  # (S,2) int32 vertex pairs: structural edges first, then bending pairs
+    n_structural: int
+    spring_offsets: np.ndarray  # (N+1,) int32 CSR over vertices
+    spring_other: np.ndarray  # (2S,) int32 the other vertex of each incident spring
+    spring_index: np.ndarray  # (2S,) int32 which spring
+    face_offsets: np.ndarray  # (N+1,) int32 CSR over vertices
+    face_pair: np.ndarray  # (3F,2) int32 the other two vertices of an incident face, cyclic order
+    face_index: np.ndarray  # (3F,) int32 which face
+    jacobi_scale: np.ndarray  # (S,) float32 1 / max(degree of the two ends): keeps Jacobi stable
+    colour_offsets: np.ndarray  # (C+1,) springs[colour_offsets[c]:colour_offsets[c+1]] share no vertex
+
+
+def build_topology(faces: np.ndarray, n_vertices: int) -> Topology:
+    faces = np.asarray(faces, dtype=np.int64)
+    # Structural springs = unique edges; bending = the two vertices opposite each shared edge (Fig 1).
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    opp = np.concatenate([faces[:, 2], faces[:, 0], faces[:, 1]])
+    key = np.sort(e, axis=1)
+    order = np.lexsort((key[:, 1], key[:, 0]))
+    ks, os_ = key[order], opp[order]
+    structural = np.unique(ks, axis=0)
+    same = np.all(ks[1:] == ks[:-1], axis=1)
+    bending = np.stack([os_[:-1][same], os_[1:][same]], axis=1)
+    bending = bending[bending[:, 0] != bending[:, 1]]
+    springs = np.concatenate([structural, bending]).astype(np.int64)
+    # Order springs by colour for Gauss-Seidel; each kind is coloured on its own so structural
+    # springs stay the first n_structural (the kernels pick the compliance by index).
+    n_struct = len(structural)
+    c_struct = colour_springs(structural, n_vertices)
+    c_bend = colour_springs(bending, n_vertices)
+    o_s, o_b = np.argsort(c_struct, kind="stable"), np.argsort(c_bend, kind="stable")
+    springs = np.concatenate([structural[o_s], bending[o_b]]).astype(np.int64)
+    colours = np.concatenate([c_struct[o_s], c_bend[o_b] + c_struct.max() + 1])
+    colour_offsets = np.concatenate([[0], np.cumsum(np.bincount(colours))])
+    s_ids = np.arange(len(springs))
+
+    ends = np.concatenate([springs[:, 0], springs[:, 1]])
+    others = np.concatenate([springs[:, 1], springs[:, 0]])
+    sids = np.concatenate([s_ids, s_ids])
+    order = np.lexsort((sids, ends))  # stable, deterministic gather order
+    counts = np.bincount(ends, minlength=n_vertices)
+    spring_offsets = np.concatenate([[0], np.cumsum(counts)])
+
+    f_ids = np.arange(len(faces))
+    corner = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
+    pair = np.concatenate([faces[:, [1, 2]], faces[:, [2, 0]], faces[:, [0, 1]]])
+    fids = np.concatenate([f_ids, f_ids, f_ids])
+    forder = np.lexsort((fids, corner))
+    fcounts = np.bincount(corner, minlength=n_vertices)
+    face_offsets = np.concatenate([[0], np.cumsum(fcounts)])
+
+    scale = 1.0 / np.maximum(counts[springs[:, 0]], counts[springs[:, 1]])
+    return Topology(
+        springs=springs.astype(np.int32), n_structural=n_struct,
+        spring_offsets=spring_offsets.astype(np.int32), spring_other=others[order].astype(np.int32),
+        spring_index=sids[order].astype(np.int32),
+        face_offsets=face_offsets.astype(np.int32), face_pair=pair[forder].astype(np.int32),
+        face_index=fids[forder].astype(np.int32), jacobi_scale=scale.astype(np.float32),
+        colour_offsets=colour_offsets.astype(np.int64))
+
+
+def colour_springs(pairs: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Greedy edge colouring: the smallest colour used by neither end (deterministic)."""
+    used = [0] * n_vertices  # bit c set: vertex already has a spring of colour c
+    out = np.empty(len(pairs), dtype=np.int64)
+    for k, (a, b) in enumerate(pairs.tolist()):
+        taken = used[a] | used[b]
+        c = (~taken & (taken + 1)).bit_length() - 1  # lowest clear bit
+        out[k] = c
+        used[a] |= 1 << c
+        used[b] |= 1 << c
+    return out
+
+
+def lumped_masses(vertices: np.ndarray, faces: np.ndarray, total_mass: float) -> np.ndarray:
+    """Per-vertex mass (kg): surface density x one third of each incident triangle's area."""
+    v = vertices[faces]
+    area = 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
+    lumped = np.zeros(len(vertices))
+    for k in range(3):
+        np.add.at(lumped, faces[:, k], area / 3.0)
+    if np.any(lumped <= 0):
+        raise MeshError(f"{int(np.sum(lumped <= 0))} vertices belong to no triangle of non-zero area")
+    return lumped * (total_mass / area.sum())

@@ -1,0 +1,127 @@
+"""The paper's single rigid-body rotation about the centre of mass (METHOD.md §5).
+
+The balloon's spin lives in one angular momentum L (about the CoM); vertex velocities carry only
+translation and deformation. Each substep the spin the vertices picked up (from distributed forces
+or constraint corrections) is moved into L, the outlet's torque is added so the total angular
+impulse is exactly (r_outlet - c) x F dt, and every predicted position is rotated about the CoM by
+the quaternion increment of omega = I^-1 L. Keeping spin out of the per-vertex velocities avoids
+PBD's artificial spin decay (the (omega dt)^2 / 2 per step loss of predict-then-project).
+"""
+import warp as wp
+
+from .types import Body
+
+
+@wp.func
+def quat_from_rotation_vector(theta: wp.vec3d):
+    angle = wp.length(theta)
+    if angle < wp.float64(1.0e-300):
+        return wp.quatd(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), wp.float64(1.0))
+    return wp.quat_from_axis_angle(theta / angle, angle)
+
+
+@wp.kernel
+def rigid_step(dt: wp.float64, moment_sums: wp.array(dtype=wp.float64), body: wp.array(dtype=Body)):
+    """CoM, inertia and spin from the moment table; L += spin picked up + outlet torque impulse."""
+    b = body[0]
+    s = moment_sums
+    mass = s[0]
+    d = wp.vec3d(s[1], s[2], s[3]) / mass  # new CoM relative to the reference (previous CoM)
+    com = b.com + d
+    vel = wp.vec3d(s[10], s[11], s[12]) / mass
+    # Inertia about the reference, then shifted to the CoM (parallel axis).
+    sxx = s[4] - mass * d[0] * d[0]
+    syy = s[5] - mass * d[1] * d[1]
+    szz = s[6] - mass * d[2] * d[2]
+    sxy = s[7] - mass * d[0] * d[1]
+    sxz = s[8] - mass * d[0] * d[2]
+    syz = s[9] - mass * d[1] * d[2]
+    inertia = wp.mat33d(syy + szz, -sxy, -sxz,
+                        -sxy, sxx + szz, -syz,
+                        -sxz, -syz, sxx + syy)
+    spin = wp.vec3d(s[13], s[14], s[15]) - mass * wp.cross(d, vel)  # vertices' L about the CoM
+    tau_spread = wp.vec3d(s[16], s[17], s[18]) - wp.cross(d, wp.vec3d(s[19], s[20], s[21]))
+    tau_outlet = wp.cross(b.outlet_position - com, b.thrust)
+    inv_inertia = wp.inverse(inertia)
+    # The spread forces' torque is already in `spin`; add only what makes the total r x F.
+    ang = b.angular_momentum + spin + dt * (tau_outlet - tau_spread)
+    omega = inv_inertia * ang
+    b.omega_strip = inv_inertia * spin
+    b.com = com
+    b.com_velocity = vel
+    b.inertia = inertia
+    b.angular_momentum = ang
+    b.omega = omega
+    b.torque = tau_outlet
+    dq = quat_from_rotation_vector(omega * dt)
+    b.rotation_step = dq
+    b.orientation = wp.normalize(dq * b.orientation)
+    body[0] = b
+
+
+@wp.kernel
+def predict(
+    dt: float,
+    # State in:
+    body: wp.array(dtype=Body),
+    x: wp.array(dtype=wp.vec3),
+    # State in / out:
+    v: wp.array(dtype=wp.vec3),
+    # State out:
+    p: wp.array(dtype=wp.vec3),
+    p_pred: wp.array(dtype=wp.vec3),
+):
+    """p = x + dt v (spin removed from v), then rotated about the predicted CoM."""
+    i = wp.tid()
+    b = body[0]
+    com = wp.vec3(b.com)
+    r = x[i] - com
+    vi = v[i] - wp.cross(wp.vec3(b.omega_strip), r)
+    v[i] = vi
+    com_p = com + dt * wp.vec3(b.com_velocity)
+    dq = wp.quat(b.rotation_step)
+    pi = com_p + wp.quat_rotate(dq, x[i] + dt * vi - com_p)
+    p[i] = pi
+    p_pred[i] = pi
+
+
+@wp.kernel
+def finish(
+    dt: float,
+    # State in:
+    body: wp.array(dtype=Body),
+    p: wp.array(dtype=wp.vec3),
+    p_pred: wp.array(dtype=wp.vec3),
+    # State in / out:
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+):
+    """v = (p - x_rotated) / dt, written as the rotated prediction velocity plus the constraint
+    correction / dt (exactly zero when nothing was corrected: no float32 cancellation). The
+    rigid spin stays in L, not in v; then x = p."""
+    i = wp.tid()
+    b = body[0]
+    vc = wp.vec3(b.com_velocity)
+    v_pred = vc + wp.quat_rotate(wp.quat(b.rotation_step), v[i] - vc)
+    v[i] = v_pred + (p[i] - p_pred[i]) / dt
+    x[i] = p[i]
+
+
+@wp.kernel
+def rebase_body(body: wp.array(dtype=Body), shift: wp.array(dtype=wp.vec3)):
+    """Floating origin: move the storage frame to the CoM once a frame, so float32 vertex
+    positions keep ~1e-8 m resolution however far the balloon flies (world = origin + x)."""
+    b = body[0]
+    d = wp.vec3(b.com)  # a float32-representable shift: subtracting it from x is exact-ish
+    dd = wp.vec3d(d)
+    b.origin = b.origin + dd
+    b.com = b.com - dd
+    b.outlet_position = b.outlet_position - dd
+    shift[0] = d
+    body[0] = b
+
+
+@wp.kernel
+def rebase_vertices(shift: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3)):
+    i = wp.tid()
+    x[i] = x[i] - shift[0]

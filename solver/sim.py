@@ -1,0 +1,473 @@
+"""BalloonSim: the public API. Owns the Model (rest data), the State and the Control on one Warp
+device and runs a frame as a fixed sequence of kernels (captured as a CUDA graph on GPUs).
+
+    sim = BalloonSim.from_config(SimConfig())
+    sim.inflate(0.15)          # mol/s
+    for _ in range(180): sim.step()
+    sim.inflate(0.0); sim.open_outlet(1.0)
+    print(sim.state().com)
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from . import constraints, forces, gas, rotation
+from .config import GASES, R_GAS, SimConfig
+from .geodesic import equivalent_radius, geodesic_distances, geodesic_factor
+from .mesh import ShellMesh, build_topology, load_mesh, lumped_masses
+from .reduce import ColumnSum
+from .types import (FLOW_BERNOULLI, FLOW_ISENTROPIC, MOMENT_COLUMNS, REACTION_GEODESIC,
+                    REACTION_UNIFORM, VOLUME_COLUMNS, Body, Control, Params)
+
+
+class CommandError(ValueError):
+    """A command value is not finite or out of its range; the state is unchanged."""
+
+
+@dataclass
+class BalloonState:
+    """Host copy of the balloon's scalar state after a frame (SI units, world frame, z up)."""
+    time: float  # s
+    com: np.ndarray  # m
+    orientation: np.ndarray  # quaternion (x, y, z, w), body -> world
+    linear_velocity: np.ndarray  # m/s of the CoM
+    angular_velocity: np.ndarray  # rad/s, world frame
+    angular_momentum: np.ndarray  # kg m^2/s about the CoM
+    inertia: np.ndarray  # (3,3) kg m^2 about the CoM, world frame
+    mass: float  # kg, shell + gas
+    moles: float  # mol
+    volume: float  # m^3
+    rest_volume: float  # m^3
+    pressure: float  # Pa absolute
+    excess_pressure: float  # Pa above ambient
+    thrust: np.ndarray  # N on the balloon
+    torque: np.ndarray  # N m about the CoM
+    mass_flow: float  # kg/s out of the outlet
+    jet_speed: float  # m/s
+    outlet_vertex: int
+    outlet_position: np.ndarray  # m
+    outlet_normal: np.ndarray  # jet direction, unit
+    spring_residual: float  # max |C| / L0 at the last iteration
+    volume_residual: float  # |V - V0| / V0 after the frame
+
+
+def pick_device(name: str) -> str:
+    if name == "auto":
+        return "cuda" if wp.is_cuda_available() else "cpu"
+    if name.startswith("cuda") and not wp.is_cuda_available():
+        raise RuntimeError(f"device '{name}' requested but no CUDA device is available")
+    return name
+
+
+class BalloonSim:
+    def __init__(self, cfg: SimConfig, mesh: ShellMesh | None = None):
+        cfg.validate()
+        self.cfg = cfg
+        wp.init()
+        self.device = pick_device(cfg.solver.device)
+        self.mesh = mesh or load_mesh(cfg.mesh.path, cfg.mesh.size, cfg.mesh.fill_holes)
+        self._build_model()
+        self._graph = None
+        self._graph_key = None
+        self.reset()
+
+    @classmethod
+    def from_config(cls, cfg: SimConfig | dict | None = None, mesh: ShellMesh | None = None) -> "BalloonSim":
+        if cfg is None or isinstance(cfg, dict):
+            cfg = SimConfig.from_dict(cfg or {})
+        return cls(cfg, mesh)
+
+    # ---- model ------------------------------------------------------------------------------
+    def _build_model(self):
+        cfg, dev = self.cfg, self.device
+        v, f = self.mesh.vertices, self.mesh.faces
+        self.n_vertices, self.n_faces = len(v), len(f)
+        topo = build_topology(f, len(v))
+        self.topology = topo
+        mass = lumped_masses(v, f, cfg.shell.mass)
+        self.mass_rest = mass
+        rest = np.linalg.norm(v[topo.springs[:, 0]] - v[topo.springs[:, 1]], axis=1)
+        self.rest_volume0 = self.mesh.volume
+        if self.rest_volume0 <= 0:
+            raise ValueError("mesh encloses no positive volume (inward-facing?)")
+        arr = lambda a, dt: wp.array(np.ascontiguousarray(a), dtype=dt, device=dev)  # noqa: E731
+        self.d_mass = arr(mass.astype(np.float32), float)
+        self.d_inv_mass = arr((1.0 / mass).astype(np.float32), float)
+        self.d_rest_length = arr(rest.astype(np.float32), float)
+        self.d_jacobi_scale = arr(topo.jacobi_scale, float)
+        self.d_spring_offsets = arr(topo.spring_offsets, int)
+        self.d_spring_other = arr(topo.spring_other, int)
+        self.d_spring_index = arr(topo.spring_index, int)
+        self.d_face_offsets = arr(topo.face_offsets, int)
+        self.d_face_pair = arr(topo.face_pair, wp.vec2i)
+        self.d_springs = arr(topo.springs, wp.vec2i)
+        self.colour_offsets = topo.colour_offsets.tolist()
+        self.d_geo = wp.zeros(len(v), dtype=float, device=dev)
+        self.params = self._params()
+        # State
+        n, s = len(v), len(topo.springs)
+        self.x = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self.v = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self.p = [wp.zeros(n, dtype=wp.vec3, device=dev) for _ in range(2)]
+        self.p_pred = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self.lam = [wp.zeros(s, dtype=float, device=dev) for _ in range(2)]
+        self.normal = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self.grad = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self.weight_cols = wp.zeros((1, n), dtype=wp.float64, device=dev)
+        self.moment_cols = wp.zeros((MOMENT_COLUMNS, n), dtype=wp.float64, device=dev)
+        self.volume_cols = wp.zeros((VOLUME_COLUMNS, n), dtype=wp.float64, device=dev)
+        self.weight_sum = wp.zeros(1, dtype=wp.float64, device=dev)
+        self.moment_sums = wp.zeros(MOMENT_COLUMNS, dtype=wp.float64, device=dev)
+        self.volume_sums = wp.zeros(VOLUME_COLUMNS, dtype=wp.float64, device=dev)
+        self.outlet_frame = wp.zeros(2, dtype=wp.vec3d, device=dev)
+        self.residual = wp.zeros(1, dtype=float, device=dev)
+        self.shift = wp.zeros(1, dtype=wp.vec3, device=dev)
+        self.body = wp.zeros(1, dtype=Body, device=dev)
+        self.control = wp.zeros(1, dtype=Control, device=dev)
+        self._sum_weights = ColumnSum(1, n, dev)
+        self._sum_moments = ColumnSum(MOMENT_COLUMNS, n, dev)
+        self._sum_volume = ColumnSum(VOLUME_COLUMNS, n, dev)
+
+    def _params(self) -> Params:
+        cfg = self.cfg
+        gas_preset = GASES[cfg.gas.species]
+        p = Params()
+        p.gravity = wp.vec3d(*cfg.forces.gravity)
+        p.ambient_density = cfg.gas.ambient_density
+        p.ambient_pressure = cfg.gas.ambient_pressure
+        p.drag_coefficient = cfg.forces.drag_coefficient
+        p.buoyancy = int(cfg.forces.buoyancy)
+        p.molar_mass = gas_preset.molar_mass
+        p.gamma = gas_preset.gamma
+        p.temperature = cfg.gas.temperature
+        p.gas_constant = R_GAS
+        p.excess_pressure = cfg.gas.excess_pressure
+        p.rest_volume_follows_gas = int(cfg.gas.rest_volume_follows_gas)
+        p.rest_shape_follows_gas = int(cfg.shell.rest_shape_follows_gas)
+        p.shell_rest_volume = self.rest_volume0
+        p.prestrain = cfg.shell.prestrain
+        p.shell_mass = cfg.shell.mass
+        p.outlet_area = cfg.outlet.area
+        p.discharge_coefficient = cfg.outlet.discharge_coefficient
+        p.flow_model = FLOW_BERNOULLI if cfg.outlet.flow_model == "bernoulli" else FLOW_ISENTROPIC
+        p.reaction_mode = REACTION_GEODESIC if cfg.forces.reaction_distribution == "geodesic" else REACTION_UNIFORM
+        p.structural_compliance = cfg.shell.structural_compliance
+        p.bending_compliance = cfg.shell.bending_compliance
+        p.volume_compliance = cfg.shell.volume_compliance
+        p.n_structural = self.topology.n_structural
+        p.relaxation = cfg.solver.relaxation
+        return p
+
+    # ---- state ------------------------------------------------------------------------------
+    def reset(self):
+        """Back to the loaded mesh at rest, gas at its initial pressure, controls off."""
+        cfg = self.cfg
+        v = self.mesh.vertices
+        self.x.assign(v.astype(np.float32))
+        self.v.zero_()
+        self.time = 0.0
+        rt = R_GAS * cfg.gas.temperature
+        body = Body()
+        body.volume = self.rest_volume0
+        body.moles = (cfg.gas.ambient_pressure + cfg.gas.initial_excess_pressure) * self.rest_volume0 / rt
+        body.pressure = body.moles * rt / body.volume
+        if cfg.gas.rest_volume_follows_gas:
+            body.rest_volume = max(self.rest_volume0,
+                                   body.moles * rt / (cfg.gas.ambient_pressure + cfg.gas.excess_pressure))
+        else:
+            body.rest_volume = self.rest_volume0
+        growth = (body.rest_volume / self.rest_volume0) ** (1 / 3)
+        body.rest_scale = max(growth / (1.0 + cfg.shell.prestrain), 1.0) if cfg.shell.rest_shape_follows_gas else 1.0
+        gas_mass = body.moles * GASES[cfg.gas.species].molar_mass
+        body.mass_scale = 1.0 + gas_mass / cfg.shell.mass
+        com = (self.mass_rest[:, None] * v).sum(0) / self.mass_rest.sum()
+        body.com = wp.vec3d(*com)
+        r = v - com
+        m = self.mass_rest * body.mass_scale
+        inertia = np.einsum("i,ij->", m, r * r) * np.eye(3) - np.einsum("i,ij,ik->jk", m, r, r)
+        body.inertia = wp.mat33d(*inertia.ravel())
+        body.orientation = wp.quatd(0.0, 0.0, 0.0, 1.0)
+        body.rotation_step = wp.quatd(0.0, 0.0, 0.0, 1.0)
+        self.body.assign([body]) if False else wp.copy(self.body, wp.array([body], dtype=Body, device="cpu"))
+        self._control = {"inflow": 0.0, "opening": 0.0, "wind": tuple(cfg.forces.wind),
+                         "jet_direction": (0.0, 0.0, 0.0),
+                         "outlet_vertex": self._default_outlet_vertex()}
+        self._control_dirty = True
+        self._geo_radius = None
+        self._upload_control()
+
+    def _default_outlet_vertex(self) -> int:
+        idx = self.cfg.outlet.vertex
+        if idx < 0:
+            return int(np.argmin(self.mesh.vertices[:, 2]))
+        if idx >= self.n_vertices:
+            raise CommandError(f"outlet.vertex {idx} is out of range (mesh has {self.n_vertices} vertices)")
+        return idx
+
+    def _upload_control(self):
+        if not self._control_dirty:
+            return
+        c = Control()
+        c.inflow = self._control["inflow"]
+        c.opening = self._control["opening"]
+        c.outlet_vertex = self._control["outlet_vertex"]
+        c.jet_direction = wp.vec3d(*self._control["jet_direction"])
+        c.wind = wp.vec3d(*self._control["wind"])
+        wp.copy(self.control, wp.array([c], dtype=Control, device="cpu"))
+        if self.cfg.forces.reaction_distribution == "geodesic" and self._geo_radius is None:
+            self.refresh_geodesics()
+        self._control_dirty = False
+
+    # ---- commands (validated; a rejected command changes nothing) ---------------------------
+    def inflate(self, rate: float):
+        """Gas inflow in mol/s (0 stops). Negative values are refused: use the outlet to release."""
+        rate = _finite(rate, "inflate rate")
+        if rate < 0 or rate > 100.0:
+            raise CommandError(f"inflate rate must be in 0..100 mol/s, got {rate}")
+        self._set(inflow=rate)
+
+    def open_outlet(self, fraction: float = 1.0):
+        """Outlet opening as a fraction 0..1 of its area (0 closes)."""
+        fraction = _finite(fraction, "outlet opening")
+        if not 0.0 <= fraction <= 1.0:
+            raise CommandError(f"outlet opening must be in 0..1, got {fraction}")
+        self._set(opening=fraction)
+
+    def close_outlet(self):
+        self._set(opening=0.0)
+
+    def set_wind(self, wind):
+        self._set(wind=tuple(_finite(c, "wind") for c in wind))
+
+    def set_jet_direction(self, direction=None):
+        """Jet direction in the body frame (unit vector), or None for the surface normal."""
+        if direction is None:
+            self._set(jet_direction=(0.0, 0.0, 0.0))
+            return
+        d = np.array([_finite(c, "jet direction") for c in direction], dtype=np.float64)
+        if np.linalg.norm(d) < 1e-9:
+            raise CommandError("jet direction must be a non-zero vector")
+        self._set(jet_direction=tuple(d / np.linalg.norm(d)))
+
+    def set_outlet_vertex(self, index: int):
+        if not 0 <= int(index) < self.n_vertices:
+            raise CommandError(f"outlet vertex {index} is out of range 0..{self.n_vertices - 1}")
+        if int(index) != self._control["outlet_vertex"]:
+            self._geo_radius = None  # geodesics are from the old outlet
+        self._set(outlet_vertex=int(index))
+
+    def set_outlet_point(self, point_body, max_distance: float | None = None) -> int:
+        """Snap a point given in the balloon's body frame (m, about the CoM) to the nearest vertex.
+        Points farther than `max_distance` (default: a quarter of the balloon's size) are refused."""
+        pt = np.array([_finite(c, "outlet point") for c in point_body])
+        st = self.state()
+        q = st.orientation
+        world = st.com + _quat_rotate(q, pt)
+        x = self.vertices()
+        d = np.linalg.norm(x - world, axis=1)
+        idx = int(np.argmin(d))
+        limit = max_distance if max_distance is not None else 0.25 * np.ptp(x, axis=0).max()
+        if d[idx] > limit:
+            raise CommandError(f"outlet point {pt.tolist()} is {d[idx]:.3f} m from the surface "
+                               f"(limit {limit:.3f} m)")
+        self.set_outlet_vertex(idx)
+        return idx
+
+    def _set(self, **values):
+        self._control.update(values)
+        self._control_dirty = True
+
+    # ---- geodesics ------------------------------------------------------------------------
+    def refresh_geodesics(self):
+        """Distances from the outlet on the current shape; factor cached until the outlet moves
+        or the balloon's size changes by more than 10% (sigma and radius scale with it)."""
+        fc = self.cfg.forces
+        x = self.x.numpy().astype(np.float64)
+        volume = abs(ShellMesh(x, self.mesh.faces, "").volume)
+        radius = equivalent_radius(volume)
+        d = geodesic_distances(x, self.mesh.faces, self._control["outlet_vertex"], fc.geodesic_method,
+                               limit=fc.geodesic_radius * radius)
+        factor = geodesic_factor(d, fc.geodesic_sigma * radius, fc.geodesic_power)
+        self.d_geo.assign(factor.astype(np.float32))
+        self._geo_radius = radius
+        self.geodesic_distance = d
+
+    # ---- stepping ---------------------------------------------------------------------------
+    def step(self, dt: float | None = None):
+        """Advance one frame of `dt` seconds (default solver.dt) in solver.substeps substeps."""
+        dt = self.cfg.solver.dt if dt is None else _finite(dt, "dt")
+        if not dt > 0:
+            raise CommandError(f"dt must be > 0, got {dt}")
+        self._upload_control()
+        with wp.ScopedDevice(self.device):
+            use_graph = self.cfg.solver.cuda_graph and wp.get_device(self.device).is_cuda
+            if use_graph:
+                key = dt
+                if self._graph is None or self._graph_key != key:
+                    with wp.ScopedCapture(device=self.device) as capture:
+                        self._frame(dt)
+                    self._graph, self._graph_key = capture.graph, key
+                wp.capture_launch(self._graph)
+            else:
+                self._frame(dt)
+        self.time += dt
+
+    def _frame(self, dt: float):
+        wp.launch(rotation.rebase_body, 1, device=self.device, inputs=[self.body, self.shift])
+        wp.launch(rotation.rebase_vertices, self.n_vertices, device=self.device, inputs=[self.shift, self.x])
+        h = dt / self.cfg.solver.substeps
+        for _ in range(self.cfg.solver.substeps):
+            self._substep(h)
+
+    def _substep(self, h: float):
+        dev, prm = self.device, self.params
+        n = self.n_vertices
+        inv_h2 = 1.0 / (h * h)
+        wp.launch(forces.surface_pass, n, device=dev,
+                  inputs=[self.d_face_offsets, self.d_face_pair, self.d_geo, self.control, self.x],
+                  outputs=[self.normal, self.weight_cols, self.outlet_frame])
+        if prm.reaction_mode == REACTION_GEODESIC:
+            self._sum_weights(self.weight_cols, self.weight_sum)
+        wp.launch(gas.gas_step, 1, device=dev,
+                  inputs=[prm, h, self.control, self.outlet_frame, self.body, self.weight_sum])
+        wp.launch(forces.apply_forces, n, device=dev,
+                  inputs=[prm, h, self.d_mass, self.d_face_offsets, self.d_face_pair, self.control,
+                          self.body, self.x, self.weight_cols, self.v], outputs=[self.moment_cols])
+        self._sum_moments(self.moment_cols, self.moment_sums)
+        wp.launch(rotation.rigid_step, 1, device=dev, inputs=[h, self.moment_sums, self.body])
+        p_a, p_b = self.p
+        l_a, l_b = self.lam
+        wp.launch(rotation.predict, n, device=dev, inputs=[h, self.body, self.x, self.v], outputs=[p_a, self.p_pred])
+        l_a.zero_()
+        iterations = self.cfg.solver.iterations
+        gauss_seidel = self.cfg.solver.method == "gauss_seidel"
+        is_cpu = wp.get_device(dev).is_cpu
+        for it in range(iterations):
+            last = it == iterations - 1
+            if last:
+                self.residual.zero_()
+            if gauss_seidel and is_cpu:
+                wp.launch(constraints.project_springs_serial, 1, device=dev,
+                          inputs=[prm, inv_h2, self.d_inv_mass, self.d_springs, self.d_rest_length,
+                                  len(self.topology.springs), int(last), self.body, p_a, l_a, self.residual])
+                self._project_volume(p_a, inv_h2)
+            elif gauss_seidel:
+                for c in range(len(self.colour_offsets) - 1):
+                    first, end = self.colour_offsets[c], self.colour_offsets[c + 1]
+                    wp.launch(constraints.project_springs_colour, end - first, device=dev,
+                              inputs=[prm, inv_h2, self.d_inv_mass, self.d_springs, self.d_rest_length,
+                                      first, int(last), self.body, p_a, l_a, self.residual])
+                self._project_volume(p_a, inv_h2)
+            else:
+                wp.launch(constraints.project_springs, n, device=dev,
+                          inputs=[prm, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
+                                  self.d_spring_index, self.d_rest_length, self.d_jacobi_scale, int(last),
+                                  self.body, p_a, l_a], outputs=[p_b, l_b, self.residual])
+                self._project_volume(p_b, inv_h2)
+                p_a, p_b = p_b, p_a
+                l_a, l_b = l_b, l_a
+        wp.launch(rotation.finish, n, device=dev, inputs=[h, self.body, p_a, self.p_pred, self.x, self.v])
+        wp.launch(constraints.volume_gradient, n, device=dev,
+                  inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.body, self.x],
+                  outputs=[self.grad, self.volume_cols])
+        self._sum_volume(self.volume_cols, self.volume_sums)
+        wp.launch(gas.gas_finish, 1, device=dev, inputs=[prm, h, self.volume_sums, self.body])
+
+    def _project_volume(self, p, inv_h2):
+        dev, n = self.device, self.n_vertices
+        wp.launch(constraints.volume_gradient, n, device=dev,
+                  inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.body, p],
+                  outputs=[self.grad, self.volume_cols])
+        self._sum_volume(self.volume_cols, self.volume_sums)
+        wp.launch(constraints.volume_multiplier, 1, device=dev,
+                  inputs=[self.params, inv_h2, self.volume_sums, self.body])
+        wp.launch(constraints.project_volume, n, device=dev, inputs=[self.d_inv_mass, self.body, self.grad, p])
+
+    # ---- output -----------------------------------------------------------------------------
+    def state(self) -> BalloonState:
+        """Copies the few scalars of the balloon to the host (the mesh stays on the device)."""
+        b = self.body.numpy()[0]
+        res = float(self.residual.numpy()[0])
+        vol = float(b["volume"])
+        origin = np.array(b["origin"])
+        st = BalloonState(
+            time=self.time, com=origin + np.array(b["com"]), orientation=np.array(b["orientation"]),
+            linear_velocity=np.array(b["com_velocity"]), angular_velocity=np.array(b["omega"]),
+            angular_momentum=np.array(b["angular_momentum"]), inertia=np.array(b["inertia"]).reshape(3, 3),
+            mass=float(self.cfg.shell.mass * b["mass_scale"]), moles=float(b["moles"]), volume=vol,
+            rest_volume=float(b["rest_volume"]), pressure=float(b["pressure"]),
+            excess_pressure=float(b["pressure"]) - self.cfg.gas.ambient_pressure,
+            thrust=np.array(b["thrust"]), torque=np.array(b["torque"]), mass_flow=float(b["mass_flow"]),
+            jet_speed=float(b["jet_speed"]), outlet_vertex=self._control["outlet_vertex"],
+            outlet_position=origin + np.array(b["outlet_position"]), outlet_normal=np.array(b["outlet_normal"]),
+            spring_residual=res, volume_residual=abs(vol - float(b["rest_volume"])) / float(b["rest_volume"]))
+        self._maybe_refresh_geodesics(vol)
+        return st
+
+    def _maybe_refresh_geodesics(self, volume: float):
+        if self.cfg.forces.reaction_distribution != "geodesic" or self._geo_radius is None:
+            return
+        if abs(equivalent_radius(volume) / self._geo_radius - 1.0) > 0.10:
+            self.refresh_geodesics()
+
+    def vertices(self) -> np.ndarray:
+        """(N,3) float64 vertex positions, m, world frame (copies from the device)."""
+        origin = np.array(self.body.numpy()[0]["origin"])
+        return self.x.numpy().astype(np.float64) + origin
+
+    def velocities(self) -> np.ndarray:
+        """(N,3) vertex velocities (m/s) including the rigid spin."""
+        st = self.state()
+        x = self.vertices()
+        return self.v.numpy().astype(np.float64) + np.cross(st.angular_velocity, x - st.com)
+
+
+    def set_motion(self, linear=(0.0, 0.0, 0.0), angular=(0.0, 0.0, 0.0)):
+        """Give the whole balloon a rigid velocity (m/s) and spin (rad/s, world) - for tests/scenes."""
+        self.v.assign(np.tile(np.asarray(linear, np.float32), (self.n_vertices, 1)))
+        b = self.body.numpy()
+        L = self.inertia_now() @ np.asarray(angular, dtype=np.float64)
+        body = _body_from_numpy(b[0])
+        body.angular_momentum = wp.vec3d(*L)
+        body.omega = wp.vec3d(*angular)
+        body.com_velocity = wp.vec3d(*linear)
+        wp.copy(self.body, wp.array([body], dtype=Body, device="cpu"))
+
+    def inertia_now(self) -> np.ndarray:
+        """Inertia tensor about the CoM from the current vertices (host, float64)."""
+        x = self.vertices()
+        m = self.mass_rest * float(self.body.numpy()[0]["mass_scale"])
+        r = x - (m[:, None] * x).sum(0) / m.sum()
+        return np.einsum("i,ij->", m, r * r) * np.eye(3) - np.einsum("i,ij,ik->jk", m, r, r)
+
+
+def _body_from_numpy(rec) -> Body:
+    body = Body()
+    for name in rec.dtype.names:
+        val = rec[name]
+        cur = getattr(body, name)
+        if isinstance(cur, (int, float)):
+            setattr(body, name, type(cur)(val))
+        else:
+            setattr(body, name, type(cur)(*np.asarray(val).ravel().tolist()))
+    return body
+
+
+def _finite(value, what: str) -> float:
+    try:
+        f = float(value)
+    except (TypeError, ValueError):
+        raise CommandError(f"{what} must be a number, got {value!r}") from None
+    if not math.isfinite(f):
+        raise CommandError(f"{what} must be finite, got {f}")
+    return f
+
+
+def _quat_rotate(q, v):
+    x, y, z, w = q
+    u = np.array([x, y, z])
+    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
