@@ -1,0 +1,77 @@
+"""Checks for the generated balloon meshes in meshes/ (see scripts/make_meshes.py)."""
+
+import glob
+import importlib.util
+import os
+import re
+
+import numpy as np
+import pytest
+import trimesh
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+MESH_DIR = os.path.join(REPO, "meshes")
+SCRIPT = os.path.join(REPO, "scripts", "make_meshes.py")
+OBJS = sorted(glob.glob(os.path.join(MESH_DIR, "*.obj")))
+
+
+def _load_script():
+    spec = importlib.util.spec_from_file_location("make_meshes", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def mm():
+    return _load_script()
+
+
+def _name(path):
+    return os.path.basename(path)
+
+
+def test_meshes_present(mm):
+    assert OBJS, "no OBJ files in meshes/ - run scripts/make_meshes.py"
+    for shape in mm.SHAPES:
+        files = [p for p in OBJS if re.match(r"^%s_[0-9k]+\.obj$" % shape, _name(p))]
+        assert len(files) == len(mm.LEVELS), (shape, [_name(p) for p in files])
+
+
+def test_total_size_small():
+    assert sum(os.path.getsize(p) for p in OBJS) < 5 * 1024 * 1024
+
+
+@pytest.mark.parametrize("path", OBJS, ids=_name)
+def test_mesh_valid(path):
+    raw = trimesh.load(path, force="mesh", process=False)
+    mesh = trimesh.load(path, force="mesh", process=True)  # merges vertices by position
+    mesh.merge_vertices()
+    assert len(mesh.vertices) == len(raw.vertices), "duplicate vertex positions"
+    assert len(mesh.faces) == len(raw.faces), "duplicate / degenerate faces removed on load"
+    assert mesh.is_watertight
+    assert mesh.is_winding_consistent
+    assert mesh.volume > 0, "faces must be wound outward"
+    assert mesh.body_count == 1
+    assert len(mesh.split(only_watertight=False)) == 1
+    assert mesh.euler_number == 2, "expected genus 0"
+    assert mesh.area_faces.min() > 1e-12
+    # metres: every balloon is a few centimetres to under a metre across
+    assert 0.04 < mesh.extents.max() < 1.0
+    # name carries the (rounded) vertex count
+    tag = re.match(r"^[a-z]+_([0-9k]+)\.obj$", _name(path)).group(1)
+    n = len(mesh.vertices)
+    approx = float(tag.replace("k", ".")) * 1000 if "k" in tag else float(tag)
+    assert abs(approx - n) <= 0.05 * n
+
+
+@pytest.mark.parametrize("shape", ["round", "ellipsoid", "sausage", "heart", "dog", "star"])
+def test_deterministic(mm, shape):
+    """Regenerating the coarse mesh in memory reproduces the file (1e-6 m)."""
+    mesh = mm.build(shape, "coarse")
+    path = os.path.join(MESH_DIR, mm.file_name(shape, mesh))
+    assert os.path.exists(path), path
+    disk = trimesh.load(path, force="mesh", process=False)
+    assert disk.faces.shape == mesh.faces.shape
+    assert np.array_equal(disk.faces, mesh.faces)
+    assert np.abs(disk.vertices - mesh.vertices).max() <= 1e-6
