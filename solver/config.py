@@ -77,7 +77,7 @@ class ForceConfig:
     drag_coefficient: float = 0.47  # sphere C_d (paper 0.5)
     wind: tuple = (0.0, 0.0, 0.0)  # m/s, ambient air velocity
     reaction_distribution: str = "geodesic"  # "geodesic" (METHOD.md §6) or "uniform" (simple PBD)
-    geodesic_method: str = "heat"  # "heat" (potpourri3d) or "dijkstra" (scipy, edge graph)
+    geodesic_method: str = "exact"  # "exact" (MMP), "heat" (large meshes) or "dijkstra" (edges)
     geodesic_sigma: float = 0.3  # fraction of the equivalent radius
     geodesic_power: float = 1.2  # exponent p of exp(-(d/sigma)^p)
     geodesic_radius: float = 1.5  # fraction of the equivalent radius; weights are 0 beyond it
@@ -172,8 +172,8 @@ class SimConfig:
         if self.forces.reaction_distribution not in ("geodesic", "uniform"):
             raise ConfigError("forces.reaction_distribution must be 'geodesic' or 'uniform', "
                               f"got {self.forces.reaction_distribution!r}")
-        if self.forces.geodesic_method not in ("heat", "dijkstra"):
-            raise ConfigError("forces.geodesic_method must be 'heat' or 'dijkstra', "
+        if self.forces.geodesic_method not in ("exact", "heat", "dijkstra"):
+            raise ConfigError("forces.geodesic_method must be 'exact', 'heat' or 'dijkstra', "
                               f"got {self.forces.geodesic_method!r}")
         for name in ("geodesic_sigma", "geodesic_power", "geodesic_radius"):
             positive("forces", name, getattr(self.forces, name))

@@ -94,6 +94,7 @@ def gas_step(
     b.thrust = -flow[2] * jet
     b.torque = wp.cross(b.outlet_position - b.com, b.thrust)
     b.weight_sum = weight_total[0]
+    b.volume_lambda = wp.float64(0.0)  # XPBD multipliers restart every substep
     body[0] = b
 
 

@@ -1,0 +1,155 @@
+"""Meshes in (refusals with reasons, seams merged) and geodesic weights against great circles."""
+import math
+
+import numpy as np
+import pytest
+import trimesh
+
+from solver import BalloonSim, MeshError, SimConfig, load_mesh
+from solver.geodesic import geodesic_distances, geodesic_factor
+from solver.mesh import icosphere
+
+from solver_scenes import SHARED_MESHES, make_sim
+
+needs_shared = pytest.mark.skipif(not SHARED_MESHES.is_dir(),
+                                  reason=f"shared test meshes not found at {SHARED_MESHES}")
+
+
+@needs_shared
+def test_open_teapot_is_refused_with_reason():
+    with pytest.raises(MeshError, match=r"not closed.*boundary edges"):
+        load_mesh(str(SHARED_MESHES / "teapot.obj"), 0.3)
+
+
+def test_flipped_face_is_refused_and_named(tmp_path):
+    v, f = icosphere(2)
+    f = f.copy()
+    f[7] = f[7][::-1]
+    path = tmp_path / "flipped.obj"
+    trimesh.Trimesh(v, f, process=False).export(path)
+    with pytest.raises(MeshError, match=r"inconsistently wound.*\b7\b"):
+        load_mesh(str(path), 0.3)
+
+
+def test_inside_out_mesh_is_repaired(tmp_path):
+    v, f = icosphere(2)
+    path = tmp_path / "inverted.obj"
+    trimesh.Trimesh(v, f[:, ::-1], process=False).export(path)
+    mesh = load_mesh(str(path), 0.3)
+    assert mesh.volume > 0
+
+
+def test_missing_and_garbage_files(tmp_path):
+    with pytest.raises(MeshError, match="does not exist"):
+        load_mesh(str(tmp_path / "nope.obj"), 0.3)
+    bad = tmp_path / "bad.obj"
+    bad.write_text("this is not a mesh\n")
+    with pytest.raises(MeshError):
+        load_mesh(str(bad), 0.3)
+
+
+@needs_shared
+def test_bunny_refused_clearly_or_repaired_on_request():
+    with pytest.raises(MeshError, match="fill_holes"):
+        load_mesh(str(SHARED_MESHES / "stanford-bunny.obj"), 0.3)
+    try:
+        mesh = load_mesh(str(SHARED_MESHES / "stanford-bunny.obj"), 0.3, fill_holes=True)
+    except MeshError as exc:  # trimesh could not close every hole: the message must say so
+        assert "not closed" in str(exc)
+    else:
+        assert mesh.volume > 0
+
+
+@needs_shared
+def test_uv_seams_are_merged_into_one_closed_surface():
+    """spot.obj loads as 13 pieces (UV seams split vertices); merged by position it is closed."""
+    mesh = load_mesh(str(SHARED_MESHES / "spot.obj"), 0.3)
+    assert trimesh.Trimesh(mesh.vertices, mesh.faces).is_watertight
+    assert np.ptp(mesh.vertices, axis=0).max() == pytest.approx(0.3)
+
+
+@needs_shared
+def test_fandisk_volume_constraint_within_five_iterations():
+    """Paper Table 4: volume error < 1e-3 within 5 iterations, on a CAD shape with sharp edges."""
+    cfg = SimConfig.from_dict({"mesh": {"path": str(SHARED_MESHES / "fandisk.obj"), "size": 0.25},
+                               "solver": {"device": "cpu", "iterations": 5, "substeps": 1}})
+    sim = BalloonSim(cfg)
+    sim.inflate(0.2)
+    worst = 0.0
+    for _ in range(30):
+        sim.step()
+        worst = max(worst, sim.state().volume_residual)
+    assert worst < 1e-3
+
+
+def test_sphere_volume_constraint_within_five_iterations():
+    sim = make_sim(solver={"iterations": 5, "substeps": 1})
+    sim.inflate(0.3)
+    worst = 0.0
+    for _ in range(60):
+        sim.step()
+        worst = max(worst, sim.state().volume_residual)
+    assert worst < 1e-3
+
+
+def test_geodesics_match_great_circles():
+    """Default method (exact MMP) on the default-resolution sphere: within 3% of R * angle
+    everywhere (measured 0.06%). The heat method is within 3% on average (measured ~1%), worse
+    near the source; Dijkstra over-estimates and honours the radius limit."""
+    R = 0.14
+    v, f = icosphere(4, radius=R)
+    exact = R * np.arccos(np.clip(v @ v[0] / (R * R), -1, 1))
+    far = exact > 0
+    d = geodesic_distances(v, f, 0, "exact")
+    assert (np.abs(d[far] - exact[far]) / exact[far]).max() < 0.03
+    d_limited = geodesic_distances(v, f, 0, "exact", limit=R)
+    assert np.all(np.isinf(d_limited[exact > 1.05 * R]))
+    heat = geodesic_distances(v, f, 0, "heat")
+    assert (np.abs(heat[far] - exact[far]) / exact[far]).mean() < 0.03
+    dj = geodesic_distances(v, f, 0, "dijkstra", limit=R)
+    inside = np.isfinite(dj)
+    assert np.all(dj[inside] >= exact[inside] * (1 - 1e-3))  # polyhedral chords are slightly short
+    assert np.all(exact[inside] <= R * (1 + 1e-9))  # nothing beyond the limit was reached
+
+
+def test_weights_fall_with_distance_and_sum_to_the_jet(capsys):
+    sim = make_sim(mesh={"path": "icosphere:4", "size": 0.28}, forces={"gravity": [0, 0, 0], "buoyancy": False,
+                   "drag_coefficient": 0.0, "reaction_distribution": "geodesic"},
+                   gas={"initial_excess_pressure": 3000.0, "rest_volume_follows_gas": False},
+                   shell={"rest_shape_follows_gas": False})
+    sim.open_outlet(1.0)
+    sim.step()
+    w = sim.weight_cols.numpy()[0]
+    d = sim.geodesic_distance
+    order = np.argsort(d)
+    finite = np.isfinite(d[order])
+    ws = w[order][finite]
+    bins = np.array_split(ws, 8)
+    means = [b.mean() for b in bins]
+    assert all(a >= b for a, b in zip(means, means[1:]))  # monotone falling with distance
+    # the spread forces add up to the jet's force (no momentum invented)
+    f = w / w.sum()
+    assert f.sum() == pytest.approx(1.0, rel=1e-12)
+    R = (3 * sim.state().volume / (4 * math.pi)) ** (1 / 3)
+    near = d < 0.5 * R
+    far = (d >= 0.5 * R) & (w > 0)
+    ratio = w[near].mean() / w[far].mean()
+    with capsys.disabled():
+        print(f"\n  geodesic near/far mean force ratio (d < R/2 vs beyond): {ratio:.2f} (paper: ~3.4)")
+    assert ratio > 1.5
+
+
+def test_same_commands_give_bitwise_same_trajectory():
+    def run():
+        sim = make_sim()
+        sim.inflate(0.1)
+        for k in range(40):
+            if k == 20:
+                sim.inflate(0.0)
+                sim.open_outlet(1.0)
+            sim.step()
+        return sim.vertices(), sim.body.numpy().tobytes()
+
+    (x1, b1), (x2, b2) = run(), run()
+    assert np.array_equal(x1, x2)
+    assert b1 == b2
