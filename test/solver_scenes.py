@@ -1,13 +1,19 @@
-"""Small scenes shared by the solver tests (CPU, coarse meshes so the suite stays fast)."""
+"""Small scenes shared by the solver tests (coarse meshes so the suite stays fast).
+
+The tests run on the CPU in CI; BALLOON_TEST_DEVICE=cuda runs the same tests on a GPU.
+"""
+import os
+
 import numpy as np
 
 from solver import BalloonSim, SimConfig
 
+TEST_DEVICE = os.environ.get("BALLOON_TEST_DEVICE", "cpu")
 SHARED_MESHES = __import__("pathlib").Path(__file__).resolve().parents[2] / "shared" / "meshes"
 
 
 def make_sim(**sections) -> BalloonSim:
-    base = {"mesh": {"path": "icosphere:3", "size": 0.2}, "solver": {"device": "cpu"}}
+    base = {"mesh": {"path": "icosphere:3", "size": 0.2}, "solver": {"device": TEST_DEVICE}}
     for name, values in sections.items():
         base.setdefault(name, {}).update(values)
     return BalloonSim(SimConfig.from_dict(base))

@@ -9,7 +9,7 @@ from solver import BalloonSim, MeshError, SimConfig, load_mesh
 from solver.geodesic import geodesic_distances, geodesic_factor
 from solver.mesh import icosphere
 
-from solver_scenes import SHARED_MESHES, make_sim
+from solver_scenes import SHARED_MESHES, TEST_DEVICE, make_sim
 
 needs_shared = pytest.mark.skipif(not SHARED_MESHES.is_dir(),
                                   reason=f"shared test meshes not found at {SHARED_MESHES}")
@@ -72,7 +72,7 @@ def test_uv_seams_are_merged_into_one_closed_surface():
 def test_fandisk_volume_constraint_within_five_iterations():
     """Paper Table 4: volume error < 1e-3 within 5 iterations, on a CAD shape with sharp edges."""
     cfg = SimConfig.from_dict({"mesh": {"path": str(SHARED_MESHES / "fandisk.obj"), "size": 0.25},
-                               "solver": {"device": "cpu", "iterations": 5, "substeps": 1}})
+                               "solver": {"device": TEST_DEVICE, "iterations": 5, "substeps": 1}})
     sim = BalloonSim(cfg)
     sim.inflate(0.2)
     worst = 0.0
