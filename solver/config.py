@@ -66,7 +66,7 @@ class GasConfig:
 class OutletConfig:
     area: float = 2.0e-5  # m^2 (5 mm diameter neck)
     discharge_coefficient: float = 1.0  # C_d of the orifice (paper: 1)
-    flow_model: str = "bernoulli"  # "bernoulli" (paper, Mach < 0.3) or "isentropic"
+    flow_model: str = "isentropic"  # "isentropic" (compressible, chokes) or "bernoulli" (paper, Mach < 0.3)
     vertex: int = -1  # start outlet vertex; -1 = lowest vertex (-z) of the start mesh
 
 
@@ -92,6 +92,10 @@ class SolverConfig:
     method: str = "gauss_seidel"  # spring projection: "gauss_seidel" (graph-coloured) or "jacobi"
     relaxation: float = 1.5  # Jacobi over-relaxation of the averaged spring corrections
     cuda_graph: bool = True  # capture a frame as a CUDA graph on cuda devices
+    guards: bool = True  # check every frame; roll back and retry with more substeps
+    max_substeps: int = 64  # the guards' retry limit
+    max_edge_fraction: float = 0.5  # a vertex may deform at most this share of an edge per substep
+    max_spring_residual: float = 0.5  # |C| / L0 above this rejects the frame
 
 
 @dataclass
@@ -182,6 +186,11 @@ class SimConfig:
             value = getattr(self.solver, name)
             if not isinstance(value, int) or value < 1 or value > 1000:
                 raise ConfigError(f"solver.{name} must be an integer in 1..1000, got {value!r}")
+        if not self.solver.substeps <= self.solver.max_substeps <= 4096:
+            raise ConfigError("solver.max_substeps must be in substeps..4096, "
+                              f"got {self.solver.max_substeps!r}")
+        positive("solver", "max_edge_fraction", self.solver.max_edge_fraction)
+        positive("solver", "max_spring_residual", self.solver.max_spring_residual)
         if self.solver.method not in ("gauss_seidel", "jacobi"):
             raise ConfigError("solver.method must be 'gauss_seidel' or 'jacobi', "
                               f"got {self.solver.method!r}")

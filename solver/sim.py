@@ -15,8 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from . import constraints, forces, gas, rotation
+from . import constraints, forces, gas, guards, rotation
 from .config import GASES, R_GAS, SimConfig
+from .guards import DivergenceError
 from .geodesic import equivalent_radius, geodesic_distances, geodesic_factor
 from .mesh import ShellMesh, build_topology, load_mesh, lumped_masses
 from .reduce import ColumnSum
@@ -71,8 +72,10 @@ class BalloonSim:
         self.device = pick_device(cfg.solver.device)
         self.mesh = mesh or load_mesh(cfg.mesh.path, cfg.mesh.size, cfg.mesh.fill_holes)
         self._build_model()
-        self._graph = None
-        self._graph_key = None
+        self._graphs = {}
+        self.rejections = 0  # frames the guards rolled back
+        self.last_rejection = ""
+        self.substeps_used = cfg.solver.substeps
         self.reset()
 
     @classmethod
@@ -126,8 +129,11 @@ class BalloonSim:
         self.outlet_frame = wp.zeros(2, dtype=wp.vec3d, device=dev)
         self.residual = wp.zeros(1, dtype=float, device=dev)
         self.shift = wp.zeros(1, dtype=wp.vec3, device=dev)
+        self.verdict = wp.zeros(3, dtype=float, device=dev)
+        self.mean_edge = float(rest[: topo.n_structural].mean())
         self.body = wp.zeros(1, dtype=Body, device=dev)
         self.control = wp.zeros(1, dtype=Control, device=dev)
+        self.backup = (wp.zeros_like(self.x), wp.zeros_like(self.v), wp.zeros_like(self.body))
         self._sum_weights = ColumnSum(1, n, dev)
         self._sum_moments = ColumnSum(MOMENT_COLUMNS, n, dev)
         self._sum_volume = ColumnSum(VOLUME_COLUMNS, n, dev)
@@ -298,29 +304,73 @@ class BalloonSim:
 
     # ---- stepping ---------------------------------------------------------------------------
     def step(self, dt: float | None = None):
-        """Advance one frame of `dt` seconds (default solver.dt) in solver.substeps substeps."""
+        """Advance one frame of `dt` seconds (default solver.dt) in solver.substeps substeps.
+
+        With solver.guards on, a frame that produces non-finite or non-physical numbers, or
+        deforms faster than the step can resolve, is rolled back and redone with twice the
+        substeps (up to solver.max_substeps); if even that fails the state from before the
+        frame is kept and DivergenceError says what diverged."""
         dt = self.cfg.solver.dt if dt is None else _finite(dt, "dt")
         if not dt > 0:
             raise CommandError(f"dt must be > 0, got {dt}")
         self._upload_control()
-        with wp.ScopedDevice(self.device):
-            use_graph = self.cfg.solver.cuda_graph and wp.get_device(self.device).is_cuda
-            if use_graph:
-                key = dt
-                if self._graph is None or self._graph_key != key:
-                    with wp.ScopedCapture(device=self.device) as capture:
-                        self._frame(dt)
-                    self._graph, self._graph_key = capture.graph, key
-                wp.capture_launch(self._graph)
-            else:
-                self._frame(dt)
+        substeps = self.cfg.solver.substeps
+        guard = self.cfg.solver.guards
+        if guard:
+            for dst, src in zip(self.backup, (self.x, self.v, self.body)):
+                wp.copy(dst, src)
+        while True:
+            self._launch_frame(dt, substeps)
+            problem = self._check_frame(dt / substeps) if guard else None
+            if problem is None:
+                break
+            for dst, src in zip((self.x, self.v, self.body), self.backup):
+                wp.copy(dst, src)
+            self.rejections += 1
+            self.last_rejection = f"frame at t={self.time:.4f} s with {substeps} substeps: {problem}"
+            if substeps * 2 > self.cfg.solver.max_substeps:
+                raise DivergenceError(self.last_rejection + "; kept the state from before the frame")
+            substeps *= 2
+        self.substeps_used = substeps
         self.time += dt
 
-    def _frame(self, dt: float):
+    def _launch_frame(self, dt: float, substeps: int):
+        with wp.ScopedDevice(self.device):
+            if self.cfg.solver.cuda_graph and wp.get_device(self.device).is_cuda:
+                key = (dt, substeps)
+                if key not in self._graphs:
+                    with wp.ScopedCapture(device=self.device) as capture:
+                        self._frame(dt, substeps)
+                    self._graphs[key] = capture.graph
+                wp.capture_launch(self._graphs[key])
+            else:
+                self._frame(dt, substeps)
+
+    def _check_frame(self, h: float) -> str | None:
+        self.verdict.zero_()
+        wp.launch(guards.check_frame, self.n_vertices, device=self.device,
+                  inputs=[self.body, self.x, self.v], outputs=[self.verdict])
+        bad_vertices, speed, bad_body = self.verdict.numpy()
+        if bad_vertices > 0:
+            return f"{int(bad_vertices)} vertices got non-finite positions or velocities"
+        if bad_body > 0:
+            b = self.body.numpy()[0]
+            return (f"non-physical gas/body state (volume {b['volume']:.3g} m^3, "
+                    f"pressure {b['pressure']:.6g} Pa, moles {b['moles']:.3g})")
+        limit = self.cfg.solver.max_edge_fraction * self.mean_edge
+        if speed * h > limit:
+            return (f"vertices deform {speed * h * 1e3:.3g} mm per substep, more than "
+                    f"{limit * 1e3:.3g} mm ({self.cfg.solver.max_edge_fraction} of an edge)")
+        residual = float(self.residual.numpy()[0])
+        if residual > self.cfg.solver.max_spring_residual:
+            return f"spring residual {residual:.3g} above {self.cfg.solver.max_spring_residual}"
+        return None
+
+    def _frame(self, dt: float, substeps: int):
         wp.launch(rotation.rebase_body, 1, device=self.device, inputs=[self.body, self.shift])
         wp.launch(rotation.rebase_vertices, self.n_vertices, device=self.device, inputs=[self.shift, self.x])
-        h = dt / self.cfg.solver.substeps
-        for _ in range(self.cfg.solver.substeps):
+        h = dt / substeps
+        for _ in range(substeps):
             self._substep(h)
 
     def _substep(self, h: float):

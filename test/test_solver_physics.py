@@ -69,7 +69,7 @@ def rigid_vessel(dp0, area, cd, species="air", substeps=4):
     return make_sim(mesh={"path": "icosphere:3", "size": size},
                     gas={"species": species, "initial_excess_pressure": dp0, "rest_volume_follows_gas": False},
                     shell={"rest_shape_follows_gas": False},
-                    outlet={"area": area, "discharge_coefficient": cd},
+                    outlet={"area": area, "discharge_coefficient": cd, "flow_model": "bernoulli"},
                     forces=still_air(reaction_distribution="uniform"),
                     solver={"dt": 1 / 240, "substeps": substeps})
 

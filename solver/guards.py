@@ -1,0 +1,42 @@
+"""Step guards: catch a frame that went wrong before anyone sees it (issue: stability).
+
+One kernel scans the frame's result: non-finite numbers anywhere, a non-positive volume or
+pressure, deformation speeds that cross too much of an edge per substep (the step is too large
+for the mesh), and the spring residual. The solver rolls the frame back and retries it with
+more substeps; if that cannot save it, it keeps the last good state and says what diverged.
+"""
+import warp as wp
+
+from .types import Body
+
+# verdict slots
+NONFINITE_VERTICES = 0  # count
+MAX_DEFORMATION_SPEED = 1  # m/s, |v - v_com| (spin is exact and excluded)
+BAD_BODY = 2  # 1 if a body scalar is non-finite or non-physical
+
+
+@wp.func
+def finite3(a: wp.vec3):
+    return wp.isfinite(a[0]) and wp.isfinite(a[1]) and wp.isfinite(a[2])
+
+
+@wp.kernel
+def check_frame(body: wp.array(dtype=Body), x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                verdict: wp.array(dtype=float)):
+    i = wp.tid()
+    b = body[0]
+    if not (finite3(x[i]) and finite3(v[i])):
+        wp.atomic_add(verdict, NONFINITE_VERTICES, 1.0)  # integer-valued: order cannot matter
+    else:
+        wp.atomic_max(verdict, MAX_DEFORMATION_SPEED, wp.length(v[i] - wp.vec3(b.com_velocity)))
+    if i == 0:
+        ok = wp.isfinite(b.moles) and wp.isfinite(b.volume) and wp.isfinite(b.pressure)
+        ok = ok and wp.isfinite(b.angular_momentum[0] + b.angular_momentum[1] + b.angular_momentum[2])
+        ok = ok and wp.isfinite(b.com[0] + b.com[1] + b.com[2])
+        ok = ok and b.volume > wp.float64(0.0) and b.pressure > wp.float64(0.0)
+        if not ok:
+            verdict[BAD_BODY] = 1.0
+
+
+class DivergenceError(RuntimeError):
+    """A frame could not be made stable; the solver kept the state from before it."""

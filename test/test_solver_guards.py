@@ -1,0 +1,78 @@
+"""The stability guards: each test shows the failure with the guard off and its fix with it on."""
+import math
+
+import numpy as np
+import pytest
+
+from solver import DivergenceError
+from solver.config import GASES, P_ATM, R_GAS
+
+from solver_scenes import make_sim
+
+
+def violent_release(guards: bool, dp: float = 10000.0):
+    """10 kPa through a 16 mm hole at dt = 1/15 s in one substep: far too large a step."""
+    sim = make_sim(gas={"initial_excess_pressure": dp, "excess_pressure": dp},
+                   solver={"dt": 1 / 15, "substeps": 1, "iterations": 5, "guards": guards},
+                   outlet={"area": 2e-4})
+    sim.open_outlet(1.0)
+    return sim
+
+
+def test_without_guards_the_violent_release_blows_up():
+    sim = violent_release(guards=False)
+    for _ in range(30):
+        sim.step()
+    assert not np.all(np.isfinite(sim.vertices()))  # the failure the guards exist for
+
+
+def test_guards_roll_back_and_substep_through_it():
+    sim = violent_release(guards=True)
+    for _ in range(30):
+        sim.step()
+        st = sim.state()
+        assert np.all(np.isfinite(sim.vertices())) and math.isfinite(st.pressure)
+    assert sim.rejections > 0 and sim.substeps_used > 1
+    assert "per substep" in sim.last_rejection or "non-finite" in sim.last_rejection
+
+
+def test_hopeless_frame_is_refused_and_the_state_kept():
+    sim = make_sim(gas={"initial_excess_pressure": 2e5, "excess_pressure": 2e5},
+                   solver={"dt": 1 / 15, "substeps": 1, "iterations": 3, "max_substeps": 8},
+                   outlet={"area": 1e-3, "flow_model": "bernoulli"})
+    sim.open_outlet(1.0)
+    x0 = sim.vertices()
+    p0 = sim.state().pressure
+    with pytest.raises(DivergenceError, match="substeps"):
+        sim.step()
+    assert np.array_equal(sim.vertices(), x0)
+    assert sim.state().pressure == p0
+    assert sim.time == 0.0
+
+
+def test_compressible_outlet_chokes_where_bernoulli_goes_supersonic():
+    """At 100 kPa over ambient (P_atm/P = 0.503 < 0.528 for air) the jet is choked:
+    mdot = Cd A P0 sqrt(gamma / (R_s T)) (2 / (gamma + 1))^((gamma + 1) / (2 (gamma - 1))),
+    exit speed = the speed of sound at the throat. Bernoulli ignores choking and over-predicts
+    the mass flow (by ~45% here), so a violent release drains and kicks far too hard."""
+    dp = 1.0e5
+    gamma, M = GASES["air"].gamma, GASES["air"].molar_mass
+    T = 293.15
+    rs = R_GAS / M
+    p0 = P_ATM + dp
+    mdot_choked = 1e-6 * p0 * math.sqrt(gamma / (rs * T)) * (2 / (gamma + 1)) ** ((gamma + 1) / (2 * (gamma - 1)))
+    c_throat = math.sqrt(gamma * rs * T * 2 / (gamma + 1))
+    results = {}
+    for model in ("isentropic", "bernoulli"):
+        sim = make_sim(gas={"species": "air", "initial_excess_pressure": dp, "rest_volume_follows_gas": False},
+                       shell={"rest_shape_follows_gas": False},
+                       outlet={"area": 1e-6, "flow_model": model},
+                       forces={"gravity": [0, 0, 0], "buoyancy": False, "drag_coefficient": 0.0},
+                       solver={"substeps": 1, "dt": 1e-4})
+        sim.open_outlet(1.0)
+        sim.step()
+        results[model] = sim.state()
+    iso = results["isentropic"]
+    assert iso.mass_flow == pytest.approx(mdot_choked, rel=2e-3)
+    assert iso.jet_speed == pytest.approx(c_throat, rel=2e-3)
+    assert results["bernoulli"].mass_flow > 1.3 * mdot_choked
