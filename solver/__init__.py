@@ -3,6 +3,13 @@ from .config import ConfigError, SimConfig
 from .guards import DivergenceError
 from .mesh import MeshError, ShellMesh, load_mesh
 from .sim import BalloonSim, BalloonState, CommandError
+from .rigid import RigidBalloon
 
-__all__ = ["BalloonSim", "BalloonState", "CommandError", "ConfigError", "DivergenceError", "MeshError", "ShellMesh",
+
+def make_simulator(cfg: SimConfig, mesh: ShellMesh | None = None):
+    """BalloonSim for fidelity 'shell', RigidBalloon for 'rigid' (same commands and state)."""
+    return RigidBalloon(cfg, mesh) if cfg.solver.fidelity == "rigid" else BalloonSim(cfg, mesh)
+
+
+__all__ = ["make_simulator", "RigidBalloon", "BalloonSim", "BalloonState", "CommandError", "ConfigError", "DivergenceError", "MeshError", "ShellMesh",
            "SimConfig", "load_mesh"]

@@ -85,6 +85,7 @@ class ForceConfig:
 
 @dataclass
 class SolverConfig:
+    fidelity: str = "shell"  # "shell" (the PBD membrane) or "rigid" (one rigid body, see rigid.py)
     device: str = "auto"  # "auto", "cuda", "cuda:N" or "cpu"
     dt: float = 1.0 / 60.0  # s, one frame
     substeps: int = 4
@@ -94,7 +95,7 @@ class SolverConfig:
     cuda_graph: bool = True  # capture a frame as a CUDA graph on cuda devices
     guards: bool = True  # check every frame; roll back and retry with more substeps
     max_substeps: int = 64  # the guards' retry limit
-    max_edge_fraction: float = 0.5  # a vertex may deform at most this share of an edge per substep
+    max_edge_fraction: float = 1.0  # a vertex may deform at most this share of an edge per substep
     max_spring_residual: float = 0.5  # |C| / L0 above this rejects the frame
 
 
@@ -191,6 +192,8 @@ class SimConfig:
                               f"got {self.solver.max_substeps!r}")
         positive("solver", "max_edge_fraction", self.solver.max_edge_fraction)
         positive("solver", "max_spring_residual", self.solver.max_spring_residual)
+        if self.solver.fidelity not in ("shell", "rigid"):
+            raise ConfigError(f"solver.fidelity must be 'shell' or 'rigid', got {self.solver.fidelity!r}")
         if self.solver.method not in ("gauss_seidel", "jacobi"):
             raise ConfigError("solver.method must be 'gauss_seidel' or 'jacobi', "
                               f"got {self.solver.method!r}")

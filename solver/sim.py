@@ -110,7 +110,7 @@ class BalloonSim:
         self.d_springs = arr(topo.springs, wp.vec2i)
         self.colour_offsets = topo.colour_offsets.tolist()
         self.d_geo = wp.zeros(len(v), dtype=float, device=dev)
-        self.params = self._params()
+        self.params = make_params(cfg, self.rest_volume0, topo.n_structural)
         # State
         n, s = len(v), len(topo.springs)
         self.x = wp.zeros(n, dtype=wp.vec3, device=dev)
@@ -137,36 +137,6 @@ class BalloonSim:
         self._sum_weights = ColumnSum(1, n, dev)
         self._sum_moments = ColumnSum(MOMENT_COLUMNS, n, dev)
         self._sum_volume = ColumnSum(VOLUME_COLUMNS, n, dev)
-
-    def _params(self) -> Params:
-        cfg = self.cfg
-        gas_preset = GASES[cfg.gas.species]
-        p = Params()
-        p.gravity = wp.vec3d(*cfg.forces.gravity)
-        p.ambient_density = cfg.gas.ambient_density
-        p.ambient_pressure = cfg.gas.ambient_pressure
-        p.drag_coefficient = cfg.forces.drag_coefficient
-        p.buoyancy = int(cfg.forces.buoyancy)
-        p.molar_mass = gas_preset.molar_mass
-        p.gamma = gas_preset.gamma
-        p.temperature = cfg.gas.temperature
-        p.gas_constant = R_GAS
-        p.excess_pressure = cfg.gas.excess_pressure
-        p.rest_volume_follows_gas = int(cfg.gas.rest_volume_follows_gas)
-        p.rest_shape_follows_gas = int(cfg.shell.rest_shape_follows_gas)
-        p.shell_rest_volume = self.rest_volume0
-        p.prestrain = cfg.shell.prestrain
-        p.shell_mass = cfg.shell.mass
-        p.outlet_area = cfg.outlet.area
-        p.discharge_coefficient = cfg.outlet.discharge_coefficient
-        p.flow_model = FLOW_BERNOULLI if cfg.outlet.flow_model == "bernoulli" else FLOW_ISENTROPIC
-        p.reaction_mode = REACTION_GEODESIC if cfg.forces.reaction_distribution == "geodesic" else REACTION_UNIFORM
-        p.structural_compliance = cfg.shell.structural_compliance
-        p.bending_compliance = cfg.shell.bending_compliance
-        p.volume_compliance = cfg.shell.volume_compliance
-        p.n_structural = self.topology.n_structural
-        p.relaxation = cfg.solver.relaxation
-        return p
 
     # ---- state ------------------------------------------------------------------------------
     def reset(self):
@@ -493,6 +463,37 @@ class BalloonSim:
         m = self.mass_rest * float(self.body.numpy()[0]["mass_scale"])
         r = x - (m[:, None] * x).sum(0) / m.sum()
         return np.einsum("i,ij->", m, r * r) * np.eye(3) - np.einsum("i,ij,ik->jk", m, r, r)
+
+
+def make_params(cfg: SimConfig, shell_rest_volume: float, n_structural: int) -> Params:
+    """The model constants every kernel reads, from the config (SI units)."""
+    gas_preset = GASES[cfg.gas.species]
+    p = Params()
+    p.gravity = wp.vec3d(*cfg.forces.gravity)
+    p.ambient_density = cfg.gas.ambient_density
+    p.ambient_pressure = cfg.gas.ambient_pressure
+    p.drag_coefficient = cfg.forces.drag_coefficient
+    p.buoyancy = int(cfg.forces.buoyancy)
+    p.molar_mass = gas_preset.molar_mass
+    p.gamma = gas_preset.gamma
+    p.temperature = cfg.gas.temperature
+    p.gas_constant = R_GAS
+    p.excess_pressure = cfg.gas.excess_pressure
+    p.rest_volume_follows_gas = int(cfg.gas.rest_volume_follows_gas)
+    p.rest_shape_follows_gas = int(cfg.shell.rest_shape_follows_gas)
+    p.shell_rest_volume = shell_rest_volume
+    p.prestrain = cfg.shell.prestrain
+    p.shell_mass = cfg.shell.mass
+    p.outlet_area = cfg.outlet.area
+    p.discharge_coefficient = cfg.outlet.discharge_coefficient
+    p.flow_model = FLOW_BERNOULLI if cfg.outlet.flow_model == "bernoulli" else FLOW_ISENTROPIC
+    p.reaction_mode = REACTION_GEODESIC if cfg.forces.reaction_distribution == "geodesic" else REACTION_UNIFORM
+    p.structural_compliance = cfg.shell.structural_compliance
+    p.bending_compliance = cfg.shell.bending_compliance
+    p.volume_compliance = cfg.shell.volume_compliance
+    p.n_structural = n_structural
+    p.relaxation = cfg.solver.relaxation
+    return p
 
 
 def _body_from_numpy(rec) -> Body:
