@@ -75,6 +75,8 @@ class ForceConfig:
     gravity: tuple = (0.0, 0.0, -9.80665)  # m/s^2, world frame (z up, REP 103)
     buoyancy: bool = True
     drag_coefficient: float = 0.47  # sphere C_d (paper 0.5)
+    skin_friction: float = 0.005  # C_f of the tangential flow over each face (damps spin; a
+    #                               spinning sphere's moment coefficient is about 7.4 C_f)
     wind: tuple = (0.0, 0.0, 0.0)  # m/s, ambient air velocity
     reaction_distribution: str = "geodesic"  # "geodesic" (METHOD.md §6) or "uniform" (simple PBD)
     geodesic_method: str = "exact"  # "exact" (MMP), "heat" (large meshes) or "dijkstra" (edges)
@@ -174,6 +176,7 @@ class SimConfig:
             if len(vec) != 3 or not all(math.isfinite(float(c)) for c in vec):
                 raise ConfigError(f"forces.{name} must be three finite numbers, got {vec!r}")
         positive("forces", "drag_coefficient", self.forces.drag_coefficient, allow_zero=True)
+        positive("forces", "skin_friction", self.forces.skin_friction, allow_zero=True)
         if self.forces.reaction_distribution not in ("geodesic", "uniform"):
             raise ConfigError("forces.reaction_distribution must be 'geodesic' or 'uniform', "
                               f"got {self.forces.reaction_distribution!r}")

@@ -66,7 +66,8 @@ def apply_forces(
     # State out:
     moments: wp.array2d(dtype=wp.float64),  # (MOMENT_COLUMNS, N)
 ):
-    """v += dt f / m for every vertex, and the vertex's row of the moment table."""
+    """v += dt f / m for every vertex, and the vertex's row of the moment table (its last six
+    columns hold the torque and force of the spread reaction only)."""
     i = wp.tid()
     b = body[0]
     share = mass_rest[i] / float(params.shell_mass)  # by-mass share of whole-body forces
@@ -82,6 +83,7 @@ def apply_forces(
     omega = wp.vec3(b.omega)
     wind = wp.vec3(control[0].wind)
     half_rho_cd = float(wp.float64(0.5) * params.ambient_density * params.drag_coefficient)
+    half_rho_cf = float(wp.float64(0.5) * params.ambient_density * params.skin_friction)
     for s in range(face_offsets[i], face_offsets[i + 1]):
         jk = face_pair[s]
         xj = x[jk[0]]
@@ -94,13 +96,19 @@ def apply_forces(
             facing = wp.dot(area_normal, vf) / speed  # projected area of this face
             if facing > 0.0:
                 f -= (half_rho_cd * facing * speed / 3.0) * vf
+            # Skin friction: the tangential flow drags the surface along (what damps spin).
+            area = wp.length(area_normal)
+            if area > 0.0:
+                n = area_normal / area
+                vt = vf - wp.dot(vf, n) * n
+                f -= (half_rho_cf * area * wp.length(vt) / 3.0) * vt
 
     # Outlet reaction: translational part spread over vertices, normalised to the jet's total.
     thrust = wp.vec3(b.thrust)
+    f_react = share * thrust
     if params.reaction_mode == REACTION_GEODESIC and b.weight_sum > wp.float64(0.0):
-        f += float(weight_columns[0, i] / b.weight_sum) * thrust
-    else:
-        f += share * thrust
+        f_react = float(weight_columns[0, i] / b.weight_sum) * thrust
+    f += f_react
 
     vi = v[i] + dt * f / m
     v[i] = vi
@@ -109,7 +117,7 @@ def apply_forces(
     r = wp.vec3d(xi) - b.com
     md = wp.float64(m)
     vd = wp.vec3d(vi)
-    fd = wp.vec3d(f)
+    fd = wp.vec3d(f_react)  # the rigid step tops the reaction's torque up to exactly r x F
     moments[0, i] = md
     moments[1, i] = md * r[0]
     moments[2, i] = md * r[1]

@@ -218,8 +218,8 @@ class RigidBalloon:
 
     def _drag(self, R, s, omega):
         """Face-by-face drag exactly as the shell's kernel does it: force and torque."""
-        cd = self.cfg.forces.drag_coefficient
-        if cd == 0:
+        cd, cf = self.cfg.forces.drag_coefficient, self.cfg.forces.skin_friction
+        if cd == 0 and cf == 0:
             return np.zeros(3), np.zeros(3)
         if not hasattr(self, "_face_centres"):  # body-frame face data of the rest shape, once
             v, f = self.r_rest, self.mesh.faces
@@ -235,6 +235,10 @@ class RigidBalloon:
         facing = (a * vf).sum(1) / np.maximum(speed, 1e-30)
         k = (0.5 * self.cfg.gas.ambient_density * cd) * np.maximum(facing, 0.0) * speed
         forces = -k[:, None] * vf
+        area = np.sqrt((a * a).sum(1))
+        n = a / area[:, None]
+        vt = vf - (vf * n).sum(1)[:, None] * n
+        forces -= ((0.5 * self.cfg.gas.ambient_density * cf) * area * np.sqrt((vt * vt).sum(1)))[:, None] * vt
         return R @ forces.sum(0), R @ np.cross(c, forces).sum(0)
 
     # ---- output -----------------------------------------------------------------------------

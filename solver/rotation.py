@@ -43,7 +43,8 @@ def rigid_step(dt: wp.float64, moment_sums: wp.array(dtype=wp.float64), body: wp
     tau_spread = wp.vec3d(s[16], s[17], s[18]) - wp.cross(d, wp.vec3d(s[19], s[20], s[21]))
     tau_outlet = wp.cross(b.outlet_position - com, b.thrust)
     inv_inertia = wp.inverse(inertia)
-    # The spread forces' torque is already in `spin`; add only what makes the total r x F.
+    # The spread reaction's torque is already in `spin`; add only what makes its total r x F.
+    # (Drag and friction torques stay in `spin` as they are.)
     ang = b.angular_momentum + spin + dt * (tau_outlet - tau_spread)
     omega = inv_inertia * ang
     b.omega_strip = inv_inertia * spin

@@ -473,6 +473,7 @@ def make_params(cfg: SimConfig, shell_rest_volume: float, n_structural: int) -> 
     p.ambient_density = cfg.gas.ambient_density
     p.ambient_pressure = cfg.gas.ambient_pressure
     p.drag_coefficient = cfg.forces.drag_coefficient
+    p.skin_friction = cfg.forces.skin_friction
     p.buoyancy = int(cfg.forces.buoyancy)
     p.molar_mass = gas_preset.molar_mass
     p.gamma = gas_preset.gamma

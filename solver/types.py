@@ -12,7 +12,7 @@ REACTION_UNIFORM = 0
 REACTION_GEODESIC = 1
 
 # Columns of the per-vertex moment table summed once per substep (rotation.py writes them).
-MOMENT_COLUMNS = 22  # m | m r (3) | m r r^T (6) | m v (3) | m r x v (3) | r x f (3) | f (3)
+MOMENT_COLUMNS = 22  # m | m r (3) | m r r^T (6) | m v (3) | m r x v (3) | r x f_reaction (3) | f_reaction (3)
 VOLUME_COLUMNS = 2  # p.gradV / 3 | w |gradV|^2
 
 
@@ -23,6 +23,7 @@ class Params:
     ambient_density: wp.float64  # kg/m^3
     ambient_pressure: wp.float64  # Pa
     drag_coefficient: wp.float64  # 1
+    skin_friction: wp.float64  # 1, tangential friction coefficient C_f
     buoyancy: wp.int32  # 0/1
     molar_mass: wp.float64  # kg/mol
     gamma: wp.float64  # cp/cv

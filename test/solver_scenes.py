@@ -21,7 +21,7 @@ def make_sim(**sections) -> BalloonSim:
 
 def still_air(**extra):
     """No gravity, buoyancy or drag: only what the test turns on."""
-    forces = {"gravity": [0.0, 0.0, 0.0], "buoyancy": False, "drag_coefficient": 0.0}
+    forces = {"gravity": [0.0, 0.0, 0.0], "buoyancy": False, "drag_coefficient": 0.0, "skin_friction": 0.0}
     forces.update(extra)
     return forces
 

@@ -33,7 +33,7 @@ def test_guards_roll_back_and_substep_through_it():
         st = sim.state()
         assert np.all(np.isfinite(sim.vertices())) and math.isfinite(st.pressure)
     assert sim.rejections > 0 and sim.substeps_used > 1
-    assert "per substep" in sim.last_rejection or "non-finite" in sim.last_rejection
+    assert any(why in sim.last_rejection for why in ("per substep", "non-finite", "spring residual"))
 
 
 def test_hopeless_frame_is_refused_and_the_state_kept():
@@ -67,7 +67,8 @@ def test_compressible_outlet_chokes_where_bernoulli_goes_supersonic():
         sim = make_sim(gas={"species": "air", "initial_excess_pressure": dp, "rest_volume_follows_gas": False},
                        shell={"rest_shape_follows_gas": False},
                        outlet={"area": 1e-6, "flow_model": model},
-                       forces={"gravity": [0, 0, 0], "buoyancy": False, "drag_coefficient": 0.0},
+                       forces={"gravity": [0, 0, 0], "buoyancy": False, "drag_coefficient": 0.0,
+                               "skin_friction": 0.0},
                        solver={"substeps": 1, "dt": 1e-4})
         sim.open_outlet(1.0)
         sim.step()

@@ -124,7 +124,8 @@ def test_thrust_identity():
 def helium_balloon(**forces):
     """An 11-inch helium balloon (METHOD.md §8): 11.4 L of helium, 3 g shell, slack start shape."""
     size = 2 * (3 * 0.0114 / (4 * math.pi)) ** (1 / 3)
-    f = {"gravity": [0.0, 0.0, -G], "buoyancy": True, "drag_coefficient": 0.47}
+    # skin friction off: the references use the sphere's total C_d (friction included)
+    f = {"gravity": [0.0, 0.0, -G], "buoyancy": True, "drag_coefficient": 0.47, "skin_friction": 0.0}
     f.update(forces)
     return make_sim(mesh={"path": "icosphere:3", "size": size}, shell={"mass": 0.003},
                     gas={"species": "helium", "initial_excess_pressure": 0.0}, forces=f,
