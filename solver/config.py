@@ -49,6 +49,12 @@ class ShellConfig:
     rest_shape_follows_gas: bool = True  # spring rest lengths scale with (V0/V_rest)^(1/3)
     prestrain: float = 0.02  # 1, springs rest this much shorter than the inflated shape: the
     #                          membrane tension that keeps a pressurised balloon taut
+    material: str = "springs"  # "springs" (paper), "neo_hookean" or "mooney_rivlin" rubber (membrane.py)
+    shear_modulus: float = 3.0e5  # Pa, mu = 2 c1 of the rubber (latex ~0.3 MPa)
+    mooney_alpha: float = 0.0  # c2 / c1 (mooney_rivlin); > 0.214 removes the pressure peak
+    thickness: float = 2.0e-4  # m, wall thickness of the slack balloon (rubber materials)
+    density: float = 1100.0  # kg/m^3 of the rubber; with a rubber material the shell mass is
+    #                          density x thickness x area and `mass` is ignored
 
 
 @dataclass
@@ -94,6 +100,7 @@ class SolverConfig:
     iterations: int = 10
     method: str = "gauss_seidel"  # spring projection: "gauss_seidel" (graph-coloured) or "jacobi"
     relaxation: float = 1.5  # Jacobi over-relaxation of the averaged spring corrections
+    damping: float = 0.0  # 1/s, decay rate of deformation velocities (0 = none; quasi-static runs)
     cuda_graph: bool = True  # capture a frame as a CUDA graph on cuda devices
     guards: bool = True  # check every frame; roll back and retry with more substeps
     max_substeps: int = 64  # the guards' retry limit
@@ -153,6 +160,13 @@ class SimConfig:
 
         positive("mesh", "size", self.mesh.size)
         positive("shell", "mass", self.shell.mass)
+        if self.shell.material not in ("springs", "neo_hookean", "mooney_rivlin"):
+            raise ConfigError("shell.material must be 'springs', 'neo_hookean' or 'mooney_rivlin', "
+                              f"got {self.shell.material!r}")
+        for name in ("shear_modulus", "thickness", "density"):
+            positive("shell", name, getattr(self.shell, name))
+        positive("shell", "mooney_alpha", self.shell.mooney_alpha, allow_zero=True)
+        positive("solver", "damping", self.solver.damping, allow_zero=True)
         if not 0.0 <= self.shell.prestrain < 0.5:
             raise ConfigError(f"shell.prestrain must be in [0, 0.5), got {self.shell.prestrain!r}")
         for name in ("structural_compliance", "bending_compliance", "volume_compliance"):
@@ -197,6 +211,8 @@ class SimConfig:
         positive("solver", "max_spring_residual", self.solver.max_spring_residual)
         if self.solver.fidelity not in ("shell", "rigid"):
             raise ConfigError(f"solver.fidelity must be 'shell' or 'rigid', got {self.solver.fidelity!r}")
+        if self.shell.material != "springs" and self.solver.method != "gauss_seidel":
+            raise ConfigError("a rubber shell.material needs solver.method 'gauss_seidel'")
         if self.solver.method not in ("gauss_seidel", "jacobi"):
             raise ConfigError("solver.method must be 'gauss_seidel' or 'jacobi', "
                               f"got {self.solver.method!r}")

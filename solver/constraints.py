@@ -181,6 +181,7 @@ def project_springs_serial(
     inv_mass_rest: wp.array(dtype=float),
     springs: wp.array(dtype=wp.vec2i),
     rest_length: wp.array(dtype=float),
+    first: int,
     count: int,
     report: int,
     # State in / out:
@@ -193,7 +194,7 @@ def project_springs_serial(
     colour are independent, so the serial order gives the coloured sweep's result."""
     b = body[0]
     worst = float(0.0)
-    for s in range(count):
+    for s in range(first, count):
         strain = project_spring(params, inv_dt2, inv_mass_rest, springs, rest_length, s,
                                 float(b.mass_scale), float(b.rest_scale), p, lam)
         worst = wp.max(worst, strain)

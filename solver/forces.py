@@ -5,6 +5,7 @@ same bit for bit on every run.
 """
 import warp as wp
 
+from . import membrane
 from .types import REACTION_GEODESIC, Body, Control, Params
 
 
@@ -61,13 +62,16 @@ def apply_forces(
     body: wp.array(dtype=Body),
     x: wp.array(dtype=wp.vec3),
     weight_columns: wp.array2d(dtype=wp.float64),
+    volume_grad: wp.array(dtype=wp.vec3),  # m^2, grad V at x (rubber: the gas pushes along it)
+    corner_dm_inv: wp.array(dtype=wp.mat22),  # rubber: rest frame of each (vertex, face) pair
+    corner_area0: wp.array(dtype=float),  # m^2
     # State in / out:
     v: wp.array(dtype=wp.vec3),
     # State out:
     moments: wp.array2d(dtype=wp.float64),  # (MOMENT_COLUMNS, N)
 ):
     """v += dt f / m for every vertex, and the vertex's row of the moment table (its last six
-    columns hold the torque and force of the spread reaction only)."""
+    columns hold the torque and force of everything but the outlet's reaction)."""
     i = wp.tid()
     b = body[0]
     share = mass_rest[i] / float(params.shell_mass)  # by-mass share of whole-body forces
@@ -76,6 +80,11 @@ def apply_forces(
     f = m * g
     if params.buoyancy != 0:
         f -= float(params.ambient_density * b.volume) * g * share
+    if params.material != 0:  # gas pressure on the rubber (dP grad V) and the rubber's tension
+        f += float(b.pressure - params.ambient_pressure) * volume_grad[i]
+        for s in range(face_offsets[i], face_offsets[i + 1]):
+            jk = face_pair[s]
+            f += membrane.corner_force(params, x[i], x[jk[0]], x[jk[1]], corner_dm_inv[s], corner_area0[s])
 
     # Drag: each face meeting the flow resists with its projected area (sum = frontal area).
     xi = x[i]
@@ -117,7 +126,7 @@ def apply_forces(
     r = wp.vec3d(xi) - b.com
     md = wp.float64(m)
     vd = wp.vec3d(vi)
-    fd = wp.vec3d(f_react)  # the rigid step tops the reaction's torque up to exactly r x F
+    fd = wp.vec3d(f - f_react)  # every force but the reaction (whose torque is exactly r x F)
     moments[0, i] = md
     moments[1, i] = md * r[0]
     moments[2, i] = md * r[1]

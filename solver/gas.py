@@ -51,6 +51,9 @@ def gas_step(
     c = control[0]
     rt = params.gas_constant * params.temperature
     n = b.moles + c.inflow * dt
+    if c.hold_pressure != 0:  # pressure-controlled inflation: the regulator sets n for P at once
+        n = (params.ambient_pressure + c.target_excess_pressure) * b.volume / rt
+        b.pressure = params.ambient_pressure + c.target_excess_pressure
 
     # Outflow while the gas is above ambient pressure (evaluated at the start of the substep).
     dp = b.pressure - params.ambient_pressure
@@ -77,7 +80,9 @@ def gas_step(
     if params.rest_volume_follows_gas != 0:
         v0 = n * rt / (params.ambient_pressure + params.excess_pressure)
         b.rest_volume = wp.max(v0, params.shell_rest_volume)
-    if params.rest_shape_follows_gas != 0:
+    if params.material != 0:
+        b.rest_volume = b.volume  # rubber: no volume target, the gas pushes on the membrane
+    if params.rest_shape_follows_gas != 0 and params.material == 0:
         growth = wp.pow(b.rest_volume / params.shell_rest_volume, wp.float64(1.0) / wp.float64(3.0))
         # Taut only once stretched: a slack balloon (V0 = V_rest) has unstrained springs.
         b.rest_scale = wp.max(growth / (wp.float64(1.0) + params.prestrain), wp.float64(1.0))

@@ -1,10 +1,10 @@
 """The paper's single rigid-body rotation about the centre of mass (METHOD.md §5).
 
 The balloon's spin lives in one angular momentum L (about the CoM); vertex velocities carry only
-translation and deformation. Each substep the spin the vertices picked up (from distributed forces
-or constraint corrections) is moved into L, the outlet's torque is added so the total angular
-impulse is exactly (r_outlet - c) x F dt, and every predicted position is rotated about the CoM by
-the quaternion increment of omega = I^-1 L. Keeping spin out of the per-vertex velocities avoids
+translation and deformation. Each substep L gains exactly the external angular impulse (the
+outlet's (r_outlet - c) x F plus the torques of drag, friction and the other vertex forces) times
+dt, any spin left in the vertex velocities is stripped, and every predicted position is rotated
+about the CoM by the quaternion increment of omega = I^-1 L. Keeping spin out of the per-vertex velocities avoids
 PBD's artificial spin decay (the (omega dt)^2 / 2 per step loss of predict-then-project).
 """
 import warp as wp
@@ -40,12 +40,14 @@ def rigid_step(dt: wp.float64, moment_sums: wp.array(dtype=wp.float64), body: wp
                         -sxy, sxx + szz, -syz,
                         -sxz, -syz, sxx + syy)
     spin = wp.vec3d(s[13], s[14], s[15]) - mass * wp.cross(d, vel)  # vertices' L about the CoM
-    tau_spread = wp.vec3d(s[16], s[17], s[18]) - wp.cross(d, wp.vec3d(s[19], s[20], s[21]))
+    tau_other = wp.vec3d(s[16], s[17], s[18]) - wp.cross(d, wp.vec3d(s[19], s[20], s[21]))
     tau_outlet = wp.cross(b.outlet_position - com, b.thrust)
     inv_inertia = wp.inverse(inertia)
-    # The spread reaction's torque is already in `spin`; add only what makes its total r x F.
-    # (Drag and friction torques stay in `spin` as they are.)
-    ang = b.angular_momentum + spin + dt * (tau_outlet - tau_spread)
+    # L changes by the external torques alone: the outlet's r x F plus drag, friction, gravity...
+    # The spin the vertices carry is stripped and dropped: internal forces cannot make any, and
+    # what a Gauss-Seidel sweep leaves behind (its corrections are central only at the positions
+    # it saw, in sweep order) would otherwise accumulate into a spin with no torque.
+    ang = b.angular_momentum + dt * (tau_outlet + tau_other)
     omega = inv_inertia * ang
     b.omega_strip = inv_inertia * spin
     b.com = com
@@ -63,6 +65,7 @@ def rigid_step(dt: wp.float64, moment_sums: wp.array(dtype=wp.float64), body: wp
 @wp.kernel
 def predict(
     dt: float,
+    damping: float,
     # State in:
     body: wp.array(dtype=Body),
     x: wp.array(dtype=wp.vec3),
@@ -78,6 +81,9 @@ def predict(
     com = wp.vec3(b.com)
     r = x[i] - com
     vi = v[i] - wp.cross(wp.vec3(b.omega_strip), r)
+    if damping > 0.0:  # deformation only: the CoM velocity and the spin are not damped
+        vc = wp.vec3(b.com_velocity)
+        vi = vc + (vi - vc) * wp.exp(-damping * dt)
     v[i] = vi
     com_p = com + dt * wp.vec3(b.com_velocity)
     dq = wp.quat(b.rotation_step)

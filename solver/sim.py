@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from . import constraints, forces, gas, guards, rotation
+from . import constraints, forces, gas, guards, membrane, rotation
 from .config import GASES, R_GAS, SimConfig
 from .guards import DivergenceError
 from .geodesic import equivalent_radius, geodesic_distances, geodesic_factor
@@ -91,8 +91,19 @@ class BalloonSim:
         self.n_vertices, self.n_faces = len(v), len(f)
         topo = build_topology(f, len(v))
         self.topology = topo
-        mass = lumped_masses(v, f, cfg.shell.mass)
+        self.rubber = cfg.shell.material != "springs"
+        tri = v[f]
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        # kg: rubber's mass follows from its density and thickness; the paper's springs take shell.mass
+        self.shell_mass = (cfg.shell.density * cfg.shell.thickness * area.sum()) if self.rubber else cfg.shell.mass
+        mass = lumped_masses(v, f, self.shell_mass)
         self.mass_rest = mass
+        # The rubber's forces are explicit: its stable step is ~2 sqrt(m / k) with k ~ 25 mu H0 per
+        # vertex (measured on icospheres); stay at 60% of it.
+        self.substeps_floor = 1
+        if self.rubber:
+            h_stable = 0.6 * 2.0 * np.sqrt(mass.min() / (25.0 * cfg.shell.shear_modulus * cfg.shell.thickness))
+            self.substeps_floor = int(np.ceil(cfg.solver.dt / h_stable))
         rest = np.linalg.norm(v[topo.springs[:, 0]] - v[topo.springs[:, 1]], axis=1)
         self.rest_volume0 = self.mesh.volume
         if self.rest_volume0 <= 0:
@@ -109,8 +120,18 @@ class BalloonSim:
         self.d_face_pair = arr(topo.face_pair, wp.vec2i)
         self.d_springs = arr(topo.springs, wp.vec2i)
         self.colour_offsets = topo.colour_offsets.tolist()
+        # Rubber: each vertex's incident triangles with that vertex as corner 0 (the CSR order of
+        # face_pair), so the membrane force is a gather. One dummy entry when unused.
+        if self.rubber:
+            corner = np.repeat(np.arange(len(v)), np.diff(topo.face_offsets))
+            tri = np.concatenate([corner[:, None], topo.face_pair], axis=1)
+            dm_inv, area0 = membrane.rest_frames(v, tri)
+        else:
+            dm_inv, area0 = np.eye(2)[None], np.ones(1)
+        self.d_corner_dm_inv = arr(dm_inv.astype(np.float32), wp.mat22)
+        self.d_corner_area0 = arr(area0.astype(np.float32), float)
         self.d_geo = wp.zeros(len(v), dtype=float, device=dev)
-        self.params = make_params(cfg, self.rest_volume0, topo.n_structural)
+        self.params = make_params(cfg, self.rest_volume0, topo.n_structural, self.shell_mass)
         # State
         n, s = len(v), len(topo.springs)
         self.x = wp.zeros(n, dtype=wp.vec3, device=dev)
@@ -159,7 +180,7 @@ class BalloonSim:
         growth = (body.rest_volume / self.rest_volume0) ** (1 / 3)
         body.rest_scale = max(growth / (1.0 + cfg.shell.prestrain), 1.0) if cfg.shell.rest_shape_follows_gas else 1.0
         gas_mass = body.moles * GASES[cfg.gas.species].molar_mass
-        body.mass_scale = 1.0 + gas_mass / cfg.shell.mass
+        body.mass_scale = 1.0 + gas_mass / self.shell_mass
         com = (self.mass_rest[:, None] * v).sum(0) / self.mass_rest.sum()
         body.com = wp.vec3d(*com)
         r = v - com
@@ -169,12 +190,16 @@ class BalloonSim:
         body.orientation = wp.quatd(0.0, 0.0, 0.0, 1.0)
         body.rotation_step = wp.quatd(0.0, 0.0, 0.0, 1.0)
         self.body.assign([body]) if False else wp.copy(self.body, wp.array([body], dtype=Body, device="cpu"))
-        self._control = {"inflow": 0.0, "opening": 0.0, "wind": tuple(cfg.forces.wind),
+        self._control = {"inflow": 0.0, "opening": 0.0, "wind": tuple(cfg.forces.wind), "hold_pressure": None,
                          "jet_direction": (0.0, 0.0, 0.0),
                          "outlet_vertex": self._default_outlet_vertex()}
         self._control_dirty = True
         self._geo_radius = None
         self._upload_control()
+        # grad V at the start shape (rubber: the first substep's pressure force needs it)
+        wp.launch(constraints.volume_gradient, self.n_vertices, device=self.device,
+                  inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.body, self.x],
+                  outputs=[self.grad, self.volume_cols])
 
     def _default_outlet_vertex(self) -> int:
         idx = self.cfg.outlet.vertex
@@ -193,6 +218,8 @@ class BalloonSim:
         c.outlet_vertex = self._control["outlet_vertex"]
         c.jet_direction = wp.vec3d(*self._control["jet_direction"])
         c.wind = wp.vec3d(*self._control["wind"])
+        c.hold_pressure = int(self._control["hold_pressure"] is not None)
+        c.target_excess_pressure = self._control["hold_pressure"] or 0.0
         wp.copy(self.control, wp.array([c], dtype=Control, device="cpu"))
         if self.cfg.forces.reaction_distribution == "geodesic" and self._geo_radius is None:
             self.refresh_geodesics()
@@ -205,6 +232,17 @@ class BalloonSim:
         if rate < 0 or rate > 100.0:
             raise CommandError(f"inflate rate must be in 0..100 mol/s, got {rate}")
         self._set(inflow=rate)
+
+    def hold_pressure(self, excess: float | None):
+        """Pressure-controlled inflation: a regulator keeps the gas `excess` Pa above ambient
+        (adding or removing moles at once); None hands control back to inflate/outlet."""
+        if excess is None:
+            self._set(hold_pressure=None)
+            return
+        excess = _finite(excess, "target excess pressure")
+        if not 0.0 <= excess <= 1e6:
+            raise CommandError(f"target excess pressure must be in 0..1e6 Pa, got {excess}")
+        self._set(hold_pressure=excess)
 
     def open_outlet(self, fraction: float = 1.0):
         """Outlet opening as a fraction 0..1 of its area (0 closes)."""
@@ -284,7 +322,7 @@ class BalloonSim:
         if not dt > 0:
             raise CommandError(f"dt must be > 0, got {dt}")
         self._upload_control()
-        substeps = self.cfg.solver.substeps
+        substeps = max(self.cfg.solver.substeps, int(np.ceil(self.substeps_floor * dt / self.cfg.solver.dt)))
         guard = self.cfg.solver.guards
         if guard:
             for dst, src in zip(self.backup, (self.x, self.v, self.body)):
@@ -298,7 +336,7 @@ class BalloonSim:
                 wp.copy(dst, src)
             self.rejections += 1
             self.last_rejection = f"frame at t={self.time:.4f} s with {substeps} substeps: {problem}"
-            if substeps * 2 > self.cfg.solver.max_substeps:
+            if substeps * 2 > max(self.cfg.solver.max_substeps, 4 * self.substeps_floor):
                 raise DivergenceError(self.last_rejection + "; kept the state from before the frame")
             substeps *= 2
         self.substeps_used = substeps
@@ -356,12 +394,14 @@ class BalloonSim:
                   inputs=[prm, h, self.control, self.outlet_frame, self.body, self.weight_sum])
         wp.launch(forces.apply_forces, n, device=dev,
                   inputs=[prm, h, self.d_mass, self.d_face_offsets, self.d_face_pair, self.control,
-                          self.body, self.x, self.weight_cols, self.v], outputs=[self.moment_cols])
+                          self.body, self.x, self.weight_cols, self.grad, self.d_corner_dm_inv,
+                          self.d_corner_area0, self.v], outputs=[self.moment_cols])
         self._sum_moments(self.moment_cols, self.moment_sums)
         wp.launch(rotation.rigid_step, 1, device=dev, inputs=[h, self.moment_sums, self.body])
         p_a, p_b = self.p
         l_a, l_b = self.lam
-        wp.launch(rotation.predict, n, device=dev, inputs=[h, self.body, self.x, self.v], outputs=[p_a, self.p_pred])
+        wp.launch(rotation.predict, n, device=dev, inputs=[h, self.cfg.solver.damping, self.body, self.x, self.v],
+                  outputs=[p_a, self.p_pred])
         l_a.zero_()
         iterations = self.cfg.solver.iterations
         gauss_seidel = self.cfg.solver.method == "gauss_seidel"
@@ -370,18 +410,24 @@ class BalloonSim:
             last = it == iterations - 1
             if last:
                 self.residual.zero_()
-            if gauss_seidel and is_cpu:
-                wp.launch(constraints.project_springs_serial, 1, device=dev,
-                          inputs=[prm, inv_h2, self.d_inv_mass, self.d_springs, self.d_rest_length,
-                                  len(self.topology.springs), int(last), self.body, p_a, l_a, self.residual])
-                self._project_volume(p_a, inv_h2)
-            elif gauss_seidel:
-                for c in range(len(self.colour_offsets) - 1):
-                    first, end = self.colour_offsets[c], self.colour_offsets[c + 1]
-                    wp.launch(constraints.project_springs_colour, end - first, device=dev,
+            if gauss_seidel:
+                # rubber replaces the springs (a thin rubber sheet has next to no bending stiffness)
+                first_spring = len(self.topology.springs) if self.rubber else 0
+                if is_cpu:
+                    wp.launch(constraints.project_springs_serial, 1, device=dev,
                               inputs=[prm, inv_h2, self.d_inv_mass, self.d_springs, self.d_rest_length,
-                                      first, int(last), self.body, p_a, l_a, self.residual])
-                self._project_volume(p_a, inv_h2)
+                                      first_spring, len(self.topology.springs), int(last), self.body, p_a, l_a,
+                                      self.residual])
+                else:
+                    for c in range(len(self.colour_offsets) - 1):
+                        first, end = self.colour_offsets[c], self.colour_offsets[c + 1]
+                        if first < first_spring:
+                            continue
+                        wp.launch(constraints.project_springs_colour, end - first, device=dev,
+                                  inputs=[prm, inv_h2, self.d_inv_mass, self.d_springs, self.d_rest_length,
+                                          first, int(last), self.body, p_a, l_a, self.residual])
+                if not self.rubber:  # rubber: the gas is a pressure force, not a volume target
+                    self._project_volume(p_a, inv_h2)
             else:
                 wp.launch(constraints.project_springs, n, device=dev,
                           inputs=[prm, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
@@ -418,7 +464,7 @@ class BalloonSim:
             time=self.time, com=origin + np.array(b["com"]), orientation=np.array(b["orientation"]),
             linear_velocity=np.array(b["com_velocity"]), angular_velocity=np.array(b["omega"]),
             angular_momentum=np.array(b["angular_momentum"]), inertia=np.array(b["inertia"]).reshape(3, 3),
-            mass=float(self.cfg.shell.mass * b["mass_scale"]), moles=float(b["moles"]), volume=vol,
+            mass=float(self.shell_mass * b["mass_scale"]), moles=float(b["moles"]), volume=vol,
             rest_volume=float(b["rest_volume"]), pressure=float(b["pressure"]),
             excess_pressure=float(b["pressure"]) - self.cfg.gas.ambient_pressure,
             thrust=np.array(b["thrust"]), torque=np.array(b["torque"]), mass_flow=float(b["mass_flow"]),
@@ -465,7 +511,8 @@ class BalloonSim:
         return np.einsum("i,ij->", m, r * r) * np.eye(3) - np.einsum("i,ij,ik->jk", m, r, r)
 
 
-def make_params(cfg: SimConfig, shell_rest_volume: float, n_structural: int) -> Params:
+def make_params(cfg: SimConfig, shell_rest_volume: float, n_structural: int,
+                shell_mass: float | None = None) -> Params:
     """The model constants every kernel reads, from the config (SI units)."""
     gas_preset = GASES[cfg.gas.species]
     p = Params()
@@ -484,7 +531,7 @@ def make_params(cfg: SimConfig, shell_rest_volume: float, n_structural: int) -> 
     p.rest_shape_follows_gas = int(cfg.shell.rest_shape_follows_gas)
     p.shell_rest_volume = shell_rest_volume
     p.prestrain = cfg.shell.prestrain
-    p.shell_mass = cfg.shell.mass
+    p.shell_mass = cfg.shell.mass if shell_mass is None else shell_mass
     p.outlet_area = cfg.outlet.area
     p.discharge_coefficient = cfg.outlet.discharge_coefficient
     p.flow_model = FLOW_BERNOULLI if cfg.outlet.flow_model == "bernoulli" else FLOW_ISENTROPIC
@@ -494,6 +541,11 @@ def make_params(cfg: SimConfig, shell_rest_volume: float, n_structural: int) -> 
     p.volume_compliance = cfg.shell.volume_compliance
     p.n_structural = n_structural
     p.relaxation = cfg.solver.relaxation
+    p.damping = cfg.solver.damping
+    p.material = 0 if cfg.shell.material == "springs" else 1
+    p.membrane_c1 = 0.5 * cfg.shell.shear_modulus
+    p.membrane_c2 = 0.5 * cfg.shell.shear_modulus * (cfg.shell.mooney_alpha if cfg.shell.material == "mooney_rivlin" else 0.0)
+    p.membrane_thickness = cfg.shell.thickness
     return p
 
 

@@ -12,7 +12,7 @@ REACTION_UNIFORM = 0
 REACTION_GEODESIC = 1
 
 # Columns of the per-vertex moment table summed once per substep (rotation.py writes them).
-MOMENT_COLUMNS = 22  # m | m r (3) | m r r^T (6) | m v (3) | m r x v (3) | r x f_reaction (3) | f_reaction (3)
+MOMENT_COLUMNS = 22  # m | m r (3) | m r r^T (6) | m v (3) | m r x v (3) | r x f_other (3) | f_other (3)
 VOLUME_COLUMNS = 2  # p.gradV / 3 | w |gradV|^2
 
 
@@ -44,6 +44,11 @@ class Params:
     volume_compliance: wp.float64  # m^3/Pa
     n_structural: wp.int32
     relaxation: wp.float32
+    damping: wp.float32  # 1/s
+    material: wp.int32  # 0 springs, 1 rubber membrane (gas acts as a pressure force)
+    membrane_c1: wp.float32  # Pa
+    membrane_c2: wp.float32  # Pa
+    membrane_thickness: wp.float32  # m
 
 
 @wp.struct
@@ -54,6 +59,8 @@ class Control:
     outlet_vertex: wp.int32
     jet_direction: wp.vec3d  # body frame unit vector; zero = the surface normal at the outlet
     wind: wp.vec3d  # m/s
+    hold_pressure: wp.int32  # 1: a regulator holds the excess pressure at target_excess_pressure
+    target_excess_pressure: wp.float64  # Pa
 
 
 @wp.struct

@@ -181,3 +181,14 @@ def test_first_step_angular_acceleration_is_inverse_inertia_times_torque():
     assert np.linalg.norm(alpha - alpha_ref) / np.linalg.norm(alpha_ref) < 0.01
     axis = alpha / np.linalg.norm(alpha)
     assert axis[2] < -0.999  # spins about r x F
+
+
+@pytest.mark.parametrize("substeps", [4, 16])
+def test_taut_balloon_does_not_spin_without_torque(substeps):
+    """No external torque, no spin: an inflating, pre-strained shell under Gauss-Seidel stays at
+    rest in rotation (the ordered sweep used to leave ~0.7 rad/s after 1 s at 4 substeps)."""
+    sim = make_sim(forces=still_air(), gas={"initial_excess_pressure": 3000.0}, solver={"substeps": substeps})
+    sim.inflate(0.05)
+    for _ in range(60):
+        sim.step()
+    assert np.linalg.norm(sim.state().angular_velocity) < 1e-6
