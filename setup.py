@@ -12,7 +12,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.rviz') + glob('config/*.json')),
         ('share/' + package_name + '/config/scenarios', glob('config/scenarios/*.yaml')),
         ('share/' + package_name + '/meshes', glob('meshes/*')),
     ],
@@ -28,9 +28,9 @@ setup(
             'balloon_sim = balloon_sim_ros.node:main',
             'balloon_commander = balloon_sim_ros.commander:main',
             'balloon_demo = balloon_sim_ros.demo:main',
-            # Reserved: modules still to come (console scripts resolve lazily, at run time).
             'balloon_replay = balloon_sim_ros.replay:main',
             'balloon_plot = balloon_sim_ros.plot:main',
+            'balloon_render = balloon_sim_ros.render:main',
         ],
     },
 )

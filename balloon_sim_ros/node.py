@@ -178,7 +178,9 @@ class BalloonNode(Node):
         if self.bag is not None:
             self.bag.add_metadata('balloon_sim_ros/params', {
                 'node': self.get_fully_qualified_name(),
-                'params_yaml': P.params_yaml(self.values, self.get_name())})
+                'params_yaml': P.params_yaml(self.values, self.get_name()),
+                # when it took effect, so balloon_replay --resimulate can apply mid-run changes
+                'log_time_ns': str(self._bag_offset_ns + self.stamp_ns)})
 
     # ---- time -----------------------------------------------------------------------------------
     @property
