@@ -1,0 +1,56 @@
+"""The scenes the benchmarks run (config dicts for solver.SimConfig).
+
+Timing scene (scaling / speed): an inflated helium balloon, 3000 Pa above ambient at the start
+(gas.initial_excess_pressure, rest_volume_follows_gas on), outlet open (opening 1.0) at the lowest
+vertex, full model: gas outflow, gravity, buoyancy, drag, geodesic-weighted reaction, rigid
+rotation. Solver: iterations 10, substeps 1, everything else the SimConfig defaults except
+solver.guards, which is off (it would redo frames with more substeps, so the settings timed would
+not be the settings stated); one extra row per mesh times the default (guards on).
+
+Accuracy scene: see accuracy.py.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .common import REPO, SHARED, geodesic_method, load_mesh_cached, set_guards
+
+TIMING_ITERATIONS = 10
+TIMING_SUBSTEPS = 1
+SIZE = 0.28  # m, the default balloon size
+
+
+def timing_cfg(mesh_path: str, method: str, reaction: str, device: str, graph: bool = True,
+               fill_holes: bool = False, guards: bool = False) -> dict:
+    mesh = load_mesh_cached(mesh_path, SIZE, fill_holes)
+    return set_guards({
+        "mesh": {"path": mesh_path, "size": SIZE, "fill_holes": fill_holes},
+        "gas": {"initial_excess_pressure": 3000.0, "rest_volume_follows_gas": True},
+        "forces": {"reaction_distribution": reaction, "geodesic_method": geodesic_method(len(mesh.vertices))},
+        "solver": {"device": device, "iterations": TIMING_ITERATIONS, "substeps": TIMING_SUBSTEPS,
+                   "method": method, "cuda_graph": graph},
+    }, guards)
+
+
+def mesh_file(name: str) -> Path | None:
+    """A real test mesh: from .baselines/meshes (carried to the GPU machine) or ../shared/meshes."""
+    for d in (REPO / ".baselines" / "meshes", SHARED / "meshes", REPO / "shared" / "meshes"):
+        if (d / name).is_file():
+            return d / name
+    return None
+
+
+def scaling_meshes(is_cuda: bool, quick: bool) -> list[dict]:
+    """Icospheres 4.. (8 on CUDA only; CPU --quick stops at 6 = 41k), then fandisk and the bunny."""
+    if is_cuda:
+        subs = [4, 5, 6, 7, 8]
+    else:
+        subs = [4, 5, 6] if quick else [4, 5, 6]
+    meshes = [{"name": f"icosphere:{s}", "path": f"icosphere:{s}", "fill_holes": False, "subdiv": s} for s in subs]
+    fandisk = mesh_file("fandisk.obj")
+    meshes.append({"name": "fandisk", "path": str(fandisk) if fandisk else None, "fill_holes": False,
+                   "note": None if fandisk else "fandisk.obj not found (.baselines/meshes or ../shared/meshes)"})
+    bunny = mesh_file("stanford-bunny.obj")
+    meshes.append({"name": "stanford-bunny", "path": str(bunny) if bunny else None, "fill_holes": True,
+                   "note": None if bunny else "stanford-bunny.obj not found"})
+    return meshes
