@@ -65,9 +65,9 @@ def apply_forces(
     volume_grad: wp.array(dtype=wp.vec3),  # m^2, grad V at x (rubber: the gas pushes along it)
     corner_dm_inv: wp.array(dtype=wp.mat22),  # rubber: rest frame of each (vertex, face) pair
     corner_area0: wp.array(dtype=float),  # m^2
-    # State in / out:
     v: wp.array(dtype=wp.vec3),
     # State out:
+    v_out: wp.array(dtype=wp.vec3),  # a separate array: neighbours read v for their drag
     moments: wp.array2d(dtype=wp.float64),  # (MOMENT_COLUMNS, N)
 ):
     """v += dt f / m for every vertex, and the vertex's row of the moment table (its last six
@@ -120,7 +120,7 @@ def apply_forces(
     f += f_react
 
     vi = v[i] + dt * f / m
-    v[i] = vi
+    v_out[i] = vi
 
     # Moments about the previous CoM (a nearby reference keeps float64 sums well conditioned).
     r = wp.vec3d(xi) - b.com

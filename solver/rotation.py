@@ -69,9 +69,9 @@ def predict(
     # State in:
     body: wp.array(dtype=Body),
     x: wp.array(dtype=wp.vec3),
-    # State in / out:
-    v: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),  # after the force impulse
     # State out:
+    v: wp.array(dtype=wp.vec3),
     p: wp.array(dtype=wp.vec3),
     p_pred: wp.array(dtype=wp.vec3),
 ):
@@ -80,7 +80,7 @@ def predict(
     b = body[0]
     com = wp.vec3(b.com)
     r = x[i] - com
-    vi = v[i] - wp.cross(wp.vec3(b.omega_strip), r)
+    vi = v_in[i] - wp.cross(wp.vec3(b.omega_strip), r)
     if damping > 0.0:  # deformation only: the CoM velocity and the spin are not damped
         vc = wp.vec3(b.com_velocity)
         vi = vc + (vi - vc) * wp.exp(-damping * dt)

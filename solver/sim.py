@@ -138,6 +138,7 @@ class BalloonSim:
         self.v = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.p = [wp.zeros(n, dtype=wp.vec3, device=dev) for _ in range(2)]
         self.p_pred = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self.v_forced = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.lam = [wp.zeros(s, dtype=float, device=dev) for _ in range(2)]
         self.normal = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.grad = wp.zeros(n, dtype=wp.vec3, device=dev)
@@ -395,13 +396,14 @@ class BalloonSim:
         wp.launch(forces.apply_forces, n, device=dev,
                   inputs=[prm, h, self.d_mass, self.d_face_offsets, self.d_face_pair, self.control,
                           self.body, self.x, self.weight_cols, self.grad, self.d_corner_dm_inv,
-                          self.d_corner_area0, self.v], outputs=[self.moment_cols])
+                          self.d_corner_area0, self.v], outputs=[self.v_forced, self.moment_cols])
         self._sum_moments(self.moment_cols, self.moment_sums)
         wp.launch(rotation.rigid_step, 1, device=dev, inputs=[h, self.moment_sums, self.body])
         p_a, p_b = self.p
         l_a, l_b = self.lam
-        wp.launch(rotation.predict, n, device=dev, inputs=[h, self.cfg.solver.damping, self.body, self.x, self.v],
-                  outputs=[p_a, self.p_pred])
+        wp.launch(rotation.predict, n, device=dev,
+                  inputs=[h, self.cfg.solver.damping, self.body, self.x, self.v_forced],
+                  outputs=[self.v, p_a, self.p_pred])
         l_a.zero_()
         iterations = self.cfg.solver.iterations
         gauss_seidel = self.cfg.solver.method == "gauss_seidel"
