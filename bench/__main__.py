@@ -27,7 +27,7 @@ class Context:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("part", choices=["speed", "accuracy", "scaling", "all", "chart"])
+    ap.add_argument("part", choices=["speed", "accuracy", "scaling", "all", "chart", "stability", "membrane"])
     ap.add_argument("dir", nargs="?", help="chart: folder with the JSON results (default bench/results)")
     ap.add_argument("--device", default="cpu", help="cpu | cuda | cuda:N")
     ap.add_argument("--quick", action="store_true", help="fewer sizes/frames/sweep points (CPU: minutes)")
@@ -37,6 +37,12 @@ def main(argv=None) -> int:
                          "(default for 'all': 7 on cuda, 4.5 on cpu --quick, none otherwise)")
     ap.add_argument("--no-charts", action="store_true", help="write CSV/JSON only")
     args = ap.parse_args(argv)
+
+    if args.part in ("stability", "membrane"):  # stand-alone suites with their own options
+        from . import membrane_curve, stability
+
+        rest = ["--device", args.device, "--out", args.out] + (["--quick"] if args.quick and args.part == "stability" else [])
+        return (stability.main if args.part == "stability" else membrane_curve.main)(rest)
 
     if args.part == "chart":
         from . import charts
