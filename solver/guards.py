@@ -13,6 +13,7 @@ from .types import Body
 NONFINITE_VERTICES = 0  # count
 MAX_DEFORMATION_SPEED = 1  # m/s, |v - v_com| (spin is exact and excluded)
 BAD_BODY = 2  # 1 if a body scalar is non-finite or non-physical
+FLIPPED_CORNERS = 3  # triangle corners whose face normal turned by more than 90 deg in the frame
 
 
 @wp.func
@@ -22,9 +23,21 @@ def finite3(a: wp.vec3):
 
 @wp.kernel
 def check_frame(body: wp.array(dtype=Body), x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
-                verdict: wp.array(dtype=float)):
+                x_before: wp.array(dtype=wp.vec3), face_offsets: wp.array(dtype=int),
+                face_pair: wp.array(dtype=wp.vec2i), verdict: wp.array(dtype=float)):
     i = wp.tid()
     b = body[0]
+    # A triangle that folds over within one frame (its normal turns > 90 deg): the step was too
+    # large for it. (Normals are translation invariant, so the floating origin does not matter.)
+    flipped = float(0.0)
+    for s in range(face_offsets[i], face_offsets[i + 1]):
+        jk = face_pair[s]
+        n_now = wp.cross(x[jk[0]] - x[i], x[jk[1]] - x[i])
+        n_before = wp.cross(x_before[jk[0]] - x_before[i], x_before[jk[1]] - x_before[i])
+        if wp.dot(n_now, n_before) < 0.0:
+            flipped += 1.0
+    if flipped > 0.0:
+        wp.atomic_add(verdict, FLIPPED_CORNERS, flipped)
     if not (finite3(x[i]) and finite3(v[i])):
         wp.atomic_add(verdict, NONFINITE_VERTICES, 1.0)  # integer-valued: order cannot matter
     else:

@@ -75,6 +75,8 @@ class BalloonSim:
         self._graphs = {}
         self.rejections = 0  # frames the guards rolled back
         self.last_rejection = ""
+        self.warnings = 0  # frames kept at the substep limit although a soft check failed
+        self.last_warning = ""
         self.substeps_used = cfg.solver.substeps
         self.reset()
 
@@ -151,7 +153,7 @@ class BalloonSim:
         self.outlet_frame = wp.zeros(2, dtype=wp.vec3d, device=dev)
         self.residual = wp.zeros(1, dtype=float, device=dev)
         self.shift = wp.zeros(1, dtype=wp.vec3, device=dev)
-        self.verdict = wp.zeros(3, dtype=float, device=dev)
+        self.verdict = wp.zeros(4, dtype=float, device=dev)
         self.mean_edge = float(rest[: topo.n_structural].mean())
         self.body = wp.zeros(1, dtype=Body, device=dev)
         self.control = wp.zeros(1, dtype=Control, device=dev)
@@ -330,14 +332,15 @@ class BalloonSim:
                 wp.copy(dst, src)
         while True:
             self._launch_frame(dt, substeps)
-            problem = self._check_frame(dt / substeps) if guard else None
+            limit = max(self.cfg.solver.max_substeps, 4 * self.substeps_floor)
+            problem = self._check_frame(dt / substeps, substeps * 2 > limit) if guard else None
             if problem is None:
                 break
             for dst, src in zip((self.x, self.v, self.body), self.backup):
                 wp.copy(dst, src)
             self.rejections += 1
             self.last_rejection = f"frame at t={self.time:.4f} s with {substeps} substeps: {problem}"
-            if substeps * 2 > max(self.cfg.solver.max_substeps, 4 * self.substeps_floor):
+            if substeps * 2 > limit:
                 raise DivergenceError(self.last_rejection + "; kept the state from before the frame")
             substeps *= 2
         self.substeps_used = substeps
@@ -355,25 +358,38 @@ class BalloonSim:
             else:
                 self._frame(dt, substeps)
 
-    def _check_frame(self, h: float) -> str | None:
+    def _check_frame(self, h: float, last_try: bool) -> str | None:
+        """What is wrong with the frame just run, or None. Non-finite or non-physical numbers
+        always reject it; deforming too fast, folding triangles and a large spring residual
+        reject it while more substeps are still allowed (at the limit they are only logged)."""
         self.verdict.zero_()
         wp.launch(guards.check_frame, self.n_vertices, device=self.device,
-                  inputs=[self.body, self.x, self.v], outputs=[self.verdict])
-        bad_vertices, speed, bad_body = self.verdict.numpy()
+                  inputs=[self.body, self.x, self.v, self.backup[0], self.d_face_offsets, self.d_face_pair],
+                  outputs=[self.verdict])
+        bad_vertices, speed, bad_body, flipped = self.verdict.numpy()
         if bad_vertices > 0:
             return f"{int(bad_vertices)} vertices got non-finite positions or velocities"
         if bad_body > 0:
             b = self.body.numpy()[0]
             return (f"non-physical gas/body state (volume {b['volume']:.3g} m^3, "
                     f"pressure {b['pressure']:.6g} Pa, moles {b['moles']:.3g})")
+        soft = []
         limit = self.cfg.solver.max_edge_fraction * self.mean_edge
         if speed * h > limit:
-            return (f"vertices deform {speed * h * 1e3:.3g} mm per substep, more than "
-                    f"{limit * 1e3:.3g} mm ({self.cfg.solver.max_edge_fraction} of an edge)")
+            soft.append(f"vertices deform {speed * h * 1e3:.3g} mm per substep, more than "
+                        f"{limit * 1e3:.3g} mm ({self.cfg.solver.max_edge_fraction} of an edge)")
+        if flipped > 0:
+            soft.append(f"{int(round(flipped / 3))} triangles folded over within the frame")
         residual = float(self.residual.numpy()[0])
         if residual > self.cfg.solver.max_spring_residual:
-            return f"spring residual {residual:.3g} above {self.cfg.solver.max_spring_residual}"
-        return None
+            soft.append(f"spring residual {residual:.3g} above {self.cfg.solver.max_spring_residual}")
+        if not soft:
+            return None
+        if last_try:
+            self.warnings += 1
+            self.last_warning = f"frame at t={self.time:.4f} s kept at the substep limit: " + "; ".join(soft)
+            return None
+        return "; ".join(soft)
 
     def _frame(self, dt: float, substeps: int):
         wp.launch(rotation.rebase_body, 1, device=self.device, inputs=[self.body, self.shift])

@@ -77,3 +77,27 @@ def test_compressible_outlet_chokes_where_bernoulli_goes_supersonic():
     assert iso.mass_flow == pytest.approx(mdot_choked, rel=2e-3)
     assert iso.jet_speed == pytest.approx(c_throat, rel=2e-3)
     assert results["bernoulli"].mass_flow > 1.3 * mdot_choked
+
+
+def folded_faces(x0, x1, faces):
+    """Faces whose normal turned by more than 90 degrees between two frames (host, independent)."""
+    e = lambda x: np.cross(x[faces[:, 1]] - x[faces[:, 0]], x[faces[:, 2]] - x[faces[:, 0]])  # noqa: E731
+    return int(((e(x0) * e(x1)).sum(1) < 0).sum())
+
+
+@pytest.mark.parametrize("guards", [False, True])
+def test_folding_guard(guards):
+    """A 30 kPa release through a 36 mm hole at the default step folds hundreds of triangles
+    within single frames without the guards; with them those frames are redone finer and none fold."""
+    sim = make_sim(gas={"initial_excess_pressure": 3e4, "excess_pressure": 3e4}, outlet={"area": 1e-3},
+                   solver={"guards": guards})
+    sim.open_outlet(1.0)
+    folded = 0
+    for _ in range(60):
+        x0 = sim.vertices()
+        sim.step()
+        folded += folded_faces(x0, sim.vertices(), sim.mesh.faces)
+    if guards:
+        assert folded == 0 and sim.rejections > 0
+    else:
+        assert folded > 50
