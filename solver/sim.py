@@ -170,6 +170,7 @@ class BalloonSim:
         self.x.assign(v.astype(np.float32))
         self.v.zero_()
         self.time = 0.0
+        self.frames = 0
         rt = R_GAS * cfg.gas.temperature
         body = Body()
         body.volume = self.rest_volume0
@@ -345,6 +346,11 @@ class BalloonSim:
             substeps *= 2
         self.substeps_used = substeps
         self.time += dt
+        self.frames += 1
+        # Geodesics follow the shape every 30 frames (a fixed cadence, so the trajectory does
+        # not depend on how often anyone reads the state).
+        if self.frames % 30 == 0 and self.cfg.forces.reaction_distribution == "geodesic":
+            self._maybe_refresh_geodesics(float(self.body.numpy()[0]["volume"]))
 
     def _launch_frame(self, dt: float, substeps: int):
         with wp.ScopedDevice(self.device):
@@ -489,7 +495,6 @@ class BalloonSim:
             jet_speed=float(b["jet_speed"]), outlet_vertex=self._control["outlet_vertex"],
             outlet_position=origin + np.array(b["outlet_position"]), outlet_normal=np.array(b["outlet_normal"]),
             spring_residual=res, volume_residual=abs(vol - float(b["rest_volume"])) / float(b["rest_volume"]))
-        self._maybe_refresh_geodesics(vol)
         return st
 
     def _maybe_refresh_geodesics(self, volume: float):
