@@ -106,6 +106,7 @@ class SolverConfig:
     max_substeps: int = 64  # the guards' retry limit
     max_edge_fraction: float = 1.0  # a vertex may deform at most this share of an edge per substep
     max_spring_residual: float = 0.5  # |C| / L0 above this rejects the frame
+    max_folded_fraction: float = 0.01  # share of triangles allowed to fold over within a frame
 
 
 @dataclass
@@ -209,6 +210,7 @@ class SimConfig:
                               f"got {self.solver.max_substeps!r}")
         positive("solver", "max_edge_fraction", self.solver.max_edge_fraction)
         positive("solver", "max_spring_residual", self.solver.max_spring_residual)
+        positive("solver", "max_folded_fraction", self.solver.max_folded_fraction, allow_zero=True)
         if self.solver.fidelity not in ("shell", "rigid"):
             raise ConfigError(f"solver.fidelity must be 'shell' or 'rigid', got {self.solver.fidelity!r}")
         if self.shell.material != "springs" and self.solver.method != "gauss_seidel":

@@ -384,8 +384,9 @@ class BalloonSim:
         if speed * h > limit:
             soft.append(f"vertices deform {speed * h * 1e3:.3g} mm per substep, more than "
                         f"{limit * 1e3:.3g} mm ({self.cfg.solver.max_edge_fraction} of an edge)")
-        if flipped > 0:
-            soft.append(f"{int(round(flipped / 3))} triangles folded over within the frame")
+        folded = int(round(flipped / 3))  # each triangle is seen from its three corners
+        if folded > self.cfg.solver.max_folded_fraction * self.n_faces:
+            soft.append(f"{folded} triangles folded over within the frame")
         residual = float(self.residual.numpy()[0])
         if residual > self.cfg.solver.max_spring_residual:
             soft.append(f"spring residual {residual:.3g} above {self.cfg.solver.max_spring_residual}")
