@@ -16,7 +16,8 @@ import warp as wp
 from . import gas
 from .config import GASES, R_GAS, SimConfig
 from .mesh import ShellMesh, load_mesh, lumped_masses
-from .sim import BalloonState, CommandError, _finite, _quat_rotate, make_params
+from .commands import CommandError, Commands, finite as _finite
+from .sim import BalloonState, make_params
 from .types import Body, Control
 
 
@@ -36,7 +37,7 @@ def _quat_matrix(q):
                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
-class RigidBalloon:
+class RigidBalloon(Commands):
     """Drop-in for BalloonSim (same commands, state and vertices) at the `rigid` fidelity."""
 
     fidelity = "rigid"
@@ -61,10 +62,10 @@ class RigidBalloon:
         self.params = make_params(cfg, self.rest_volume0, 0)
         # One-element CPU arrays for the shared gas kernel; .numpy() views them without copies.
         self._body = wp.zeros(1, dtype=Body, device="cpu")
-        self._control = wp.zeros(1, dtype=Control, device="cpu")
+        self._control_array = wp.zeros(1, dtype=Control, device="cpu")
         self._outlet = wp.zeros(2, dtype=wp.vec3d, device="cpu")
         self._weights = wp.zeros(1, dtype=wp.float64, device="cpu")
-        self._b, self._c, self._o = self._body.numpy(), self._control.numpy(), self._outlet.numpy()
+        self._b, self._c, self._o = self._body.numpy(), self._control_array.numpy(), self._outlet.numpy()
         self.rejections, self.last_rejection = 0, ""
         self.substeps_used = cfg.solver.substeps
         self.reset()
@@ -95,12 +96,14 @@ class RigidBalloon:
         self.torque = np.zeros(3)
         self.mass_flow = 0.0
         self.jet_speed = 0.0
-        self.inflow = 0.0
-        self.opening = 0.0
-        self.wind = np.array(cfg.forces.wind, dtype=np.float64)
-        self.jet_direction = np.zeros(3)
         idx = cfg.outlet.vertex
-        self.outlet_vertex = int(np.argmin(self.mesh.vertices[:, 2])) if idx < 0 else idx
+        self._control = {"inflow": 0.0, "opening": 0.0, "wind": tuple(cfg.forces.wind), "hold_pressure": None,
+                         "jet_direction": (0.0, 0.0, 0.0),
+                         "outlet_vertex": int(np.argmin(self.mesh.vertices[:, 2])) if idx < 0 else idx}
+
+    @property
+    def outlet_vertex(self) -> int:
+        return self._control["outlet_vertex"]
 
     def _rest_volume(self, n):
         g = self.cfg.gas
@@ -108,51 +111,9 @@ class RigidBalloon:
             return self.rest_volume0
         return max(self.rest_volume0, n * R_GAS * g.temperature / (g.ambient_pressure + g.excess_pressure))
 
-    # ---- commands (same contract as BalloonSim) ---------------------------------------------
-    def inflate(self, rate):
-        rate = _finite(rate, "inflate rate")
-        if rate < 0 or rate > 100.0:
-            raise CommandError(f"inflate rate must be in 0..100 mol/s, got {rate}")
-        self.inflow = rate
-
-    def open_outlet(self, fraction=1.0):
-        fraction = _finite(fraction, "outlet opening")
-        if not 0.0 <= fraction <= 1.0:
-            raise CommandError(f"outlet opening must be in 0..1, got {fraction}")
-        self.opening = fraction
-
-    def close_outlet(self):
-        self.opening = 0.0
-
-    def set_wind(self, wind):
-        self.wind = np.array([_finite(c, "wind") for c in wind])
-
-    def set_jet_direction(self, direction=None):
-        if direction is None:
-            self.jet_direction = np.zeros(3)
-            return
-        d = np.array([_finite(c, "jet direction") for c in direction])
-        if np.linalg.norm(d) < 1e-9:
-            raise CommandError("jet direction must be a non-zero vector")
-        self.jet_direction = d / np.linalg.norm(d)
-
-    def set_outlet_vertex(self, index):
-        if not 0 <= int(index) < self.n_vertices:
-            raise CommandError(f"outlet vertex {index} is out of range 0..{self.n_vertices - 1}")
-        self.outlet_vertex = int(index)
-
-    def set_outlet_point(self, point_body, max_distance=None):
-        pt = np.array([_finite(c, "outlet point") for c in point_body])
-        x = self.vertices()
-        world = self.com + _quat_rotate(self.q, pt)
-        d = np.linalg.norm(x - world, axis=1)
-        idx = int(np.argmin(d))
-        limit = max_distance if max_distance is not None else 0.25 * np.ptp(x, axis=0).max()
-        if d[idx] > limit:
-            raise CommandError(f"outlet point {pt.tolist()} is {d[idx]:.3f} m from the surface "
-                               f"(limit {limit:.3f} m)")
-        self.set_outlet_vertex(idx)
-        return idx
+    # ---- commands: validated in commands.Commands --------------------------------------------
+    def _set(self, **values):
+        self._control.update(values)
 
     # ---- stepping ---------------------------------------------------------------------------
     def step(self, dt=None):
@@ -180,9 +141,12 @@ class RigidBalloon:
         b, c = self._b[0], self._c[0]
         b["moles"], b["volume"], b["pressure"] = self.moles, self.volume, self.pressure
         b["orientation"], b["com"] = self.q, self.com
-        c["inflow"], c["opening"], c["jet_direction"] = self.inflow, self.opening, self.jet_direction
+        ctl = self._control
+        c["inflow"], c["opening"], c["jet_direction"] = ctl["inflow"], ctl["opening"], ctl["jet_direction"]
+        c["hold_pressure"] = int(ctl["hold_pressure"] is not None)
+        c["target_excess_pressure"] = ctl["hold_pressure"] or 0.0
         wp.launch(gas.gas_step, 1, device="cpu",
-                  inputs=[self.params, h, self._control, self._outlet, self._body, self._weights])
+                  inputs=[self.params, h, self._control_array, self._outlet, self._body, self._weights])
         n = float(b["moles"])
         self.mass_flow, self.jet_speed = float(b["mass_flow"]), float(b["jet_speed"])
         self.thrust = np.array(b["thrust"])
@@ -226,7 +190,7 @@ class RigidBalloon:
             self._face_centres = (v[f[:, 0]] + v[f[:, 1]] + v[f[:, 2]]) / 3.0
             self._face_area_normals = 0.5 * np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
         # Work in the body frame: rotate the flow, not the mesh.
-        vel_b = R.T @ (self.vel - self.wind)
+        vel_b = R.T @ (self.vel - np.asarray(self._control["wind"]))
         omega_b = R.T @ omega
         c = self._face_centres * s
         a = self._face_area_normals * (s * s)
