@@ -81,8 +81,16 @@ class BalloonNode(Node):
         self.sim = _make_simulator(cfg)  # MeshError / ConfigError / RuntimeError (device)
         self._build_s = time.monotonic() - t0
         self._pending: set[str] = set()  # solver params changed since the build (apply on reset)
-        self._rest_areas = M.vertex_areas(self.sim.mesh.vertices, self.sim.mesh.faces)
-        self._faces = np.ascontiguousarray(self.sim.mesh.faces)
+        self._display = None  # SurfaceMap when a coarser display mesh is shown
+        if self.values['display_mesh']:
+            from solver.mesh import SurfaceMap, load_mesh
+
+            shown = load_mesh(self.values['display_mesh'], self.values['mesh.size'])  # MeshError: start-up fails
+            self._display = SurfaceMap(self.sim.mesh.vertices, self.sim.mesh.faces, shown)
+        rest = self.sim.mesh if self._display is None else self._display
+        rest_v = rest.vertices if self._display is None else rest.rest_vertices
+        self._rest_areas = M.vertex_areas(rest_v, rest.faces)
+        self._faces = np.ascontiguousarray(rest.faces)
 
         # Sim time bookkeeping (exact ns from a frame counter; reset sets it back to 0).
         self.frame = 0
@@ -320,6 +328,8 @@ class BalloonNode(Node):
 
     def _publish_mesh(self, ns: int):
         x = self.sim.vertices()
+        if self._display is not None:
+            x = self._display.apply(x)
         colors = None
         if self.values['mesh_colors']:
             if self.values['mesh_color_mode'] == 'normal':

@@ -107,6 +107,10 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec('record', '',
               "Bag directory to record every published topic and every received command to "
               "(rosbag2 MCAP; '' = off). Must not hold a bag already.", read_only=True),
+    ParamSpec('display_mesh', '',
+              "Mesh shown in the mesh marker, carried on the simulated surface: a file or "
+              "'icosphere:N', scaled like mesh.path ('' = the simulated mesh itself). A coarse one "
+              "keeps the marker small for a fine simulation.", read_only=True),
     ParamSpec('mesh_colors', True, 'Per-vertex colours on the mesh marker (see mesh_color_mode); '
               'false = one flat colour.'),
     ParamSpec('mesh_color_mode', 'stretch',

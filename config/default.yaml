@@ -16,6 +16,7 @@ balloon_sim:
     real_time_factor: 1.0  # Sim seconds per wall second (0 = as fast as possible).
     duration: 0.0  # Sim seconds after which the node exits with status 0 (0 = run forever); counted from the last reset.
     record: ''  # Bag directory to record every published topic and every received command to (rosbag2 MCAP; '' = off). Must not hold a bag already.
+    display_mesh: ''  # Mesh shown in the mesh marker, carried on the simulated surface: a file or 'icosphere:N', scaled like mesh.path ('' = the simulated mesh itself). A coarse one keeps the marker small for a fine simulation.
     mesh_colors: true  # Per-vertex colours on the mesh marker (see mesh_color_mode); false = one flat colour.
     mesh_color_mode: stretch  # 'stretch': rubber area stretch vs the slack mesh, blue (1x) to red (>= mesh_stretch_max); 'normal': RGB = (n + 1) / 2 of the vertex normal.
     mesh_stretch_max: 6.0  # Areal stretch shown as full red (mesh_color_mode stretch).

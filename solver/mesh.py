@@ -197,3 +197,37 @@ def lumped_masses(vertices: np.ndarray, faces: np.ndarray, total_mass: float) ->
     if np.any(lumped <= 0):
         raise MeshError(f"{int(np.sum(lumped <= 0))} vertices belong to no triangle of non-zero area")
     return lumped * (total_mass / area.sum())
+
+
+class SurfaceMap:
+    """Carries a (coarser) display mesh on the simulated surface: each display vertex is tied to
+    the closest point of the simulated rest surface (triangle + barycentric weights), so a robot
+    or viewer can be sent a few hundred triangles of a 100k-vertex simulation."""
+
+    def __init__(self, sim_vertices: np.ndarray, sim_faces: np.ndarray, display: ShellMesh):
+        from scipy.spatial import cKDTree
+
+        v, f, p = np.asarray(sim_vertices), np.asarray(sim_faces), display.vertices
+        # candidates: the triangles around the 4 nearest simulated vertices of each display vertex
+        _, near = cKDTree(v).query(p, k=min(4, len(v)))
+        incident = [[] for _ in range(len(v))]
+        for t, (a, b, c) in enumerate(f.tolist()):
+            incident[a].append(t)
+            incident[b].append(t)
+            incident[c].append(t)
+        tri = np.empty(len(p), dtype=np.int64)
+        points = np.empty_like(p)
+        for m in range(len(p)):
+            cand = np.unique(np.concatenate([incident[k] for k in np.atleast_1d(near[m])]))
+            q = trimesh.triangles.closest_point(v[f[cand]], np.repeat(p[m][None], len(cand), 0))
+            best = int(np.argmin(np.linalg.norm(q - p[m], axis=1)))
+            tri[m], points[m] = cand[best], q[best]
+        self.triangles = f[tri]  # (M,3) simulated vertex ids
+        self.weights = trimesh.triangles.points_to_barycentric(
+            np.asarray(sim_vertices)[self.triangles], points)  # (M,3)
+        self.faces = display.faces
+        self.rest_vertices = display.vertices
+
+    def apply(self, sim_vertices_now: np.ndarray) -> np.ndarray:
+        """(M,3) display vertex positions for the simulated vertices now."""
+        return np.einsum("mk,mkj->mj", self.weights, sim_vertices_now[self.triangles])

@@ -673,3 +673,24 @@ def test_stamps_are_exact_nanoseconds():
     t = M.stamp(M.sim_time_ns(61, 1.0 / 60.0))
     assert (t.sec, t.nanosec) == (1, 16_666_667)
     assert M.ns_from_seconds(0.1) == 100_000_000
+
+
+def test_coarse_display_mesh_in_the_marker(launch_node, client_factory):
+    """display_mesh: the marker carries the coarse mesh (80 triangles of icosphere:1) while the
+    solver simulates its own; the points sit on the balloon."""
+    from rclpy.qos import QoSProfile as Q
+    node = launch_node({'display_mesh': 'icosphere:1', 'real_time_factor': 0.0}, name='display')
+    cnode, executor = client_factory('balloon_display_client')
+    got = []
+    cnode.create_subscription(Marker, 'mesh', lambda m: got.append(m), Q(depth=5))
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not got:
+        executor.spin_once(timeout_sec=0.05)
+        assert node.alive(), node.log()
+    assert got, 'no mesh marker\n' + node.log()
+    marker = got[-1]
+    assert len(marker.points) == 3 * 80
+    pts = np.array([[p.x, p.y, p.z] for p in marker.points])
+    r = np.linalg.norm(pts - pts.mean(axis=0), axis=1)
+    assert np.all(np.abs(r / r.mean() - 1) < 0.05)
+    node.stop(signal.SIGINT)

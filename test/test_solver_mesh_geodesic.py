@@ -153,3 +153,24 @@ def test_same_commands_give_bitwise_same_trajectory():
     (x1, b1), (x2, b2) = run(), run()
     assert np.array_equal(x1, x2)
     assert b1 == b2
+
+
+def test_display_mesh_rides_on_the_simulated_surface():
+    """A 162-vertex display mesh carried on a 2562-vertex simulation stays on its surface as it
+    inflates: every display vertex at the simulated sphere's radius within 1%."""
+    from solver.mesh import SurfaceMap
+
+    sim = make_sim(mesh={"path": "icosphere:4", "size": 0.12})
+    display = load_mesh("icosphere:2", 0.12)
+    surface_map = SurfaceMap(sim.mesh.vertices, sim.mesh.faces, display)
+    assert np.allclose(surface_map.apply(sim.mesh.vertices), display.vertices, atol=2e-3)
+    sim.inflate(0.3)
+    for _ in range(30):
+        sim.step()
+    x = sim.vertices()
+    shown = surface_map.apply(x)
+    centre = x.mean(0)
+    r_sim = np.linalg.norm(x - centre, axis=1).mean()
+    r_shown = np.linalg.norm(shown - centre, axis=1)
+    assert r_sim > 0.08  # it did inflate
+    assert np.abs(r_shown / r_sim - 1).max() < 0.01
