@@ -80,6 +80,8 @@ class BalloonNode(Node):
         t0 = time.monotonic()
         self.sim = _make_simulator(cfg)  # MeshError / ConfigError / RuntimeError (device)
         self._build_s = time.monotonic() - t0
+        if getattr(self.sim, 'auto_reason', ''):
+            self.get_logger().info(self.sim.auto_reason)  # what fidelity auto chose, and why
         self._pending: set[str] = set()  # solver params changed since the build (apply on reset)
         self._display = None  # SurfaceMap when a coarser display mesh is shown
         if self.values['display_mesh']:

@@ -63,7 +63,11 @@ balloon_sim:
       geodesic_power: 1.2  # exponent p of exp(-(d/sigma)^p) [applied at the next reset]
       geodesic_radius: 1.5  # fraction of the equivalent radius; weights are 0 beyond it [applied at the next reset]
     solver:
-      fidelity: shell  # "shell" (the PBD membrane) or "rigid" (one rigid body, see rigid.py) [applied at the next reset]
+      fidelity: shell  # "shell" (the PBD membrane), "rigid" (one rigid body, rigid.py) or "auto" (the cheapest measured setting for the two numbers below, auto.py) [applied at the next reset]
+      error_tolerance: 0.1  # auto: max relative error against the converged reference [applied at the next reset]
+      frame_budget_ms: 16.0  # auto: wall ms per frame on this device [applied at the next reset]
+      auto_shape_needed: false  # auto: the scene needs the shell (no rigid body) [applied at the next reset]
+      auto_table: ''  # auto: speed/accuracy CSV ('' = bench/results/speed_accuracy_<device>.csv) [applied at the next reset]
       device: auto  # "auto", "cuda", "cuda:N" or "cpu" [read-only: set at start-up]
       dt: 0.016666666666666666  # s, one frame [applied at the next reset]
       substeps: 4  # substeps per frame [applied at the next reset]

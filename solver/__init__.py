@@ -7,8 +7,19 @@ from .rigid import RigidBalloon
 
 
 def make_simulator(cfg: SimConfig, mesh: ShellMesh | None = None):
-    """BalloonSim for fidelity 'shell', RigidBalloon for 'rigid' (same commands and state)."""
-    return RigidBalloon(cfg, mesh) if cfg.solver.fidelity == "rigid" else BalloonSim(cfg, mesh)
+    """BalloonSim for fidelity 'shell', RigidBalloon for 'rigid' (same commands and state);
+    'auto' first picks one from the measured table (the simulator's `auto_reason` says why)."""
+    reason = ""
+    if cfg.solver.fidelity == "auto":
+        from .auto import resolve
+        from .sim import pick_device
+
+        kind = "cuda" if pick_device(cfg.solver.device).startswith("cuda") else "cpu"
+        cfg, reason = resolve(cfg, kind)
+        mesh = None  # the resolution may have changed
+    sim = RigidBalloon(cfg, mesh) if cfg.solver.fidelity == "rigid" else BalloonSim(cfg, mesh)
+    sim.auto_reason = reason
+    return sim
 
 
 __all__ = ["make_simulator", "RigidBalloon", "BalloonSim", "BalloonState", "CommandError", "ConfigError", "DivergenceError", "MeshError", "ShellMesh",

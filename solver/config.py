@@ -93,7 +93,12 @@ class ForceConfig:
 
 @dataclass
 class SolverConfig:
-    fidelity: str = "shell"  # "shell" (the PBD membrane) or "rigid" (one rigid body, see rigid.py)
+    fidelity: str = "shell"  # "shell" (the PBD membrane), "rigid" (one rigid body, rigid.py) or
+    #                          "auto" (the cheapest measured setting for the two numbers below, auto.py)
+    error_tolerance: float = 0.1  # auto: max relative error against the converged reference
+    frame_budget_ms: float = 16.0  # auto: wall ms per frame on this device
+    auto_shape_needed: bool = False  # auto: the scene needs the shell (no rigid body)
+    auto_table: str = ""  # auto: speed/accuracy CSV ('' = bench/results/speed_accuracy_<device>.csv)
     device: str = "auto"  # "auto", "cuda", "cuda:N" or "cpu"
     dt: float = 1.0 / 60.0  # s, one frame
     substeps: int = 4
@@ -211,8 +216,10 @@ class SimConfig:
         positive("solver", "max_edge_fraction", self.solver.max_edge_fraction)
         positive("solver", "max_spring_residual", self.solver.max_spring_residual)
         positive("solver", "max_folded_fraction", self.solver.max_folded_fraction, allow_zero=True)
-        if self.solver.fidelity not in ("shell", "rigid"):
-            raise ConfigError(f"solver.fidelity must be 'shell' or 'rigid', got {self.solver.fidelity!r}")
+        if self.solver.fidelity not in ("shell", "rigid", "auto"):
+            raise ConfigError(f"solver.fidelity must be 'shell', 'rigid' or 'auto', got {self.solver.fidelity!r}")
+        positive("solver", "error_tolerance", self.solver.error_tolerance)
+        positive("solver", "frame_budget_ms", self.solver.frame_budget_ms)
         if self.shell.material != "springs" and self.solver.method != "gauss_seidel":
             raise ConfigError("a rubber shell.material needs solver.method 'gauss_seidel'")
         if self.solver.method not in ("gauss_seidel", "jacobi"):

@@ -1,0 +1,79 @@
+"""`fidelity: auto`: pick the cheapest measured setting that meets an error tolerance within a
+frame budget, from the benchmark's speed/accuracy table (bench/results/speed_accuracy_*.csv,
+written by `python -m bench accuracy` on the device in question).
+
+The table's error is the max of the CoM, orientation, volume, pressure and spin errors against a
+converged reference of the same scene (bench/README.md). What was chosen, and why, is returned
+as a sentence for the log.
+"""
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+from .config import ConfigError, SimConfig
+
+TABLES = Path(__file__).resolve().parents[1] / "bench" / "results"
+
+
+def load_table(path: Path) -> tuple[list[dict], dict]:
+    meta, rows = {}, []
+    with open(path) as f:
+        lines = []
+        for line in f:
+            if line.startswith("#"):
+                key, _, value = line[1:].partition(":")
+                meta[key.strip()] = value.strip()
+            else:
+                lines.append(line)
+    for row in csv.DictReader(lines):
+        if row.get("stable") != "True":
+            continue
+        rows.append({"fidelity": "rigid" if row["series"] == "rigid" else "shell",
+                     "subdiv": int(row["subdiv"]), "method": row["method"], "reaction": row["reaction"],
+                     "iterations": int(row["iterations"]), "substeps": int(row["substeps"]),
+                     "ms": float(row["ms_frame"]), "error": float(row["error"])})
+    return rows, meta
+
+
+def choose(rows: list[dict], tolerance: float, budget_ms: float, shape_needed: bool = False):
+    """(row, why): the cheapest row with error <= tolerance and ms <= budget; else the most
+    accurate within the budget; else the cheapest of all."""
+    rows = [r for r in rows if not (shape_needed and r["fidelity"] == "rigid")]
+    if not rows:
+        raise ConfigError("fidelity auto: the speed/accuracy table has no usable rows")
+    ok = [r for r in rows if r["error"] <= tolerance and r["ms"] <= budget_ms]
+    if ok:
+        return min(ok, key=lambda r: r["ms"]), f"the cheapest measured setting within error {tolerance:g} and {budget_ms:g} ms"
+    within = [r for r in rows if r["ms"] <= budget_ms]
+    if within:
+        return min(within, key=lambda r: r["error"]), (f"no measured setting reaches error {tolerance:g} "
+                                                        f"within {budget_ms:g} ms; the most accurate that fits")
+    return min(rows, key=lambda r: r["ms"]), f"nothing measured fits {budget_ms:g} ms; the cheapest there is"
+
+
+def resolve(cfg: SimConfig, device_kind: str) -> tuple[SimConfig, str]:
+    """A concrete config (fidelity shell or rigid) for cfg.solver.fidelity == 'auto', and why."""
+    s = cfg.solver
+    path = Path(s.auto_table) if s.auto_table else TABLES / f"speed_accuracy_{device_kind}.csv"
+    if not path.is_file():
+        raise ConfigError(f"fidelity auto needs a measured speed/accuracy table, '{path}' is missing: "
+                          f"run `python -m bench accuracy --device {device_kind}` or set solver.auto_table")
+    rows, meta = load_table(path)
+    row, why = choose(rows, s.error_tolerance, s.frame_budget_ms, s.auto_shape_needed)
+    solver = {"fidelity": row["fidelity"], "substeps": row["substeps"]}
+    if row["fidelity"] == "shell":
+        solver.update(method=row["method"], iterations=row["iterations"])
+    changes = {"solver": solver}
+    mesh_note = ""
+    if cfg.mesh.path.startswith("icosphere:"):
+        changes["mesh"] = {"path": f"icosphere:{row['subdiv']}"}
+    else:
+        mesh_note = f" (mesh '{cfg.mesh.path}' kept: the table is measured on icospheres)"
+    chosen = cfg.replace(**changes)
+    text = (f"fidelity auto chose {row['fidelity']}"
+            + (f" {row['method']} icosphere:{row['subdiv']}" if row["fidelity"] == "shell" else "")
+            + f", {row['substeps']} substeps" + (f" x {row['iterations']} iterations" if row["fidelity"] == "shell" else "")
+            + f": {row['ms']:.3g} ms/frame, error {row['error']:.3g} on {meta.get('device_name', '?')}"
+            + f" - {why}{mesh_note} [{path.name}]")
+    return chosen, text

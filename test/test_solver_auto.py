@@ -1,0 +1,41 @@
+"""fidelity auto: the cheapest measured setting that meets the tolerance within the budget."""
+import pytest
+
+from solver import RigidBalloon, SimConfig, make_simulator
+from solver.auto import TABLES, choose, load_table
+
+TABLE = TABLES / "speed_accuracy_cpu.csv"
+needs_table = pytest.mark.skipif(not TABLE.is_file(), reason="no measured CPU table in bench/results")
+
+
+def test_choice_rules_on_a_small_table():
+    rows = [{"fidelity": "rigid", "subdiv": 3, "method": "-", "iterations": 1, "substeps": 1, "ms": 0.3, "error": 0.12},
+            {"fidelity": "rigid", "subdiv": 3, "method": "-", "iterations": 1, "substeps": 4, "ms": 1.4, "error": 0.05},
+            {"fidelity": "shell", "subdiv": 3, "method": "gauss_seidel", "iterations": 3, "substeps": 16,
+             "ms": 13.0, "error": 0.026},
+            {"fidelity": "shell", "subdiv": 2, "method": "gauss_seidel", "iterations": 3, "substeps": 4,
+             "ms": 2.3, "error": 0.36}]
+    assert choose(rows, 0.06, 16.0)[0]["ms"] == 1.4  # cheapest meeting the tolerance
+    assert choose(rows, 0.03, 16.0)[0]["error"] == 0.026  # only the fine shell does
+    assert choose(rows, 0.06, 16.0, shape_needed=True)[0]["error"] == 0.026  # no rigid allowed
+    row, why = choose(rows, 0.01, 5.0)  # impossible: most accurate within budget, and it says so
+    assert row["ms"] == 1.4 and "no measured setting" in why
+    row, why = choose(rows, 0.01, 0.1)
+    assert row["ms"] == 0.3 and "nothing measured fits" in why
+
+
+@needs_table
+def test_auto_builds_the_chosen_simulator_and_says_why():
+    rows, _ = load_table(TABLE)
+    cfg = SimConfig.from_dict({"mesh": {"path": "icosphere:4", "size": 0.12},
+                               "solver": {"device": "cpu", "fidelity": "auto", "error_tolerance": 0.05,
+                                          "frame_budget_ms": 16.0}})
+    sim = make_simulator(cfg)
+    best = min((r for r in rows if r["error"] <= 0.05 and r["ms"] <= 16.0), key=lambda r: r["ms"])
+    assert sim.cfg.solver.fidelity == best["fidelity"] and sim.cfg.solver.substeps == best["substeps"]
+    assert "fidelity auto chose" in sim.auto_reason and "cheapest" in sim.auto_reason
+    if best["fidelity"] == "rigid":
+        assert isinstance(sim, RigidBalloon)
+    sim.inflate(0.1)
+    sim.step()
+    assert sim.state().moles > 0
