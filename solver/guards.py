@@ -14,6 +14,7 @@ NONFINITE_VERTICES = 0  # count
 MAX_DEFORMATION_SPEED = 1  # m/s, |v - v_com| (spin is exact and excluded)
 BAD_BODY = 2  # 1 if a body scalar is non-finite or non-physical
 FLIPPED_CORNERS = 3  # triangle corners whose face normal turned by more than 90 deg in the frame
+FINAL_STRAIN = 4  # max |L - L0| / L0 of the structural springs at the end of the frame
 
 
 @wp.func
@@ -23,17 +24,32 @@ def finite3(a: wp.vec3):
 
 @wp.kernel
 def check_frame(body: wp.array(dtype=Body), x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
-                x_before: wp.array(dtype=wp.vec3), face_offsets: wp.array(dtype=int),
-                face_pair: wp.array(dtype=wp.vec2i), verdict: wp.array(dtype=float)):
+                x_before: wp.array(dtype=wp.vec3), body_before: wp.array(dtype=Body),
+                face_offsets: wp.array(dtype=int),
+                face_pair: wp.array(dtype=wp.vec2i), spring_offsets: wp.array(dtype=int),
+                spring_other: wp.array(dtype=int), spring_index: wp.array(dtype=int),
+                rest_length: wp.array(dtype=float), n_structural: int,
+                verdict: wp.array(dtype=float)):
     i = wp.tid()
     b = body[0]
-    # A triangle that folds over within one frame (its normal turns > 90 deg): the step was too
-    # large for it. (Normals are translation invariant, so the floating origin does not matter.)
+    # Strain of the final shape (the solver's own residual is taken inside the last iteration).
+    strain = float(0.0)
+    for e in range(spring_offsets[i], spring_offsets[i + 1]):
+        s = spring_index[e]
+        if s < n_structural:
+            rest = rest_length[s] * float(b.rest_scale)
+            strain = wp.max(strain, wp.abs(wp.length(x[i] - x[spring_other[e]]) - rest) / rest)
+    if strain > 0.0:
+        wp.atomic_max(verdict, FINAL_STRAIN, strain)
+    # A triangle that folds over within one frame (its normal turns > 90 deg relative to the
+    # body's own rotation): the step was too large for it. (Normals are translation invariant,
+    # so the floating origin does not matter.)
+    turn = wp.quat(b.orientation * wp.quat_inverse(body_before[0].orientation))
     flipped = float(0.0)
     for s in range(face_offsets[i], face_offsets[i + 1]):
         jk = face_pair[s]
         n_now = wp.cross(x[jk[0]] - x[i], x[jk[1]] - x[i])
-        n_before = wp.cross(x_before[jk[0]] - x_before[i], x_before[jk[1]] - x_before[i])
+        n_before = wp.quat_rotate(turn, wp.cross(x_before[jk[0]] - x_before[i], x_before[jk[1]] - x_before[i]))
         if wp.dot(n_now, n_before) < 0.0:
             flipped += 1.0
     if flipped > 0.0:

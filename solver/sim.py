@@ -150,7 +150,7 @@ class BalloonSim(Commands):
         self.outlet_frame = wp.zeros(2, dtype=wp.vec3d, device=dev)
         self.residual = wp.zeros(1, dtype=float, device=dev)
         self.shift = wp.zeros(1, dtype=wp.vec3, device=dev)
-        self.verdict = wp.zeros(4, dtype=float, device=dev)
+        self.verdict = wp.zeros(5, dtype=float, device=dev)
         self.mean_edge = float(rest[: topo.n_structural].mean())
         self.body = wp.zeros(1, dtype=Body, device=dev)
         self.control = wp.zeros(1, dtype=Control, device=dev)
@@ -304,9 +304,12 @@ class BalloonSim(Commands):
         reject it while more substeps are still allowed (at the limit they are only logged)."""
         self.verdict.zero_()
         wp.launch(guards.check_frame, self.n_vertices, device=self.device,
-                  inputs=[self.body, self.x, self.v, self.backup[0], self.d_face_offsets, self.d_face_pair],
+                  inputs=[self.body, self.x, self.v, self.backup[0], self.backup[2], self.d_face_offsets,
+                          self.d_face_pair,
+                          self.d_spring_offsets, self.d_spring_other, self.d_spring_index, self.d_rest_length,
+                          0 if self.rubber else self.topology.n_structural],
                   outputs=[self.verdict])
-        bad_vertices, speed, bad_body, flipped = self.verdict.numpy()
+        bad_vertices, speed, bad_body, flipped, strain = self.verdict.numpy()
         if bad_vertices > 0:
             return f"{int(bad_vertices)} vertices got non-finite positions or velocities"
         if bad_body > 0:
@@ -321,9 +324,8 @@ class BalloonSim(Commands):
         folded = int(round(flipped / 3))  # each triangle is seen from its three corners
         if folded > self.cfg.solver.max_folded_fraction * self.n_faces:
             soft.append(f"{folded} triangles folded over within the frame")
-        residual = float(self.residual.numpy()[0])
-        if residual > self.cfg.solver.max_spring_residual:
-            soft.append(f"spring residual {residual:.3g} above {self.cfg.solver.max_spring_residual}")
+        if strain > self.cfg.solver.max_spring_residual:
+            soft.append(f"edges strained {strain:.3g} (|L - L0| / L0) above {self.cfg.solver.max_spring_residual}")
         if not soft:
             return None
         if last_try:
