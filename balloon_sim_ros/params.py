@@ -304,6 +304,28 @@ def _scalar(value: Any) -> str:
     return yaml.safe_dump(value, default_flow_style=True, width=1000).strip().removesuffix('...').strip()
 
 
+def values_from_params_yaml(text: str) -> dict[str, Any]:
+    """The inverse of params_yaml: a params file (``node: ros__parameters: {nested}``) as flat
+    {'section.field': value}. ValueError if it is not one."""
+    try:
+        doc = yaml.safe_load(text)
+        (node,) = doc.values() if isinstance(doc, dict) and len(doc) == 1 else (doc,)
+        params = node['ros__parameters']
+    except Exception as e:  # yaml errors, wrong shape: one clear message
+        raise ValueError(str(e) or type(e).__name__) from None
+    flat: dict[str, Any] = {}
+
+    def walk(prefix, d):
+        for k, v in d.items():
+            name = f'{prefix}.{k}' if prefix else str(k)
+            if isinstance(v, dict):
+                walk(name, v)
+            else:
+                flat[name] = v
+    walk('', params)
+    return flat
+
+
 def params_yaml(values: dict[str, Any], node_name: str = NODE_NAME, comments: bool = False) -> str:
     """A ROS 2 params file (``node: ros__parameters: ...``) holding ``values`` (block style,
     arrays inline; with ``comments`` each line carries the parameter's description)."""

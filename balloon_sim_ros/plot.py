@@ -292,25 +292,12 @@ def stored_values(metadata: dict) -> dict | None:
 
 
 def values_from_params_yaml(text: str) -> dict:
-    """A params file (``node: ros__parameters: {nested}``) -> flat {'section.field': value}."""
-    import yaml
+    """The stored params file as flat values (params.values_from_params_yaml), CLI errors."""
+    from . import params as P
     try:
-        doc = yaml.safe_load(text)
-        (node,) = doc.values() if isinstance(doc, dict) and len(doc) == 1 else (doc,)
-        params = node['ros__parameters']
-    except Exception as e:
+        return P.values_from_params_yaml(text)
+    except ValueError as e:
         raise CliError(f'the stored parameters are not a ROS params file: {e}') from None
-    flat: dict = {}
-
-    def walk(prefix, d):
-        for k, v in d.items():
-            name = f'{prefix}.{k}' if prefix else str(k)
-            if isinstance(v, dict):
-                walk(name, v)
-            else:
-                flat[name] = v
-    walk('', params)
-    return flat
 
 
 # ---- reading the series ------------------------------------------------------------------------
@@ -483,13 +470,18 @@ def plot_pressure_volume(s: Series, path: Path, title: str, values: dict | None)
         mt, m, label = moles
         axes[2].plot(mt, m * 1000.0, color='#9467bd', lw=1.4, label=label)
         axes[2].set_ylabel('gas [mmol]')
+    return _finish_time_figure(plt, fig, axes, s, path, f'{title}: pressure and volume')
+
+
+def _finish_time_figure(plt, fig, axes, s: Series, path: Path, suptitle: str) -> Path:
+    """Command/reset marks, grid, legends and the time label on each axis; save and close."""
     for a in axes:
         _mark_commands(a, s.commands, s.resets)
         a.grid(True, alpha=0.3)
         if a.get_legend_handles_labels()[0]:
             a.legend(loc='best', fontsize=8)
     axes[-1].set_xlabel('time [s]')
-    fig.suptitle(f'{title}: pressure and volume')
+    fig.suptitle(suptitle)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -510,17 +502,7 @@ def plot_speed(s: Series, path: Path, title: str) -> Path:
         axes[0].plot(pt, speed, color='#2ca02c', lw=1.4, label='|v| (from pose)')
     axes[0].set_ylabel('speed [m/s]')
     axes[1].set_ylabel('angular speed [rad/s]')
-    for a in axes:
-        _mark_commands(a, s.commands, s.resets)
-        a.grid(True, alpha=0.3)
-        if a.get_legend_handles_labels()[0]:
-            a.legend(loc='best', fontsize=8)
-    axes[-1].set_xlabel('time [s]')
-    fig.suptitle(f'{title}: speed and angular speed')
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _finish_time_figure(plt, fig, axes, s, path, f'{title}: speed and angular speed')
 
 
 def plot_trajectory(s: Series, path: Path, title: str) -> Path:
