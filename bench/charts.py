@@ -27,6 +27,12 @@ def _fin(v):
     return v is not None and isinstance(v, (int, float)) and math.isfinite(v)
 
 
+def _graph_label(r: dict) -> str:
+    """'on' / 'off' / 'n/a' (CPU), with ' unfused' for the CUDA reference rows."""
+    g = r["cuda_graph"]
+    return g + " unfused" if g != "n/a" and r.get("fused") == "off" else g
+
+
 def scaling_chart(data: dict, speed: dict | None, path: Path) -> Path:
     meta = data["meta"]
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 5))
@@ -38,7 +44,7 @@ def scaling_chart(data: dict, speed: dict | None, path: Path) -> Path:
         if not str(r["mesh"]).startswith("icosphere"):
             others.append(r)
             continue
-        key = (r["method"], r["reaction"], r["cuda_graph"], r.get("guards", "off"))
+        key = (r["method"], r["reaction"], _graph_label(r), r.get("guards", "off"))
         if r.get("fidelity", "shell") != "shell":
             key = ("rigid", "-", "n/a", "off")
         series.setdefault(key, []).append(r)
@@ -58,7 +64,7 @@ def scaling_chart(data: dict, speed: dict | None, path: Path) -> Path:
                      [r.get("pct_of_mem_limit_compulsory") or float("nan") for r in rows], ":o", ms=3,
                      color=line.get_color(), label=lab + " (compulsory)")
     for r in others:  # real meshes: markers in their variant's colour, named once
-        key = (r["method"], r["reaction"], r["cuda_graph"], r.get("guards", "off"))
+        key = (r["method"], r["reaction"], _graph_label(r), r.get("guards", "off"))
         if r.get("fidelity", "shell") != "shell":
             key = ("rigid", "-", "n/a", "off")
         ax.plot([r["n_vertices"]], [r["ms_mean"]], "*", ms=9, color=colour_of.get(key, "k"), alpha=0.8)
@@ -81,7 +87,8 @@ def scaling_chart(data: dict, speed: dict | None, path: Path) -> Path:
     ax.set_xlabel("vertices")
     ax.set_ylabel("ms / frame (10 iterations, 1 substep)")
     ax.grid(True, which="both", alpha=0.3)
-    fits = {(e["method"], e["reaction"], e["cuda_graph"]): e for e in data.get("exponents", [])}
+    fits = {(e["method"], e["reaction"], e["cuda_graph"]): e for e in data.get("exponents", [])
+            if not (e["cuda_graph"] != "n/a" and e.get("fused") == "off")}
     txt = "; ".join(f"{'GS' if m == 'gauss_seidel' else 'J'} {re_[:3]} {g}: N^{e['exponent_largest3']:.2f}"
                     for (m, re_, g), e in fits.items() if re_ == "geodesic")
     ax.set_title(f"frame time vs mesh size\n{txt}", fontsize=9)

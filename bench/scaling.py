@@ -33,8 +33,11 @@ def measure(ctx, mesh: dict, method: str, reaction: str, graph_modes=None, guard
     import warp as wp
 
     dev = ctx.device
-    graph_modes = graph_modes or ([True, False] if ctx.is_cuda else [False])
-    cfg = timing_cfg(mesh["path"], method, reaction, dev, graph=graph_modes[0], fill_holes=mesh["fill_holes"],
+    # (CUDA graph, fused iterations): CUDA default both on; then graph off, then the unfused
+    # reference sequence (constraints.py) for the fusion ratio. CPU: its default (unfused).
+    graph_modes = graph_modes or ([True, False, (True, False)] if ctx.is_cuda else [False])
+    graph_modes = [m if isinstance(m, tuple) else (m, ctx.is_cuda) for m in graph_modes]
+    cfg = timing_cfg(mesh["path"], method, reaction, dev, graph=graph_modes[0][0], fill_holes=mesh["fill_holes"],
                      guards=guards)
     pool0 = None
     if ctx.is_cuda and wp.is_mempool_enabled(dev):
@@ -56,8 +59,10 @@ def measure(ctx, mesh: dict, method: str, reaction: str, graph_modes=None, guard
     traffic = perf.traffic(sim)
     fr = frames_for(ctx)
     rows = []
-    for k, graph in enumerate(graph_modes):
+    for k, (graph, fused) in enumerate(graph_modes):
         sim.cfg.solver.cuda_graph = graph  # read by step() each frame; no other state depends on it
+        if hasattr(sim, "fused"):
+            sim.fused = fused
         warm = 10 if k == 0 else 5
         if guards:  # frames may be redone several times: a short loop
             frames, warm = (100 if sim.n_vertices < 200_000 else 50) if ctx.is_cuda else 10, 3
@@ -88,6 +93,7 @@ def measure(ctx, mesh: dict, method: str, reaction: str, graph_modes=None, guard
             "n_springs": traffic["n_springs"], "n_colours": traffic["n_colours"],
             "method": method, "reaction": reaction,
             "cuda_graph": (("on" if graph else "off") if ctx.is_cuda else "n/a"),
+            "fused": "on" if fused else "off",
             "guards": "on" if guards else "off",
             "iterations": TIMING_ITERATIONS, "substeps": TIMING_SUBSTEPS,
             "frames": t["frames"], "ms_mean": ms, "ms_sync_mean": t["ms_sync_mean"],
@@ -104,7 +110,7 @@ def measure(ctx, mesh: dict, method: str, reaction: str, graph_modes=None, guard
         }
         rows.append(row)
         log(f"  {mesh['name']:>16} N={sim.n_vertices:>7} {method:>12} {reaction:>8} graph={row['cuda_graph']:>3}"
-            f"{' guards' if guards else ''}: "
+            f" fused={row['fused']:>3}{' guards' if guards else ''}: "
             f"{ms:8.3f} ms/frame (sync'd mean {t['ms_sync_mean']:.3f}, p95 {t['ms_sync_p95']:.3f}; "
             f"{t['frames']} frames) {row['us_per_iteration']:.1f} us/iter, {row['bytes_per_vertex']:.0f} B/vertex"
             + ("" if finite else "  ** NOT FINITE **"))
@@ -150,8 +156,8 @@ def fit_exponents(rows: list[dict]) -> list[dict]:
     for r in rows:
         if (str(r["mesh"]).startswith("icosphere") and r.get("ms_mean") and r.get("guards") != "on"
                 and r.get("fidelity", "shell") == "shell"):
-            groups.setdefault((r["method"], r["reaction"], r["cuda_graph"]), []).append(r)
-    for (method, reaction, graph), rs in groups.items():
+            groups.setdefault((r["method"], r["reaction"], r["cuda_graph"], r.get("fused")), []).append(r)
+    for (method, reaction, graph, fused), rs in groups.items():
         rs = sorted(rs, key=lambda r: r["n_vertices"])
         if len(rs) < 2:
             continue
@@ -159,7 +165,7 @@ def fit_exponents(rows: list[dict]) -> list[dict]:
         t = np.log([r["ms_mean"] for r in rs])
         slope_all = float(np.polyfit(n, t, 1)[0])
         slope_big = float(np.polyfit(n[-3:], t[-3:], 1)[0]) if len(rs) >= 3 else slope_all
-        out.append({"method": method, "reaction": reaction, "cuda_graph": graph, "points": len(rs),
+        out.append({"method": method, "reaction": reaction, "cuda_graph": graph, "fused": fused, "points": len(rs),
                     "n_min": rs[0]["n_vertices"], "n_max": rs[-1]["n_vertices"],
                     "exponent_all": slope_all, "exponent_largest3": slope_big})
     return out
@@ -203,26 +209,33 @@ def run(ctx) -> dict:
             rows += measure_rigid(ctx, mesh)
         last_cost, last_n = time.perf_counter() - t0, n
     add_roofline(rows, bw["bandwidth_GBps"])
-    # launch-overhead ratio: graph off / graph on, same sim
+    # launch-overhead ratio: graph off / graph on, and unfused / fused iterations, same sim
+    def twin(r, **want):
+        return [q for q in rows if q["mesh"] == r["mesh"] and q["method"] == r["method"] and "ms_mean" in q
+                and q["reaction"] == r["reaction"] and q.get("guards") == r.get("guards")
+                and all(q.get(k) == v for k, v in want.items())]
     for r in rows:
         if r.get("cuda_graph") == "off" and "ms_mean" in r:
-            on = [q for q in rows if q["mesh"] == r["mesh"] and q["method"] == r["method"] and "ms_mean" in q
-                  and q["reaction"] == r["reaction"] and q["cuda_graph"] == "on" and q["guards"] == r["guards"]]
+            on = twin(r, cuda_graph="on", fused=r.get("fused"))
             if on:
                 r["graph_off_over_on"] = r["ms_mean"] / on[0]["ms_mean"]
+        if ctx.is_cuda and r.get("fused") == "off" and "ms_mean" in r:
+            on = twin(r, cuda_graph=r["cuda_graph"], fused="on")
+            if on:
+                r["unfused_over_fused"] = r["ms_mean"] / on[0]["ms_mean"]
     # simple PBD ratio: uniform / geodesic, same method and graph
     for r in rows:
         if r.get("reaction") == "uniform" and r.get("fidelity", "shell") == "shell" and "ms_mean" in r:
             g = [q for q in rows if q["mesh"] == r["mesh"] and q["method"] == r["method"] and q.get("guards") == "off"
-                 and "ms_mean" in q
+                 and "ms_mean" in q and q.get("fused") == r.get("fused")
                  and q["reaction"] == "geodesic" and q["cuda_graph"] == r["cuda_graph"]]
             if g:
                 r["geodesic_over_uniform"] = g[0]["ms_mean"] / r["ms_mean"]
     fits = fit_exponents(rows)
-    print_table(rows, ["mesh", "n_vertices", "method", "reaction", "cuda_graph", "guards", "frames", "ms_mean",
+    print_table(rows, ["mesh", "n_vertices", "method", "reaction", "cuda_graph", "fused", "guards", "frames", "ms_mean",
                        "ms_sync_p95", "us_per_iteration", "vertex_iterations_per_s", "bytes_per_vertex",
                        "pct_of_mem_limit_access", "finite", "rejected_frames_per_frame"], "scaling:")
-    print_table(fits, ["method", "reaction", "cuda_graph", "points", "n_min", "n_max", "exponent_all",
+    print_table(fits, ["method", "reaction", "cuda_graph", "fused", "points", "n_min", "n_max", "exponent_all",
                        "exponent_largest3"], "growth exponent (ms ~ N^k):")
     for nline in notes:
         print("note:", nline, flush=True)

@@ -8,10 +8,18 @@ linear and angular momentum, and the multiplier records what was applied (XPBD s
 
 Volume: V = (1/3) sum_i p_i . grad_i V (Euler's theorem, V is cubic in p), so one gather over each
 vertex's triangles gives both the gradient and its share of V; a column sum gives V and
-sum w |grad V|^2, one thread forms the multiplier step, every vertex applies it.
+sum w |grad V|^2, and the multiplier step follows.
+
+Fused iteration (the default path, 2 launches per Jacobi iteration): `volume_partials` writes
+grad V and per-block partial sums; the next `project_springs_fused` has every block add the
+partials itself, form the same multiplier step, and apply the volume correction on the fly to
+each position it reads (its own and its neighbours') before projecting the springs. The result
+is the unfused sequence springs -> volume -> springs ..., without the sum/multiplier/apply
+launches in between. `apply_volume` applies the last pending correction.
 """
 import warp as wp
 
+from .reduce import sum_partials
 from .types import Body, Params
 
 
@@ -200,3 +208,165 @@ def project_springs_serial(
         worst = wp.max(worst, strain)
     if report != 0:
         residual[0] = wp.max(residual[0], worst)
+
+
+# ---- fused iteration --------------------------------------------------------------------------
+@wp.func
+def volume_step(params: Params, inv_dt2: wp.float64, body: Body, partials: wp.array2d(dtype=wp.float64),
+                count: int, lambda_before: wp.float64):
+    """XPBD step of the volume multiplier from the partial sums (V, sum w |grad V|^2) of the
+    shape the gradient was taken at. Every thread of the block must call it (tile sums)."""
+    volume = sum_partials(partials, 0, count)
+    weight = sum_partials(partials, 1, count)
+    alpha_t = params.volume_compliance * inv_dt2
+    denom = weight + alpha_t
+    dlam = wp.float64(0.0)
+    if count > 0 and denom > wp.float64(0.0):
+        dlam = (-(volume - body.rest_volume) - alpha_t * lambda_before) / denom
+    return dlam
+
+
+@wp.kernel
+def volume_partials(
+    # Model:
+    inv_mass_rest: wp.array(dtype=float),
+    face_offsets: wp.array(dtype=int),
+    face_pair: wp.array(dtype=wp.vec2i),
+    width: int,
+    # State in:
+    body: wp.array(dtype=Body),
+    p: wp.array(dtype=wp.vec3),
+    # State out:
+    grad: wp.array(dtype=wp.vec3),
+    partials: wp.array2d(dtype=wp.float64),  # (2, blocks): sum p.grad/3 | sum w |grad|^2
+):
+    """grad V at p and this block's share of V and of sum w |grad V|^2."""
+    blk, lane = wp.tid()
+    i = blk * width + lane
+    share = wp.float64(0.0)
+    weight = wp.float64(0.0)
+    if i < p.shape[0]:
+        g = wp.vec3(0.0)
+        for s in range(face_offsets[i], face_offsets[i + 1]):
+            jk = face_pair[s]
+            g += wp.cross(p[jk[0]], p[jk[1]])
+        g = g / 6.0
+        grad[i] = g
+        share = wp.float64(wp.dot(p[i], g)) / wp.float64(3.0)
+        weight = wp.float64(inv_mass_rest[i] * wp.dot(g, g)) / body[0].mass_scale
+    if width == 1:  # CPU: one thread per block, the partial is the vertex's own value
+        partials[0, blk] = share
+        partials[1, blk] = weight
+    else:
+        s_share = wp.tile_sum(wp.tile(share))
+        s_weight = wp.tile_sum(wp.tile(weight))
+        if lane == 0:
+            partials[0, blk] = s_share[0]
+            partials[1, blk] = s_weight[0]
+
+
+@wp.func
+def corrected(p: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3), inv_mass_rest: wp.array(dtype=float),
+              j: int, shift: float):
+    """Position of vertex j after the pending volume correction (the same expression wherever
+    it is evaluated, so both ends of a spring see the same numbers)."""
+    return p[j] + (shift * inv_mass_rest[j]) * grad[j]
+
+
+@wp.kernel
+def project_springs_fused(
+    # Model:
+    params: Params,
+    inv_dt2: float,
+    inv_mass_rest: wp.array(dtype=float),
+    spring_offsets: wp.array(dtype=int),
+    spring_other: wp.array(dtype=int),
+    spring_index: wp.array(dtype=int),
+    rest_length: wp.array(dtype=float),
+    jacobi_scale: wp.array(dtype=float),
+    width: int,
+    report: int,
+    # State in:
+    body: wp.array(dtype=Body),
+    p_in: wp.array(dtype=wp.vec3),
+    grad: wp.array(dtype=wp.vec3),  # grad V at p_in (from volume_partials)
+    partials: wp.array2d(dtype=wp.float64),  # its sums; count 0: no pending volume step
+    count: int,
+    volume_lambda: wp.array(dtype=wp.float64),  # [k] before this step; [k + 1] written here
+    k: int,
+    lambda_in: wp.array(dtype=float),
+    # State out:
+    p_out: wp.array(dtype=wp.vec3),
+    lambda_out: wp.array(dtype=float),
+    residual: wp.array(dtype=float),
+):
+    """Volume correction pending from the last iteration, then one Jacobi pass over the springs."""
+    blk, lane = wp.tid()
+    i = blk * width + lane
+    b = body[0]
+    lam_v = volume_lambda[k]
+    dlam_v = volume_step(params, wp.float64(inv_dt2), b, partials, count, lam_v)
+    if blk == 0 and lane == 0:
+        volume_lambda[k + 1] = lam_v + dlam_v
+    if i < p_in.shape[0]:
+        shift = float(dlam_v / b.mass_scale)
+        mass_scale = float(b.mass_scale)
+        rest_scale = float(b.rest_scale)
+        w_i = inv_mass_rest[i] / mass_scale
+        p_i = corrected(p_in, grad, inv_mass_rest, i, shift)
+        dp = wp.vec3(0.0)
+        worst = float(0.0)
+        for e in range(spring_offsets[i], spring_offsets[i + 1]):
+            j = spring_other[e]
+            s = spring_index[e]
+            w_j = inv_mass_rest[j] / mass_scale
+            d = p_i - corrected(p_in, grad, inv_mass_rest, j, shift)
+            length = wp.length(d)
+            rest = rest_length[s] * rest_scale
+            alpha = params.bending_compliance
+            if s < params.n_structural:
+                alpha = params.structural_compliance
+            alpha_t = alpha * inv_dt2
+            denom = wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t  # same sum at both ends
+            lam = lambda_in[s]
+            dlam = float(0.0)
+            if length > 1.0e-12 and denom > 0.0:
+                c = length - rest
+                dlam = (-c - alpha_t * lam) / denom * params.relaxation * jacobi_scale[s]
+                dp += (w_i * dlam / length) * d
+                if report != 0:
+                    worst = wp.max(worst, wp.abs(c) / rest)
+            if i < j:
+                lambda_out[s] = lam + dlam  # one writer per spring: the lower-numbered end
+        p_out[i] = p_i + dp
+        if report != 0:
+            wp.atomic_max(residual, 0, worst)  # max is order-independent: still deterministic
+
+
+@wp.kernel
+def apply_volume(
+    # Model:
+    params: Params,
+    inv_dt2: float,
+    inv_mass_rest: wp.array(dtype=float),
+    width: int,
+    # State in:
+    body: wp.array(dtype=Body),
+    grad: wp.array(dtype=wp.vec3),
+    partials: wp.array2d(dtype=wp.float64),
+    count: int,
+    volume_lambda: wp.array(dtype=wp.float64),
+    k: int,
+    # State in / out:
+    p: wp.array(dtype=wp.vec3),
+):
+    """The pending volume correction, in place (after the last iteration / a Gauss-Seidel sweep)."""
+    blk, lane = wp.tid()
+    i = blk * width + lane
+    b = body[0]
+    lam_v = volume_lambda[k]
+    dlam_v = volume_step(params, wp.float64(inv_dt2), b, partials, count, lam_v)
+    if blk == 0 and lane == 0:
+        volume_lambda[k + 1] = lam_v + dlam_v
+    if i < p.shape[0]:
+        p[i] = corrected(p, grad, inv_mass_rest, i, float(dlam_v / b.mass_scale))

@@ -1,50 +1,73 @@
-"""Deterministic column sums (no atomics: the same input gives the same bits every run).
+"""Deterministic sums without atomics (the same input gives the same bits every run).
 
-Stage 1: thread (k, c) sums rows c, c+S, c+2S, ... of column k (coalesced: columns are rows of
-a (K, N) array). Stage 2: one thread per column adds the S partials in order.
+A sum is two stages of block reductions: each block of `width` threads loads TILE consecutive
+values of a row with one tile load and sums them (`block_sums`), and the consumer of the sum
+adds the row's block partials itself in TILE-sized chunks (`sum_partials`, called by every block
+that needs the total, so no extra launch and no host round trip). Where there are many partials,
+`condense` first folds them into one value per row.
+
+On the GPU a block is `width` = 256 threads. On the CPU Warp runs one logical thread per block
+(tile semantics of warp 1.19), so `width` = 1 and each tile op is a plain loop in that thread:
+the same kernels, the same order of additions for a given device.
 """
 import warp as wp
 
+TILE = 256  # values per tile load / per block partial
+CONDENSE_ABOVE = 1024  # more partials than this: fold them in one launch first
+
+
+@wp.func
+def sum_partials(partials: wp.array2d(dtype=wp.float64), row: int, count: int):
+    """Sum of partials[row, :count]. Every thread of the block must call it (tile ops)."""
+    if count == 1:  # uniform across the block, so no thread skips a tile op another runs
+        return partials[row, 0]
+    acc = wp.float64(0.0)
+    for c in range((count + TILE - 1) // TILE):
+        acc += wp.tile_sum(wp.tile_load(partials[row], shape=TILE, offset=c * TILE))[0]
+    return acc
+
 
 @wp.kernel
-def _partial_sums(
+def block_sums(
     # In:
     values: wp.array2d(dtype=wp.float64),  # (K, N)
-    n: int,
-    stride: int,
     # Out:
-    partial: wp.array2d(dtype=wp.float64),  # (K, S)
+    partials: wp.array2d(dtype=wp.float64),  # (K, ceil(N / TILE))
 ):
-    k, c = wp.tid()
-    acc = wp.float64(0.0)
-    i = c
-    while i < n:
-        acc += values[k, i]
-        i += stride
-    partial[k, c] = acc
+    k, b, lane = wp.tid()
+    s = wp.tile_sum(wp.tile_load(values[k], shape=TILE, offset=b * TILE))
+    if lane == 0:
+        partials[k, b] = s[0]
 
 
 @wp.kernel
-def _final_sums(partial: wp.array2d(dtype=wp.float64), stride: int, out: wp.array(dtype=wp.float64)):
-    k = wp.tid()
-    acc = wp.float64(0.0)
-    for c in range(stride):
-        acc += partial[k, c]
-    out[k] = acc
+def condense(partials: wp.array2d(dtype=wp.float64), count: int, out: wp.array2d(dtype=wp.float64)):
+    """out[k, 0] = sum of partials[k, :count]."""
+    k, lane = wp.tid()
+    s = sum_partials(partials, k, count)
+    if lane == 0:
+        out[k, 0] = s
+
+
+def block_width(device) -> int:
+    return 1 if wp.get_device(device).is_cpu else TILE
+
+
+def n_blocks(n: int) -> int:
+    return (n + TILE - 1) // TILE
 
 
 class ColumnSum:
-    """Sums the K columns of a (K, N) float64 array into out[K], in a fixed order."""
+    """Sums the K rows of a (K, N) float64 array into out[K, 0], in a fixed order."""
 
     def __init__(self, columns: int, n: int, device):
-        # One serial pass on the CPU (Warp runs CPU threads one after another anyway).
-        self.stride = 1 if wp.get_device(device).is_cpu else min(256, max(1, n))
-        self.n = n
-        self.partial = wp.zeros((columns, self.stride), dtype=wp.float64, device=device)
+        self.width = block_width(device)
+        self.blocks = n_blocks(n)
+        self.partial = wp.zeros((columns, self.blocks), dtype=wp.float64, device=device)
 
-    def __call__(self, values: wp.array2d, out: wp.array):
+    def __call__(self, values: wp.array2d, out: wp.array2d):
         k = values.shape[0]
-        wp.launch(_partial_sums, dim=(k, self.stride), inputs=[values, self.n, self.stride],
-                  outputs=[self.partial], device=values.device)
-        wp.launch(_final_sums, dim=k, inputs=[self.partial, self.stride], outputs=[out],
-                  device=values.device)
+        wp.launch(block_sums, dim=(k, self.blocks, self.width), block_dim=self.width,
+                  inputs=[values], outputs=[self.partial], device=values.device)
+        wp.launch(condense, dim=(k, self.width), block_dim=self.width,
+                  inputs=[self.partial, self.blocks], outputs=[out], device=values.device)

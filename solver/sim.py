@@ -15,13 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from . import constraints, forces, gas, guards, membrane, rotation
+from . import constraints, forces, gas, guards, membrane, reduce, rotation
 from .config import GASES, R_GAS, SimConfig
 from .guards import DivergenceError
 from .geodesic import equivalent_radius, geodesic_distances, geodesic_factor
 from .mesh import ShellMesh, build_topology, load_mesh, lumped_masses
 from .commands import CommandError, Commands, finite as _finite
-from .reduce import ColumnSum
+from .reduce import ColumnSum, block_width, n_blocks
 from .types import (FLOW_BERNOULLI, FLOW_ISENTROPIC, MOMENT_COLUMNS, REACTION_GEODESIC,
                     REACTION_UNIFORM, VOLUME_COLUMNS, Body, Control, Params)
 
@@ -144,9 +144,21 @@ class BalloonSim(Commands):
         self.weight_cols = wp.zeros((1, n), dtype=wp.float64, device=dev)
         self.moment_cols = wp.zeros((MOMENT_COLUMNS, n), dtype=wp.float64, device=dev)
         self.volume_cols = wp.zeros((VOLUME_COLUMNS, n), dtype=wp.float64, device=dev)
-        self.weight_sum = wp.zeros(1, dtype=wp.float64, device=dev)
-        self.moment_sums = wp.zeros(MOMENT_COLUMNS, dtype=wp.float64, device=dev)
-        self.volume_sums = wp.zeros(VOLUME_COLUMNS, dtype=wp.float64, device=dev)
+        # sums are (K, 1) (what the reducers write); kernels that read them take the (K,) view
+        self.weight_sum2 = wp.zeros((1, 1), dtype=wp.float64, device=dev)
+        self.moment_sums2 = wp.zeros((MOMENT_COLUMNS, 1), dtype=wp.float64, device=dev)
+        self.volume_sums2 = wp.zeros((VOLUME_COLUMNS, 1), dtype=wp.float64, device=dev)
+        self.weight_sum = self.weight_sum2.reshape((1,))
+        self.moment_sums = self.moment_sums2.reshape((MOMENT_COLUMNS,))
+        self.volume_sums = self.volume_sums2.reshape((VOLUME_COLUMNS,))
+        # fused volume projection: per-block partials, the multiplier after each iteration
+        self.width = block_width(dev)
+        self.blocks = n_blocks(n) if self.width > 1 else n
+        self.volume_partials = wp.zeros((VOLUME_COLUMNS, self.blocks), dtype=wp.float64, device=dev)
+        self.volume_lambda = wp.zeros(2 * cfg.solver.iterations + 2, dtype=wp.float64, device=dev)
+        # GPU: fused iterations (fewer launches). CPU: launches are cheap and the fused kernels'
+        # extra gathers are not, so the unfused sequence is faster there (bench: fused_ratio).
+        self.fused = not wp.get_device(dev).is_cpu
         self.outlet_frame = wp.zeros(2, dtype=wp.vec3d, device=dev)
         self.residual = wp.zeros(1, dtype=float, device=dev)
         self.shift = wp.zeros(1, dtype=wp.vec3, device=dev)
@@ -198,9 +210,7 @@ class BalloonSim(Commands):
         self._geo_radius = None
         self._upload_control()
         # grad V at the start shape (rubber: the first substep's pressure force needs it)
-        wp.launch(constraints.volume_gradient, self.n_vertices, device=self.device,
-                  inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.body, self.x],
-                  outputs=[self.grad, self.volume_cols])
+        self._volume_sums(self.x)
 
     def _default_outlet_vertex(self) -> int:
         idx = self.cfg.outlet.vertex
@@ -349,14 +359,14 @@ class BalloonSim(Commands):
                   inputs=[self.d_face_offsets, self.d_face_pair, self.d_geo, self.control, self.x],
                   outputs=[self.normal, self.weight_cols, self.outlet_frame])
         if prm.reaction_mode == REACTION_GEODESIC:
-            self._sum_weights(self.weight_cols, self.weight_sum)
+            self._sum_weights(self.weight_cols, self.weight_sum2)
         wp.launch(gas.gas_step, 1, device=dev,
                   inputs=[prm, h, self.control, self.outlet_frame, self.body, self.weight_sum])
         wp.launch(forces.apply_forces, n, device=dev,
                   inputs=[prm, h, self.d_mass, self.d_face_offsets, self.d_face_pair, self.control,
                           self.body, self.x, self.weight_cols, self.grad, self.d_corner_dm_inv,
                           self.d_corner_area0, self.v], outputs=[self.v_forced, self.moment_cols])
-        self._sum_moments(self.moment_cols, self.moment_sums)
+        self._sum_moments(self.moment_cols, self.moment_sums2)
         wp.launch(rotation.rigid_step, 1, device=dev, inputs=[h, self.moment_sums, self.body])
         p_a, p_b = self.p
         l_a, l_b = self.lam
@@ -364,52 +374,122 @@ class BalloonSim(Commands):
                   inputs=[h, self.cfg.solver.damping, self.body, self.x, self.v_forced],
                   outputs=[self.v, p_a, self.p_pred])
         l_a.zero_()
+        if self.fused:
+            p_a = self._iterate_fused(inv_h2, p_a, p_b, l_a, l_b)
+        else:
+            p_a = self._iterate_unfused(inv_h2, p_a, p_b, l_a, l_b)
+        wp.launch(rotation.finish, n, device=dev, inputs=[h, self.body, p_a, self.p_pred, self.x, self.v])
+        self._volume_sums(self.x)
+        wp.launch(gas.gas_finish, 1, device=dev, inputs=[prm, h, self.volume_sums, self.body])
+
+    def _gauss_seidel_sweep(self, inv_h2, p, lam, last):
+        """One coloured sweep over the springs, in place (rubber: no springs to sweep)."""
+        dev, prm = self.device, self.params
+        first_spring = len(self.topology.springs) if self.rubber else 0
+        if wp.get_device(dev).is_cpu:
+            wp.launch(constraints.project_springs_serial, 1, device=dev,
+                      inputs=[prm, inv_h2, self.d_inv_mass, self.d_springs, self.d_rest_length,
+                              first_spring, len(self.topology.springs), int(last), self.body, p, lam,
+                              self.residual])
+            return
+        for c in range(len(self.colour_offsets) - 1):
+            first, end = self.colour_offsets[c], self.colour_offsets[c + 1]
+            if first < first_spring:
+                continue
+            wp.launch(constraints.project_springs_colour, end - first, device=dev,
+                      inputs=[prm, inv_h2, self.d_inv_mass, self.d_springs, self.d_rest_length,
+                              first, int(last), self.body, p, lam, self.residual])
+
+    def _volume_partials(self, p):
+        """grad V at p and the sums the volume step needs: (partials, how many)."""
+        dev, w = self.device, self.width
+        wp.launch(constraints.volume_partials, (self.blocks, w), block_dim=w, device=dev,
+                  inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, w, self.body, p],
+                  outputs=[self.grad, self.volume_partials])
+        if self.blocks <= reduce.CONDENSE_ABOVE and w > 1:
+            return self.volume_partials, self.blocks
+        wp.launch(reduce.condense, (VOLUME_COLUMNS, w), block_dim=w, device=dev,
+                  inputs=[self.volume_partials, self.blocks], outputs=[self.volume_sums2])
+        return self.volume_sums2, 1
+
+    def _volume_sums(self, p):
+        """grad V at p, and V and sum w |grad V|^2 into volume_sums."""
+        if not self.fused:
+            wp.launch(constraints.volume_gradient, self.n_vertices, device=self.device,
+                      inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.body, p],
+                      outputs=[self.grad, self.volume_cols])
+            self._sum_volume(self.volume_cols, self.volume_sums2)
+            return
+        partials, count = self._volume_partials(p)
+        if partials is not self.volume_sums2:
+            wp.launch(reduce.condense, (VOLUME_COLUMNS, self.width), block_dim=self.width, device=self.device,
+                      inputs=[partials, count], outputs=[self.volume_sums2])
+
+    def _iterate_fused(self, inv_h2, p_a, p_b, l_a, l_b):
+        """solver.iterations passes, 2 launches each (Jacobi) - see constraints.py. Returns
+        the array holding the result."""
+        dev, prm, w = self.device, self.params, self.width
         iterations = self.cfg.solver.iterations
-        gauss_seidel = self.cfg.solver.method == "gauss_seidel"
-        is_cpu = wp.get_device(dev).is_cpu
+        self.volume_lambda.zero_()
+        k = 0  # volume steps taken
+        partials, count = self.volume_partials, 0  # no volume step pending
+        volume = not self.rubber  # rubber: the gas is a pressure force, not a volume target
         for it in range(iterations):
             last = it == iterations - 1
             if last:
                 self.residual.zero_()
-            if gauss_seidel:
-                # rubber replaces the springs (a thin rubber sheet has next to no bending stiffness)
-                first_spring = len(self.topology.springs) if self.rubber else 0
-                if is_cpu:
-                    wp.launch(constraints.project_springs_serial, 1, device=dev,
-                              inputs=[prm, inv_h2, self.d_inv_mass, self.d_springs, self.d_rest_length,
-                                      first_spring, len(self.topology.springs), int(last), self.body, p_a, l_a,
-                                      self.residual])
-                else:
-                    for c in range(len(self.colour_offsets) - 1):
-                        first, end = self.colour_offsets[c], self.colour_offsets[c + 1]
-                        if first < first_spring:
-                            continue
-                        wp.launch(constraints.project_springs_colour, end - first, device=dev,
-                                  inputs=[prm, inv_h2, self.d_inv_mass, self.d_springs, self.d_rest_length,
-                                          first, int(last), self.body, p_a, l_a, self.residual])
+            if self.cfg.solver.method == "gauss_seidel":
+                self._gauss_seidel_sweep(inv_h2, p_a, l_a, last)
+                if volume:
+                    partials, count = self._volume_partials(p_a)
+                    wp.launch(constraints.apply_volume, (self.blocks, w), block_dim=w, device=dev,
+                              inputs=[prm, inv_h2, self.d_inv_mass, w, self.body, self.grad, partials, count,
+                                      self.volume_lambda, k, p_a])
+                    k += 1
+                continue
+            wp.launch(constraints.project_springs_fused, (self.blocks, w), block_dim=w, device=dev,
+                      inputs=[prm, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
+                              self.d_spring_index, self.d_rest_length, self.d_jacobi_scale, w, int(last),
+                              self.body, p_a, self.grad, partials, count, self.volume_lambda, k, l_a],
+                      outputs=[p_b, l_b, self.residual])
+            k += 1
+            p_a, p_b = p_b, p_a
+            l_a, l_b = l_b, l_a
+            partials, count = self._volume_partials(p_a)
+        if volume and self.cfg.solver.method != "gauss_seidel":
+            wp.launch(constraints.apply_volume, (self.blocks, w), block_dim=w, device=dev,
+                      inputs=[prm, inv_h2, self.d_inv_mass, w, self.body, self.grad, partials, count,
+                              self.volume_lambda, k, p_a])
+        return p_a
+
+    def _iterate_unfused(self, inv_h2, p_a, p_b, l_a, l_b):
+        """The reference sequence: springs, then volume gradient / sum / multiplier / apply."""
+        dev, prm, n = self.device, self.params, self.n_vertices
+        iterations = self.cfg.solver.iterations
+        for it in range(iterations):
+            last = it == iterations - 1
+            if last:
+                self.residual.zero_()
+            if self.cfg.solver.method == "gauss_seidel":
+                self._gauss_seidel_sweep(inv_h2, p_a, l_a, last)
                 if not self.rubber:  # rubber: the gas is a pressure force, not a volume target
                     self._project_volume(p_a, inv_h2)
-            else:
-                wp.launch(constraints.project_springs, n, device=dev,
-                          inputs=[prm, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
-                                  self.d_spring_index, self.d_rest_length, self.d_jacobi_scale, int(last),
-                                  self.body, p_a, l_a], outputs=[p_b, l_b, self.residual])
-                self._project_volume(p_b, inv_h2)
-                p_a, p_b = p_b, p_a
-                l_a, l_b = l_b, l_a
-        wp.launch(rotation.finish, n, device=dev, inputs=[h, self.body, p_a, self.p_pred, self.x, self.v])
-        wp.launch(constraints.volume_gradient, n, device=dev,
-                  inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.body, self.x],
-                  outputs=[self.grad, self.volume_cols])
-        self._sum_volume(self.volume_cols, self.volume_sums)
-        wp.launch(gas.gas_finish, 1, device=dev, inputs=[prm, h, self.volume_sums, self.body])
+                continue
+            wp.launch(constraints.project_springs, n, device=dev,
+                      inputs=[prm, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
+                              self.d_spring_index, self.d_rest_length, self.d_jacobi_scale, int(last),
+                              self.body, p_a, l_a], outputs=[p_b, l_b, self.residual])
+            self._project_volume(p_b, inv_h2)
+            p_a, p_b = p_b, p_a
+            l_a, l_b = l_b, l_a
+        return p_a
 
     def _project_volume(self, p, inv_h2):
         dev, n = self.device, self.n_vertices
         wp.launch(constraints.volume_gradient, n, device=dev,
                   inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.body, p],
                   outputs=[self.grad, self.volume_cols])
-        self._sum_volume(self.volume_cols, self.volume_sums)
+        self._sum_volume(self.volume_cols, self.volume_sums2)
         wp.launch(constraints.volume_multiplier, 1, device=dev,
                   inputs=[self.params, inv_h2, self.volume_sums, self.body])
         wp.launch(constraints.project_volume, n, device=dev, inputs=[self.d_inv_mass, self.body, self.grad, p])

@@ -1,0 +1,45 @@
+"""The fused constraint iteration (GPU default) against the unfused reference sequence.
+
+The fused kernels apply the volume correction on the fly inside the next spring pass and add the
+volume sums inside every block (constraints.py); mathematically the sequence is the same, so the
+two must agree to float32 rounding (sums in another order on the GPU). Each case runs both paths
+on TEST_DEVICE from the same start: inflate (volume target rising), then release.
+"""
+import numpy as np
+import pytest
+
+from solver import reduce
+from solver_scenes import make_sim, mesh_volume
+
+
+def run(fused: bool, method: str, mesh: str):
+    sim = make_sim(mesh={"path": mesh, "size": 0.2},
+                   solver={"method": method, "iterations": 6, "substeps": 2, "guards": False})
+    sim.fused = fused
+    sim.inflate(0.2)
+    for _ in range(20):
+        sim.step()
+    sim.inflate(0.0)
+    sim.open_outlet(1.0)
+    for _ in range(20):
+        sim.step()
+    return sim
+
+
+@pytest.mark.parametrize("method", ["jacobi", "gauss_seidel"])
+@pytest.mark.parametrize("mesh, condense", [("icosphere:3", 1024), ("icosphere:4", 1024), ("icosphere:4", 4)])
+def test_fused_matches_unfused(method, mesh, condense, monkeypatch):
+    """icosphere:4 is 11 blocks of 256 on a GPU: the partials are summed in every block, or
+    (condense 4) folded by one launch first, the path of meshes above 1024 blocks."""
+    monkeypatch.setattr(reduce, "CONDENSE_ABOVE", condense)
+    ref, fused = run(False, method, mesh), run(True, method, mesh)
+    a, b = ref.state(), fused.state()
+    x_ref, x = ref.vertices(), fused.vertices()
+    size = np.ptp(x_ref, axis=0).max()
+    # float32 positions: agreement to ~1e-5 of the size after 80 substeps of a changing shape
+    assert np.abs(x - x_ref).max() < 1e-5 * size
+    assert abs(b.volume - a.volume) < 1e-5 * a.volume
+    assert abs(b.pressure - a.pressure) < 1e-6 * a.pressure
+    np.testing.assert_allclose(b.com, a.com, atol=1e-5 * size)
+    # and the fused path's volume is the mesh's (host float64 divergence theorem)
+    assert abs(mesh_volume(x - b.com, fused.mesh.faces) - b.volume) < 1e-4 * b.volume
