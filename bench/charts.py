@@ -41,7 +41,7 @@ def scaling_chart(data: dict, speed: dict | None, path: Path) -> Path:
     for r in data["rows"]:
         if not _fin(r.get("ms_mean")):
             continue
-        if not str(r["mesh"]).startswith("icosphere"):
+        if not str(r["mesh"]).startswith(("icosphere", "sphere:")):
             others.append(r)
             continue
         key = (r["method"], r["reaction"], _graph_label(r), r.get("guards", "off"))

@@ -154,7 +154,7 @@ def fit_exponents(rows: list[dict]) -> list[dict]:
     out = []
     groups: dict = {}
     for r in rows:
-        if (str(r["mesh"]).startswith("icosphere") and r.get("ms_mean") and r.get("guards") != "on"
+        if (str(r["mesh"]).startswith(("icosphere", "sphere:")) and r.get("ms_mean") and r.get("guards") != "on"
                 and r.get("fidelity", "shell") == "shell"):
             groups.setdefault((r["method"], r["reaction"], r["cuda_graph"], r.get("fused")), []).append(r)
     for (method, reaction, graph, fused), rs in groups.items():

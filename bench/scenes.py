@@ -41,12 +41,14 @@ def mesh_file(name: str) -> Path | None:
 
 
 def scaling_meshes(is_cuda: bool, quick: bool) -> list[dict]:
-    """Icospheres 4.. (8 on CUDA only; CPU --quick stops at 6 = 41k), then fandisk and the bunny."""
-    if is_cuda:
-        subs = [4, 5, 6, 7, 8]
-    else:
-        subs = [4, 5, 6] if quick else [4, 5, 6]
+    """Icospheres 4.. (2.5k, 10k, 41k; on CUDA also 164k and 655k, and Fibonacci spheres of
+    exactly 100k and 1M vertices for the targets), then fandisk and the bunny."""
+    subs = [4, 5, 6, 7, 8] if is_cuda else [4, 5, 6]
     meshes = [{"name": f"icosphere:{s}", "path": f"icosphere:{s}", "fill_holes": False, "subdiv": s} for s in subs]
+    if is_cuda:
+        meshes.insert(3, {"name": "sphere:100000", "path": "sphere:100000", "fill_holes": False})
+        if not quick:
+            meshes.append({"name": "sphere:1000000", "path": "sphere:1000000", "fill_holes": False})
     fandisk = mesh_file("fandisk.obj")
     meshes.append({"name": "fandisk", "path": str(fandisk) if fandisk else None, "fill_holes": False,
                    "note": None if fandisk else "fandisk.obj not found (.baselines/meshes or ../shared/meshes)"})

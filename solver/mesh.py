@@ -32,9 +32,35 @@ def icosphere(subdivisions: int, radius: float = 1.0) -> tuple[np.ndarray, np.nd
     return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int32)
 
 
+def fibonacci_sphere(n: int, radius: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """A sphere of exactly n near-uniform vertices (Fibonacci lattice, convex-hull faces, wound
+    outwards): sizes between the icosphere's factor-4 steps, e.g. 100k or 1M vertices."""
+    from scipy.spatial import ConvexHull
+
+    k = np.arange(n, dtype=np.float64) + 0.5
+    z = 1.0 - 2.0 * k / n
+    r = np.sqrt(1.0 - z * z)
+    phi = np.pi * (3.0 - np.sqrt(5.0)) * k
+    v = radius * np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+    f = ConvexHull(v).simplices.astype(np.int32)
+    tri = v[f]
+    outward = np.einsum("ij,ij->i", np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), tri.sum(1)) > 0
+    f[~outward] = f[~outward][:, ::-1]
+    return v, f
+
+
 def load_mesh(path: str, size: float, fill_holes: bool = False) -> ShellMesh:
     """Load a closed shell, merged by position, checked, centred and scaled so its largest
-    extent is `size` metres. `path` may be "icosphere:SUBDIV"."""
+    extent is `size` metres. `path` may be "icosphere:SUBDIV" or "sphere:VERTICES"."""
+    if path.startswith("sphere:"):
+        try:
+            n = int(path.split(":", 1)[1])
+        except ValueError:
+            raise MeshError(f"'{path}': expected sphere:VERTICES, e.g. sphere:100000") from None
+        if not 12 <= n <= 4_000_000:
+            raise MeshError(f"'{path}': vertices must be in 12..4000000")
+        v, f = fibonacci_sphere(n, radius=0.5 * size)
+        return ShellMesh(v, f, path)
     if path.startswith("icosphere:"):
         try:
             sub = int(path.split(":", 1)[1])

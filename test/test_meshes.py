@@ -75,3 +75,17 @@ def test_deterministic(mm, shape):
     assert disk.faces.shape == mesh.faces.shape
     assert np.array_equal(disk.faces, mesh.faces)
     assert np.abs(disk.vertices - mesh.vertices).max() <= 1e-6
+
+
+def test_fibonacci_sphere_is_a_closed_outward_sphere():
+    """sphere:N (benchmark sizes between icosphere steps): N vertices, Euler characteristic 2,
+    every edge shared by two faces, volume within 0.1% of 4/3 pi r^3 at 20k vertices."""
+    import trimesh as tm
+
+    from solver.mesh import load_mesh
+
+    m = load_mesh("sphere:20000", 0.3)
+    assert len(m.vertices) == 20000
+    t = tm.Trimesh(m.vertices, m.faces, process=False)
+    assert t.is_watertight and t.is_winding_consistent and t.euler_number == 2
+    assert abs(m.volume / (4 / 3 * np.pi * 0.15 ** 3) - 1) < 1e-3

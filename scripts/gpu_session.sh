@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# GPU runs of one device session, after the wheels are installed in /tmp/site (see
+# ../shared/device/README.md). Usage on the device:  scripts/gpu_session.sh STAGE...
+#   tests      the solver tests on CUDA (BALLOON_TEST_DEVICE=cuda)   -> $OUT/cuda_tests.log
+#   bench      python -m bench all --device cuda (scaling, probes, Newton, accuracy) -> $OUT/bench.tgz
+#   stability  python -m bench stability --device cuda --quick      -> $OUT/stability.tgz
+# Results come back under $OUT (at most 8 files), copied into bench/results/gpu by the caller.
+set -uo pipefail
+export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+# ../shared does not travel: the real meshes come in .baselines/meshes
+[ -d ../shared/meshes ] || { mkdir -p ../shared && ln -sfn "$PWD/.baselines/meshes" ../shared/meshes; }
+nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv > "$OUT/gpu.txt" 2>&1
+for stage in "$@"; do
+  start=$(date +%s)
+  case "$stage" in
+    tests)
+      BALLOON_TEST_DEVICE=cuda timeout 420 python3 -m pytest -q -rs test/ -k "solver or fibonacci" \
+        2>&1 | tail -60 > "$OUT/cuda_tests.log" ;;
+    bench)
+      timeout 560 python3 -m bench all --device cuda --budget-min "${BENCH_MIN:-8.5}" --no-charts \
+        --out "$OUT/results" > "$OUT/bench.log" 2>&1
+      tar -C "$OUT" -czf "$OUT/bench.tgz" results bench.log && rm -rf "$OUT/results" ;;
+    stability)
+      timeout 560 python3 -m bench stability --device cuda --quick --no-charts --out "$OUT/stab" \
+        > "$OUT/stability.log" 2>&1
+      tar -C "$OUT" -czf "$OUT/stability.tgz" stab stability.log && rm -rf "$OUT/stab" ;;
+    *) echo "unknown stage $stage" >&2 ;;
+  esac
+  echo "stage $stage: $(( $(date +%s) - start )) s" | tee -a "$OUT/stages.txt"
+done
