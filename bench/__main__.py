@@ -27,7 +27,8 @@ class Context:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("part", choices=["speed", "accuracy", "scaling", "all", "chart", "stability", "membrane"])
+    ap.add_argument("part", choices=["speed", "accuracy", "scaling", "perf", "all", "chart", "stability", "membrane"],
+                    help="perf = scaling + speed (no accuracy sweep)")
     ap.add_argument("dir", nargs="?", help="chart: folder with the JSON results (default bench/results)")
     ap.add_argument("--device", default="cpu", help="cpu | cuda | cuda:N")
     ap.add_argument("--quick", action="store_true", help="fewer sizes/frames/sweep points (CPU: minutes)")
@@ -61,7 +62,7 @@ def main(argv=None) -> int:
         print("no CUDA device available", file=sys.stderr)
         return 2
     minutes = args.budget_min
-    if minutes is None and args.part == "all":
+    if minutes is None and args.part in ("all", "perf"):
         minutes = 7.0 if args.device.startswith("cuda") else (4.5 if args.quick else None)
     budget = Budget(minutes * 60 if minutes else None)
     out = Path(args.out)
@@ -74,9 +75,10 @@ def main(argv=None) -> int:
 
     from . import accuracy, scaling, speed
 
-    parts = ["scaling", "speed", "accuracy"] if args.part == "all" else [args.part]
+    parts = {"all": ["scaling", "speed", "accuracy"], "perf": ["scaling", "speed"]}.get(args.part, [args.part])
     # share of the budget kept for the parts still to come (scaling may use ~half of it)
-    reserve = {"scaling": 0.5, "speed": 0.32, "accuracy": 0.0} if args.part == "all" else {}
+    reserve = {"all": {"scaling": 0.5, "speed": 0.32, "accuracy": 0.0},
+               "perf": {"scaling": 0.4, "speed": 0.0}}.get(args.part, {})
     failed = []
     for part in parts:
         if budget.seconds is not None:

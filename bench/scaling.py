@@ -25,6 +25,15 @@ def frames_for(ctx) -> dict:
     return {"fixed": 500}
 
 
+def steady_scene(sim) -> None:
+    """The timed scene: gas held at 3000 Pa by the regulator, a 2 m/s wind, outlet closed. Every
+    kernel of the full model runs each substep (the geodesic reaction with zero thrust costs the
+    same), and the state stays finite at 1 substep on fine meshes. (A released jet at 1 substep
+    diverges from ~10k vertices on: that is the stability suite's business, not a timing.)"""
+    sim.hold_pressure(3000.0)
+    sim.set_wind((2.0, 0.0, 0.0))
+
+
 def measure(ctx, mesh: dict, method: str, reaction: str, graph_modes=None, guards: bool = False) -> list[dict]:
     """Time one (mesh, method, reaction) on ctx.device; CUDA: graph on, then off on the same sim."""
     key = (mesh["path"], method, reaction, guards)
@@ -50,7 +59,7 @@ def measure(ctx, mesh: dict, method: str, reaction: str, graph_modes=None, guard
     if pool0 is not None:
         wp.synchronize_device(dev)
         pool = wp.get_mempool_used_mem_current(dev) - pool0
-    sim.open_outlet(1.0)
+    steady_scene(sim)
     t0 = time.perf_counter()
     sim.step()  # kernel load, geodesics, graph capture
     perf.sync(dev)
@@ -126,7 +135,7 @@ def measure_rigid(ctx, mesh: dict) -> list[dict]:
     cfg["solver"]["fidelity"] = "rigid"
     try:
         sim = make_sim(cfg)
-        sim.open_outlet(1.0)
+        steady_scene(sim)
         for _ in range(5):
             sim.step()
         frames, _ = perf.adaptive_frames(sim, "cpu", 0.5 if ctx.quick else 2.0, 10, 500)
@@ -200,12 +209,13 @@ def run(ctx) -> dict:
                 notes.append(f"{mesh['name']}: skipped, over the time budget")
                 continue
         t0 = time.perf_counter()
+        big = n > 50_000  # CUDA: graph-off and unfused rows only where launch overhead matters
         for method, reaction in combos:
-            graph_modes = None if reaction == "geodesic" else ([True] if ctx.is_cuda else [False])
+            graph_modes = None if reaction == "geodesic" and not big else ([True] if ctx.is_cuda else [False])
             rows += measure(ctx, mesh, method, reaction, graph_modes)
-        if solver_has("guards") and (ctx.is_cuda or n <= 12_000):  # the default: guards on (frames may be redone)
+        if solver_has("guards") and n <= (200_000 if ctx.is_cuda else 12_000):  # the default: guards on
             rows += measure(ctx, mesh, "gauss_seidel", "geodesic", [True] if ctx.is_cuda else [False], guards=True)
-        if solver_has("fidelity"):
+        if solver_has("fidelity") and not big:  # host-side per-vertex transform: cost grows with N
             rows += measure_rigid(ctx, mesh)
         last_cost, last_n = time.perf_counter() - t0, n
     add_roofline(rows, bw["bandwidth_GBps"])
@@ -239,9 +249,9 @@ def run(ctx) -> dict:
                        "exponent_largest3"], "growth exponent (ms ~ N^k):")
     for nline in notes:
         print("note:", nline, flush=True)
-    payload = {"scene": {"description": "inflated helium balloon, 3000 Pa initial excess pressure, outlet "
-                                        "open (1.0), full model; iterations 10, substeps 1, other settings "
-                                        "SimConfig defaults", "iterations": TIMING_ITERATIONS,
+    payload = {"scene": {"description": "inflated helium balloon held at 3000 Pa excess by the regulator, "
+                                        "2 m/s wind, outlet closed, full model; iterations 10, substeps 1, "
+                                        "other settings SimConfig defaults", "iterations": TIMING_ITERATIONS,
                          "substeps": TIMING_SUBSTEPS, "dt": 1 / 60},
                "bandwidth": bw, "rows": rows, "exponents": fits, "notes": notes,
                "timing": "ms_mean: throughput loop (sync before/after the loop); ms_sync_*: every frame "

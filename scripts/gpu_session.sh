@@ -2,7 +2,7 @@
 # GPU runs of one device session, after the wheels are installed in /tmp/site (see
 # ../shared/device/README.md). Usage on the device:  scripts/gpu_session.sh STAGE...
 #   tests      the solver tests on CUDA (BALLOON_TEST_DEVICE=cuda)   -> $OUT/cuda_tests.log
-#   bench      python -m bench all --device cuda (scaling, probes, Newton, accuracy) -> $OUT/bench.tgz
+#   bench      python -m bench perf|all --device cuda (scaling, probes, Newton[, accuracy]) -> $OUT/bench.tgz
 #   stability  python -m bench stability --device cuda --quick      -> $OUT/stability.tgz
 # Results come back under $OUT (at most 8 files), copied into bench/results/gpu by the caller.
 set -uo pipefail
@@ -15,10 +15,10 @@ for stage in "$@"; do
   start=$(date +%s)
   case "$stage" in
     tests)
-      BALLOON_TEST_DEVICE=cuda timeout 420 python3 -m pytest -q -rs test/ -k "solver or fibonacci" \
-        2>&1 | tail -60 > "$OUT/cuda_tests.log" ;;
+      BALLOON_TEST_DEVICE=cuda timeout 420 python3 -m pytest -q -rfEs test/test_solver_*.py \
+        test/test_meshes.py::test_fibonacci_sphere_is_a_closed_outward_sphere > "$OUT/cuda_tests.log" 2>&1 ;;
     bench)
-      timeout 560 python3 -m bench all --device cuda --budget-min "${BENCH_MIN:-8.5}" --no-charts \
+      timeout 560 python3 -m bench ${BENCH_PART:-perf} --device cuda --budget-min "${BENCH_MIN:-8.5}" --no-charts \
         --out "$OUT/results" > "$OUT/bench.log" 2>&1
       tar -C "$OUT" -czf "$OUT/bench.tgz" results bench.log && rm -rf "$OUT/results" ;;
     stability)

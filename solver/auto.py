@@ -56,6 +56,9 @@ def resolve(cfg: SimConfig, device_kind: str) -> tuple[SimConfig, str]:
     """A concrete config (fidelity shell or rigid) for cfg.solver.fidelity == 'auto', and why."""
     s = cfg.solver
     path = Path(s.auto_table) if s.auto_table else TABLES / f"speed_accuracy_{device_kind}.csv"
+    if not s.auto_table and not path.is_file():  # GPU tables carry the card: speed_accuracy_cuda-<card>.csv
+        tagged = sorted(TABLES.glob(f"speed_accuracy_{device_kind}-*.csv"))
+        path = tagged[0] if tagged else path
     if not path.is_file():
         raise ConfigError(f"fidelity auto needs a measured speed/accuracy table, '{path}' is missing: "
                           f"run `python -m bench accuracy --device {device_kind}` or set solver.auto_table")

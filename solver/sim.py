@@ -299,7 +299,7 @@ class BalloonSim(Commands):
     def _launch_frame(self, dt: float, substeps: int):
         with wp.ScopedDevice(self.device):
             if self.cfg.solver.cuda_graph and wp.get_device(self.device).is_cuda:
-                key = (dt, substeps)
+                key = (dt, substeps, self.fused)  # a graph replays the path it captured
                 if key not in self._graphs:
                     with wp.ScopedCapture(device=self.device) as capture:
                         self._frame(dt, substeps)
