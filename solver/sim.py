@@ -532,6 +532,16 @@ class BalloonSim(Commands):
         return self.v.numpy().astype(np.float64) + np.cross(st.angular_velocity, x - st.com)
 
 
+    def remeshed(self, path: str) -> "BalloonSim":
+        """A simulator on another mesh of the same shape (e.g. another resolution: icosphere:5,
+        meshes/round_9k.obj) in this one's state: gas, pose, momentum and controls carry over
+        (solver/remesh.py). The old simulator is left as it was."""
+        from . import remesh
+
+        new = BalloonSim(self.cfg.replace(mesh={"path": path}))
+        remesh.transfer(self, new)
+        return new
+
     def set_motion(self, linear=(0.0, 0.0, 0.0), angular=(0.0, 0.0, 0.0)):
         """Give the whole balloon a rigid velocity (m/s) and spin (rad/s, world) - for tests/scenes."""
         self.v.assign(np.tile(np.asarray(linear, np.float32), (self.n_vertices, 1)))
