@@ -32,6 +32,7 @@ balloon_sim:
       bending_compliance: 0.01  # m/N, XPBD compliance of bending springs [applied at the next reset]
       volume_compliance: 0.0  # m^3/Pa, XPBD compliance of the global volume constraint [applied at the next reset]
       rest_shape_follows_gas: true  # spring rest lengths scale with (V0/V_rest)^(1/3) [applied at the next reset]
+      min_area_fraction: 0.05  # 1, no triangle's area below this share of its rest area (0: off) [applied at the next reset]
       prestrain: 0.02  # 1, springs rest this much shorter than the inflated shape: the membrane tension that keeps a pressurised balloon taut [applied at the next reset]
       material: springs  # "springs" (paper), "neo_hookean" or "mooney_rivlin" rubber (membrane.py) [applied at the next reset]
       shear_modulus: 300000.0  # Pa, mu = 2 c1 of the rubber (latex ~0.3 MPa) [applied at the next reset]

@@ -47,6 +47,7 @@ class ShellConfig:
     bending_compliance: float = 1.0e-2  # m/N, XPBD compliance of bending springs
     volume_compliance: float = 0.0  # m^3/Pa, XPBD compliance of the global volume constraint
     rest_shape_follows_gas: bool = True  # spring rest lengths scale with (V0/V_rest)^(1/3)
+    min_area_fraction: float = 0.05  # 1, no triangle's area below this share of its rest area (0: off)
     prestrain: float = 0.02  # 1, springs rest this much shorter than the inflated shape: the
     #                          membrane tension that keeps a pressurised balloon taut
     material: str = "springs"  # "springs" (paper), "neo_hookean" or "mooney_rivlin" rubber (membrane.py)
@@ -173,6 +174,8 @@ class SimConfig:
             positive("shell", name, getattr(self.shell, name))
         positive("shell", "mooney_alpha", self.shell.mooney_alpha, allow_zero=True)
         positive("solver", "damping", self.solver.damping, allow_zero=True)
+        if not 0.0 <= self.shell.min_area_fraction < 1.0:
+            raise ConfigError(f"shell.min_area_fraction must be in [0, 1), got {self.shell.min_area_fraction!r}")
         if not 0.0 <= self.shell.prestrain < 0.5:
             raise ConfigError(f"shell.prestrain must be in [0, 0.5), got {self.shell.prestrain!r}")
         for name in ("structural_compliance", "bending_compliance", "volume_compliance"):

@@ -370,3 +370,51 @@ def apply_volume(
         volume_lambda[k + 1] = lam_v + dlam_v
     if i < p.shape[0]:
         p[i] = corrected(p, grad, inv_mass_rest, i, float(dlam_v / b.mass_scale))
+
+
+# ---- triangle-area floor ----------------------------------------------------------------------
+@wp.kernel
+def area_floor(
+    # Model:
+    inv_mass_rest: wp.array(dtype=float),
+    face_offsets: wp.array(dtype=int),
+    face_pair: wp.array(dtype=wp.vec2i),
+    area_rest: wp.array(dtype=float),  # m^2, rest area of each (vertex, incident face) entry
+    min_fraction: float,
+    # State in:
+    body: wp.array(dtype=Body),
+    p_in: wp.array(dtype=wp.vec3),
+    # State out:
+    p_out: wp.array(dtype=wp.vec3),
+):
+    """Unilateral PBD constraint A_f >= min_fraction * A_rest * rest_scale^2 on every triangle
+    (issue: stability): a collapsing triangle is pushed back open in its own plane instead of
+    passing through zero area and inverting. Jacobi: each vertex evaluates its incident faces
+    (all three gradients, so the three corners agree) and averages its shares. The gradients of
+    a triangle's area sum to zero, so the correction moves no centre of mass."""
+    i = wp.tid()
+    rs = float(body[0].rest_scale)
+    p_i = p_in[i]
+    w_i = inv_mass_rest[i]
+    dp = wp.vec3(0.0)
+    active = int(0)
+    for s in range(face_offsets[i], face_offsets[i + 1]):
+        jk = face_pair[s]
+        p_j = p_in[jk[0]]
+        p_k = p_in[jk[1]]
+        c = wp.cross(p_j - p_i, p_k - p_i)
+        twice = wp.length(c)
+        floor = 2.0 * min_fraction * area_rest[s] * rs * rs
+        if twice < floor and twice > 1.0e-20:
+            n = c / twice
+            g_i = 0.5 * wp.cross(n, p_k - p_j)  # dA/dp, in the plane, away from the opposite edge
+            g_j = 0.5 * wp.cross(n, p_i - p_k)
+            g_k = 0.5 * wp.cross(n, p_j - p_i)
+            denom = (w_i * wp.dot(g_i, g_i) + inv_mass_rest[jk[0]] * wp.dot(g_j, g_j)
+                     + inv_mass_rest[jk[1]] * wp.dot(g_k, g_k))
+            if denom > 0.0:
+                dp += (-0.5 * (twice - floor) / denom * w_i) * g_i
+                active += 1
+    if active > 1:
+        dp = dp / float(active)
+    p_out[i] = p_i + dp

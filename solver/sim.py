@@ -127,6 +127,11 @@ class BalloonSim(Commands):
             dm_inv, area0 = membrane.rest_frames(v, tri)
         else:
             dm_inv, area0 = np.eye(2)[None], np.ones(1)
+        # rest area of each (vertex, incident face) entry, for the triangle-area floor
+        corner_v = v[np.repeat(np.arange(len(v)), np.diff(topo.face_offsets))]
+        pair_area = 0.5 * np.linalg.norm(np.cross(v[topo.face_pair[:, 0]] - corner_v,
+                                                  v[topo.face_pair[:, 1]] - corner_v), axis=1)
+        self.d_pair_area = arr(pair_area.astype(np.float32), float)
         self.d_corner_dm_inv = arr(dm_inv.astype(np.float32), wp.mat22)
         self.d_corner_area0 = arr(area0.astype(np.float32), float)
         self.d_geo = wp.zeros(len(v), dtype=float, device=dev)
@@ -378,6 +383,12 @@ class BalloonSim(Commands):
             p_a = self._iterate_fused(inv_h2, p_a, p_b, l_a, l_b)
         else:
             p_a = self._iterate_unfused(inv_h2, p_a, p_b, l_a, l_b)
+        if self.cfg.shell.min_area_fraction > 0 and not self.rubber:
+            p_b = self.p[1] if p_a is self.p[0] else self.p[0]
+            wp.launch(constraints.area_floor, n, device=dev,
+                      inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.d_pair_area,
+                              self.cfg.shell.min_area_fraction, self.body, p_a], outputs=[p_b])
+            p_a = p_b
         wp.launch(rotation.finish, n, device=dev, inputs=[h, self.body, p_a, self.p_pred, self.x, self.v])
         self._volume_sums(self.x)
         wp.launch(gas.gas_finish, 1, device=dev, inputs=[prm, h, self.volume_sums, self.body])

@@ -101,3 +101,35 @@ def test_folding_guard(guards):
         assert folded == 0 and sim.rejections > 0
     else:
         assert folded > 50
+
+
+def smallest_area_ratio(min_area_fraction):
+    """Balloon dog (thin legs): inflate, then a full release at few iterations, no guards; the
+    smallest triangle area seen, over its rest area (host, from the vertices)."""
+    sim = make_sim(mesh={"path": "meshes/dog_2k5.obj", "size": 0.2},
+                   shell={"min_area_fraction": min_area_fraction},
+                   solver={"iterations": 6, "substeps": 2, "guards": False})
+    f = sim.mesh.faces
+    area = lambda x: 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)  # noqa: E731
+    a0 = area(sim.vertices())
+    sim.inflate(0.2)
+    worst = 1.0
+    for frame in range(60):
+        if frame == 20:
+            sim.inflate(0.0)
+            sim.open_outlet(1.0)
+        sim.step()
+        worst = min(worst, float((area(sim.vertices()) / a0).min()))
+    return worst
+
+
+@pytest.mark.parametrize("floor", [0.0, 0.05])
+def test_area_floor(floor):
+    """Without the floor a dog's triangle collapses to ~1% of its rest area (measured 1.4%); with
+    shell.min_area_fraction 0.05 none goes below ~0.05 (one Jacobi pass per substep: measured
+    4.8%, asserted 4%)."""
+    worst = smallest_area_ratio(floor)
+    if floor == 0.0:
+        assert worst < 0.02
+    else:
+        assert worst > 0.8 * floor
