@@ -10,16 +10,15 @@ Volume: V = (1/3) sum_i p_i . grad_i V (Euler's theorem, V is cubic in p), so on
 vertex's triangles gives both the gradient and its share of V; a column sum gives V and
 sum w |grad V|^2, and the multiplier step follows.
 
-Fused iteration (the default path, 2 launches per Jacobi iteration): `volume_partials` writes
-grad V and per-block partial sums; the next `project_springs_fused` has every block add the
-partials itself, form the same multiplier step, and apply the volume correction on the fly to
+Fused iteration (the GPU path, 3 launches per Jacobi iteration): `volume_partials` writes
+grad V and per-block partial sums, reduce.condense folds them; the next `project_springs_fused`
+forms the multiplier step from the two totals and applies the volume correction on the fly to
 each position it reads (its own and its neighbours') before projecting the springs. The result
-is the unfused sequence springs -> volume -> springs ..., without the sum/multiplier/apply
-launches in between. `apply_volume` applies the last pending correction.
+is the unfused sequence springs -> volume -> springs ..., without the multiplier/apply launches
+in between. `apply_volume` applies the last pending correction.
 """
 import warp as wp
 
-from .reduce import sum_partials
 from .types import Body, Params
 
 
@@ -212,12 +211,12 @@ def project_springs_serial(
 
 # ---- fused iteration --------------------------------------------------------------------------
 @wp.func
-def volume_step(params: Params, inv_dt2: wp.float64, body: Body, partials: wp.array2d(dtype=wp.float64),
+def volume_step(params: Params, inv_dt2: wp.float64, body: Body, sums: wp.array2d(dtype=wp.float64),
                 count: int, lambda_before: wp.float64):
-    """XPBD step of the volume multiplier from the partial sums (V, sum w |grad V|^2) of the
-    shape the gradient was taken at. Every thread of the block must call it (tile sums)."""
-    volume = sum_partials(partials, 0, count)
-    weight = sum_partials(partials, 1, count)
+    """XPBD step of the volume multiplier from the sums (V, sum w |grad V|^2; reduce.condense)
+    of the shape the gradient was taken at; count 0: no step pending."""
+    volume = sums[0, 0]
+    weight = sums[1, 0]
     alpha_t = params.volume_compliance * inv_dt2
     denom = weight + alpha_t
     dlam = wp.float64(0.0)
@@ -290,7 +289,7 @@ def project_springs_fused(
     body: wp.array(dtype=Body),
     p_in: wp.array(dtype=wp.vec3),
     grad: wp.array(dtype=wp.vec3),  # grad V at p_in (from volume_partials)
-    partials: wp.array2d(dtype=wp.float64),  # its sums; count 0: no pending volume step
+    partials: wp.array2d(dtype=wp.float64),  # (2, 1) its sums; count 0: no pending volume step
     count: int,
     volume_lambda: wp.array(dtype=wp.float64),  # [k] before this step; [k + 1] written here
     k: int,

@@ -1,10 +1,10 @@
 """Deterministic sums without atomics (the same input gives the same bits every run).
 
-A sum is two stages of block reductions: each block of `width` threads loads TILE consecutive
-values of a row with one tile load and sums them (`block_sums`), and the consumer of the sum
-adds the row's block partials itself in TILE-sized chunks (`sum_partials`, called by every block
-that needs the total, so no extra launch and no host round trip). Where there are many partials,
-`condense` first folds them into one value per row.
+A sum is two stages of block reductions: each block of `width` threads sums `width` consecutive
+values of a row with one tile sum (`block_sums`, or the producer kernel itself, e.g.
+constraints.volume_partials), then one block per row folds the block partials (`condense`).
+Consumers read the folded total with a plain load. Each kernel issues one tile op per value it
+reduces, and never reads a shared tile that a later tile op could overwrite.
 
 On the GPU a block is `width` = 256 threads. On the CPU Warp runs one logical thread per block
 (tile semantics of warp 1.19), so `width` = 1 and each tile op is a plain loop in that thread:
@@ -12,39 +12,45 @@ the same kernels, the same order of additions for a given device.
 """
 import warp as wp
 
-TILE = 256  # values per tile load / per block partial
-CONDENSE_ABOVE = 1024  # more partials than this: fold them in one launch first
+TILE = 256  # threads per block on the GPU
 
 
 @wp.func
-def sum_partials(partials: wp.array2d(dtype=wp.float64), row: int, count: int):
-    """Sum of partials[row, :count]. Every thread of the block must call it (tile ops)."""
-    if count == 1:  # uniform across the block, so no thread skips a tile op another runs
-        return partials[row, 0]
+def sum_partials(partials: wp.array2d(dtype=wp.float64), row: int, count: int, lane: int, width: int):
+    """Sum of partials[row, :count] by one block: each thread adds a strided share serially,
+    then one tile sum (one tile op per call: no shared tile is reused while another thread may
+    still read it). The total is meant for lane 0. Every thread of the block must call it."""
     acc = wp.float64(0.0)
-    for c in range((count + TILE - 1) // TILE):
-        acc += wp.tile_sum(wp.tile_load(partials[row], shape=TILE, offset=c * TILE))[0]
-    return acc
+    c = lane
+    while c < count:
+        acc += partials[row, c]
+        c += width
+    return wp.tile_sum(wp.tile(acc))[0]
 
 
 @wp.kernel
 def block_sums(
     # In:
     values: wp.array2d(dtype=wp.float64),  # (K, N)
+    width: int,
     # Out:
-    partials: wp.array2d(dtype=wp.float64),  # (K, ceil(N / TILE))
+    partials: wp.array2d(dtype=wp.float64),  # (K, ceil(N / width))
 ):
     k, b, lane = wp.tid()
-    s = wp.tile_sum(wp.tile_load(values[k], shape=TILE, offset=b * TILE))
+    i = b * width + lane
+    v = wp.float64(0.0)
+    if i < values.shape[1]:
+        v = values[k, i]
+    s = wp.tile_sum(wp.tile(v))
     if lane == 0:
         partials[k, b] = s[0]
 
 
 @wp.kernel
-def condense(partials: wp.array2d(dtype=wp.float64), count: int, out: wp.array2d(dtype=wp.float64)):
-    """out[k, 0] = sum of partials[k, :count]."""
+def condense(partials: wp.array2d(dtype=wp.float64), count: int, width: int, out: wp.array2d(dtype=wp.float64)):
+    """out[k, 0] = sum of partials[k, :count], one block per row."""
     k, lane = wp.tid()
-    s = sum_partials(partials, k, count)
+    s = sum_partials(partials, k, count, lane, width)
     if lane == 0:
         out[k, 0] = s
 
@@ -53,8 +59,8 @@ def block_width(device) -> int:
     return 1 if wp.get_device(device).is_cpu else TILE
 
 
-def n_blocks(n: int) -> int:
-    return (n + TILE - 1) // TILE
+def n_blocks(n: int, width: int) -> int:
+    return (n + width - 1) // width
 
 
 class ColumnSum:
@@ -62,12 +68,12 @@ class ColumnSum:
 
     def __init__(self, columns: int, n: int, device):
         self.width = block_width(device)
-        self.blocks = n_blocks(n)
+        self.blocks = n_blocks(n, self.width)
         self.partial = wp.zeros((columns, self.blocks), dtype=wp.float64, device=device)
 
     def __call__(self, values: wp.array2d, out: wp.array2d):
         k = values.shape[0]
         wp.launch(block_sums, dim=(k, self.blocks, self.width), block_dim=self.width,
-                  inputs=[values], outputs=[self.partial], device=values.device)
+                  inputs=[values, self.width], outputs=[self.partial], device=values.device)
         wp.launch(condense, dim=(k, self.width), block_dim=self.width,
-                  inputs=[self.partial, self.blocks], outputs=[out], device=values.device)
+                  inputs=[self.partial, self.blocks, self.width], outputs=[out], device=values.device)

@@ -158,7 +158,7 @@ class BalloonSim(Commands):
         self.volume_sums = self.volume_sums2.reshape((VOLUME_COLUMNS,))
         # fused volume projection: per-block partials, the multiplier after each iteration
         self.width = block_width(dev)
-        self.blocks = n_blocks(n) if self.width > 1 else n
+        self.blocks = n_blocks(n, self.width)
         self.volume_partials = wp.zeros((VOLUME_COLUMNS, self.blocks), dtype=wp.float64, device=dev)
         self.volume_lambda = wp.zeros(2 * cfg.solver.iterations + 2, dtype=wp.float64, device=dev)
         # GPU: fused iterations (fewer launches). CPU: launches are cheap and the fused kernels'
@@ -417,10 +417,8 @@ class BalloonSim(Commands):
         wp.launch(constraints.volume_partials, (self.blocks, w), block_dim=w, device=dev,
                   inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, w, self.body, p],
                   outputs=[self.grad, self.volume_partials])
-        if self.blocks <= reduce.CONDENSE_ABOVE and w > 1:
-            return self.volume_partials, self.blocks
         wp.launch(reduce.condense, (VOLUME_COLUMNS, w), block_dim=w, device=dev,
-                  inputs=[self.volume_partials, self.blocks], outputs=[self.volume_sums2])
+                  inputs=[self.volume_partials, self.blocks, w], outputs=[self.volume_sums2])
         return self.volume_sums2, 1
 
     def _volume_sums(self, p):
@@ -431,10 +429,7 @@ class BalloonSim(Commands):
                       outputs=[self.grad, self.volume_cols])
             self._sum_volume(self.volume_cols, self.volume_sums2)
             return
-        partials, count = self._volume_partials(p)
-        if partials is not self.volume_sums2:
-            wp.launch(reduce.condense, (VOLUME_COLUMNS, self.width), block_dim=self.width, device=self.device,
-                      inputs=[partials, count], outputs=[self.volume_sums2])
+        self._volume_partials(p)
 
     def _iterate_fused(self, inv_h2, p_a, p_b, l_a, l_b):
         """solver.iterations passes, 2 launches each (Jacobi) - see constraints.py. Returns

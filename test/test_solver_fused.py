@@ -8,7 +8,6 @@ on TEST_DEVICE from the same start: inflate (volume target rising), then release
 import numpy as np
 import pytest
 
-from solver import reduce
 from solver_scenes import make_sim, mesh_volume
 
 
@@ -27,11 +26,8 @@ def run(fused: bool, method: str, mesh: str):
 
 
 @pytest.mark.parametrize("method", ["jacobi", "gauss_seidel"])
-@pytest.mark.parametrize("mesh, condense", [("icosphere:3", 1024), ("icosphere:4", 1024), ("icosphere:4", 4)])
-def test_fused_matches_unfused(method, mesh, condense, monkeypatch):
-    """icosphere:4 is 11 blocks of 256 on a GPU: the partials are summed in every block, or
-    (condense 4) folded by one launch first, the path of meshes above 1024 blocks."""
-    monkeypatch.setattr(reduce, "CONDENSE_ABOVE", condense)
+@pytest.mark.parametrize("mesh", ["icosphere:3", "icosphere:4"])  # 3 and 11 blocks of 256 on a GPU
+def test_fused_matches_unfused(method, mesh):
     ref, fused = run(False, method, mesh), run(True, method, mesh)
     a, b = ref.state(), fused.state()
     x_ref, x = ref.vertices(), fused.vertices()
