@@ -42,10 +42,10 @@ def measure(ctx, mesh: dict, method: str, reaction: str, graph_modes=None, guard
     import warp as wp
 
     dev = ctx.device
-    # (CUDA graph, fused iterations): CUDA default both on; then graph off, then the unfused
-    # reference sequence (constraints.py) for the fusion ratio. CPU: its default (unfused).
-    graph_modes = graph_modes or ([True, False, (True, False)] if ctx.is_cuda else [False])
-    graph_modes = [m if isinstance(m, tuple) else (m, ctx.is_cuda) for m in graph_modes]
+    # (CUDA graph, fused iterations): the default (unfused) with the graph, without it, then the
+    # fused iterations (solver.fused_iterations, constraints.py) for the fusion ratio.
+    graph_modes = graph_modes or ([True, False, (True, True)] if ctx.is_cuda else [False])
+    graph_modes = [m if isinstance(m, tuple) else (m, False) for m in graph_modes]
     cfg = timing_cfg(mesh["path"], method, reaction, dev, graph=graph_modes[0][0], fill_holes=mesh["fill_holes"],
                      guards=guards)
     pool0 = None

@@ -34,7 +34,7 @@ def _ours(ctx, subdiv: int) -> dict:
         for reaction in ("geodesic", "uniform"):
             modes = None if reaction == "geodesic" else ([True] if ctx.is_cuda else [False])
             for r in measure(ctx, mesh, method, reaction, modes):
-                if r.get("fused", "on" if ctx.is_cuda else "off") == ("on" if ctx.is_cuda else "off"):  # the default
+                if r.get("fused", "off") == "off":  # the default
                     out[(method, reaction, r["cuda_graph"])] = r
     return out
 

@@ -77,6 +77,7 @@ balloon_sim:
       relaxation: 1.5  # Jacobi over-relaxation of the averaged spring corrections [applied at the next reset]
       damping: 0.0  # 1/s, decay rate of deformation velocities (0 = none; quasi-static runs) [applied at the next reset]
       cuda_graph: true  # capture a frame as a CUDA graph on cuda devices [read-only: set at start-up]
+      fused_iterations: false  # GPU: volume step fused into the spring pass (fewer launches); experimental: not yet verified on a GPU (README) [applied at the next reset]
       guards: true  # check every frame; roll back and retry with more substeps [applied at the next reset]
       max_substeps: 64  # the guards' retry limit [applied at the next reset]
       max_edge_fraction: 1.0  # a vertex may deform at most this share of an edge per substep [applied at the next reset]

@@ -108,6 +108,8 @@ class SolverConfig:
     relaxation: float = 1.5  # Jacobi over-relaxation of the averaged spring corrections
     damping: float = 0.0  # 1/s, decay rate of deformation velocities (0 = none; quasi-static runs)
     cuda_graph: bool = True  # capture a frame as a CUDA graph on cuda devices
+    fused_iterations: bool = False  # GPU: volume step fused into the spring pass (fewer launches);
+    #                                experimental: not yet verified on a GPU (README)
     guards: bool = True  # check every frame; roll back and retry with more substeps
     max_substeps: int = 64  # the guards' retry limit
     max_edge_fraction: float = 1.0  # a vertex may deform at most this share of an edge per substep

@@ -257,11 +257,13 @@ def volume_partials(
         partials[0, blk] = share
         partials[1, blk] = weight
     else:
-        s_share = wp.tile_sum(wp.tile(share))
-        s_weight = wp.tile_sum(wp.tile(weight))
+        # each total is read (lane 0 is the one that counts) before the next tile op starts, so
+        # no later tile op can overwrite a shared result that is still to be read
+        total_share = wp.tile_sum(wp.tile(share))[0]
+        total_weight = wp.tile_sum(wp.tile(weight))[0]
         if lane == 0:
-            partials[0, blk] = s_share[0]
-            partials[1, blk] = s_weight[0]
+            partials[0, blk] = total_share
+            partials[1, blk] = total_weight
 
 
 @wp.func

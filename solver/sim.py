@@ -161,9 +161,10 @@ class BalloonSim(Commands):
         self.blocks = n_blocks(n, self.width)
         self.volume_partials = wp.zeros((VOLUME_COLUMNS, self.blocks), dtype=wp.float64, device=dev)
         self.volume_lambda = wp.zeros(2 * cfg.solver.iterations + 2, dtype=wp.float64, device=dev)
-        # GPU: fused iterations (fewer launches). CPU: launches are cheap and the fused kernels'
-        # extra gathers are not, so the unfused sequence is faster there (bench: fused_ratio).
-        self.fused = not wp.get_device(dev).is_cpu
+        # Fused iterations (constraints.py) save launches on a GPU (1.03-1.13x measured on an H100,
+        # before the reduction fix, so opt-in until re-verified there); on the CPU launches are
+        # cheap and the fused kernels' extra gathers are not. The tests run both paths.
+        self.fused = bool(cfg.solver.fused_iterations) and not wp.get_device(dev).is_cpu
         self.outlet_frame = wp.zeros(2, dtype=wp.vec3d, device=dev)
         self.residual = wp.zeros(1, dtype=float, device=dev)
         self.shift = wp.zeros(1, dtype=wp.vec3, device=dev)
