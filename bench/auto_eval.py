@@ -27,7 +27,9 @@ import numpy as np
 from . import accuracy
 from .common import REPO, log, metadata, print_table, write_csv, write_json
 
-CASES = [(0.1, 16.0), (0.3, 16.0), (0.3, 5.0), (0.5, 5.0), (0.5, 2.0)]
+# (error tolerance, frame budget ms, shape needed: shell only)
+CASES = [(0.1, 16.0, False), (0.3, 16.0, False), (0.3, 5.0, False), (0.5, 2.0, False),
+         (1.0, 16.0, True), (1.5, 16.0, True), (1.5, 5.0, True), (2.0, 5.0, True)]
 
 
 @contextlib.contextmanager
@@ -82,21 +84,22 @@ def main(argv=None) -> int:
             log(f"  {r['fidelity']:>5} icosphere:{r['subdiv']} {r['method']:>12} {r['substeps']:>2} x "
                 f"{r['iterations']:>2}: table error {r['error']:.3g}, held-out {m['error']:.3g} at {run['ms_frame']:.3g} ms")
     results = []
-    for tol, budget in CASES:
-        pick, why = choose(rows, tol, budget)
+    for tol, budget, shape in CASES:
+        pick, why = choose(rows, tol, budget, shape)
         mine = next(s for s in scored if all(s[k] == pick[k] for k in ("fidelity", "subdiv", "method", "iterations",
                                                                           "substeps", "reaction")))
-        ok = [s for s in scored if s["heldout_error"] <= tol and s["ms"] <= budget]
+        ok = [s for s in scored if s["heldout_error"] <= tol and s["ms"] <= budget
+              and not (shape and s["fidelity"] == "rigid")]
         oracle = min(ok, key=lambda s: s["ms"]) if ok else None
         results.append({
-            "tolerance": tol, "budget_ms": budget, "why": why,
+            "tolerance": tol, "budget_ms": budget, "shape_needed": shape, "why": why,
             "auto": accuracy.label(pick), "auto_ms_table": pick["ms"], "auto_error_table": pick["error"],
             "auto_error_heldout": mine["heldout_error"], "met_on_heldout": mine["heldout_error"] <= tol,
             "oracle": accuracy.label(oracle) if oracle else "none meets it",
             "oracle_ms_table": oracle["ms"] if oracle else math.nan,
             "auto_cost_over_oracle": pick["ms"] / oracle["ms"] if oracle else math.nan,
         })
-    print_table(results, ["tolerance", "budget_ms", "auto", "auto_error_table", "auto_error_heldout",
+    print_table(results, ["tolerance", "budget_ms", "shape_needed", "auto", "auto_error_table", "auto_error_heldout",
                           "met_on_heldout", "oracle", "auto_cost_over_oracle"], "auto on the held-out scene:")
     payload = {"table": str(table_path.relative_to(REPO)), "table_meta": table_meta,
                "scene": "held-out: outlet 50 deg up, tangential jet share 0.6, inflow 0.3 mol/s for 0.4 s",

@@ -56,7 +56,11 @@ def condense(partials: wp.array2d(dtype=wp.float64), count: int, width: int, out
 
 
 def block_width(device) -> int:
-    return 1 if wp.get_device(device).is_cpu else TILE
+    """Threads per block: TILE on GPUs; 1 on the CPU unless wp.config.enable_cpu_blocks (Warp runs
+    CPU blocks as cooperative fibers then: slow, but the GPU's block code path, used by tests)."""
+    if wp.get_device(device).is_cpu and not wp.config.enable_cpu_blocks:
+        return 1
+    return TILE
 
 
 def n_blocks(n: int, width: int) -> int:

@@ -3,12 +3,16 @@
 The fused kernels apply the volume correction on the fly inside the next spring pass and add the
 volume sums inside every block (constraints.py); mathematically the sequence is the same, so the
 two must agree to float32 rounding (sums in another order on the GPU). Each case runs both paths
-on TEST_DEVICE from the same start: inflate (volume target rising), then release.
+on TEST_DEVICE from the same start: inflate (volume target rising), then release. On the CPU the
+cases also run with Warp's cooperative CPU blocks of 256 threads (the GPU's block code path:
+per-block tile sums, a partial last block); that checks the block logic, not GPU concurrency.
 """
 import numpy as np
 import pytest
 
-from solver_scenes import make_sim, mesh_volume
+import warp as wp
+
+from solver_scenes import TEST_DEVICE, make_sim, mesh_volume
 
 
 def run(fused: bool, method: str, mesh: str):
@@ -25,9 +29,22 @@ def run(fused: bool, method: str, mesh: str):
     return sim
 
 
-@pytest.mark.parametrize("method", ["jacobi", "gauss_seidel"])
-@pytest.mark.parametrize("mesh", ["icosphere:3", "icosphere:4"])  # 3 and 11 blocks of 256 on a GPU
-def test_fused_matches_unfused(method, mesh):
+def use_cpu_blocks(monkeypatch):
+    """On the CPU, Warp's cooperative CPU blocks run the GPU's block code path (tile sums over
+    256 threads); on a GPU the blocks are 256 wide already."""
+    if TEST_DEVICE == "cpu":
+        monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)
+
+
+CASES = [(method, mesh, False) for method in ("jacobi", "gauss_seidel") for mesh in ("icosphere:3", "icosphere:4")]
+# icosphere:4: 11 blocks of 256, the last one partial (CPU fibers are slow: this mesh only)
+CASES += [(method, "icosphere:4", True) for method in ("jacobi", "gauss_seidel")]
+
+
+@pytest.mark.parametrize("method, mesh, blocks_of_256", CASES)
+def test_fused_matches_unfused(method, mesh, blocks_of_256, monkeypatch):
+    if blocks_of_256:
+        use_cpu_blocks(monkeypatch)
     ref, fused = run(False, method, mesh), run(True, method, mesh)
     a, b = ref.state(), fused.state()
     x_ref, x = ref.vertices(), fused.vertices()
