@@ -30,6 +30,7 @@ from .common import REPO, log, metadata, print_table, write_csv, write_json
 # (error tolerance, frame budget ms, shape needed: shell only)
 CASES = [(0.1, 16.0, False), (0.3, 16.0, False), (0.3, 5.0, False), (0.5, 2.0, False),
          (1.0, 16.0, True), (1.5, 16.0, True), (1.5, 5.0, True), (2.0, 5.0, True)]
+MARGINS = (1.0, 2.0)  # solver.auto_margin: 1 = trust the table as measured; 2 = the default
 
 
 @contextlib.contextmanager
@@ -84,23 +85,29 @@ def main(argv=None) -> int:
             log(f"  {r['fidelity']:>5} icosphere:{r['subdiv']} {r['method']:>12} {r['substeps']:>2} x "
                 f"{r['iterations']:>2}: table error {r['error']:.3g}, held-out {m['error']:.3g} at {run['ms_frame']:.3g} ms")
     results = []
-    for tol, budget, shape in CASES:
-        pick, why = choose(rows, tol, budget, shape)
+    for (tol, budget, shape), margin in [(c, m) for m in MARGINS for c in CASES]:
+        pick, why = choose(rows, tol / margin, budget, shape)
         mine = next(s for s in scored if all(s[k] == pick[k] for k in ("fidelity", "subdiv", "method", "iterations",
                                                                           "substeps", "reaction")))
         ok = [s for s in scored if s["heldout_error"] <= tol and s["ms"] <= budget
               and not (shape and s["fidelity"] == "rigid")]
         oracle = min(ok, key=lambda s: s["ms"]) if ok else None
         results.append({
-            "tolerance": tol, "budget_ms": budget, "shape_needed": shape, "why": why,
+            "tolerance": tol, "margin": margin, "budget_ms": budget, "shape_needed": shape, "why": why,
             "auto": accuracy.label(pick), "auto_ms_table": pick["ms"], "auto_error_table": pick["error"],
             "auto_error_heldout": mine["heldout_error"], "met_on_heldout": mine["heldout_error"] <= tol,
             "oracle": accuracy.label(oracle) if oracle else "none meets it",
             "oracle_ms_table": oracle["ms"] if oracle else math.nan,
             "auto_cost_over_oracle": pick["ms"] / oracle["ms"] if oracle else math.nan,
         })
-    print_table(results, ["tolerance", "budget_ms", "shape_needed", "auto", "auto_error_table", "auto_error_heldout",
+    print_table(results, ["tolerance", "margin", "budget_ms", "shape_needed", "auto", "auto_error_table", "auto_error_heldout",
                           "met_on_heldout", "oracle", "auto_cost_over_oracle"], "auto on the held-out scene:")
+    for m in MARGINS:
+        mine = [r for r in results if r["margin"] == m]
+        met = [r for r in mine if r["met_on_heldout"]]
+        ratios = [r["auto_cost_over_oracle"] for r in met if math.isfinite(r["auto_cost_over_oracle"])]
+        log(f"margin {m:g}: tolerance met on the held-out scene in {len(met)} of {len(mine)} cases; "
+            f"cost / cheapest that meets it where met: " + ", ".join(f"{x:.2f}" for x in ratios))
     payload = {"table": str(table_path.relative_to(REPO)), "table_meta": table_meta,
                "scene": "held-out: outlet 50 deg up, tangential jet share 0.6, inflow 0.3 mol/s for 0.4 s",
                "reference": ref_cfg, "reference_uncertainty": uncertainty, "cases": results, "settings": scored}

@@ -68,6 +68,7 @@ balloon_sim:
       error_tolerance: 0.1  # auto: max relative error against the converged reference [applied at the next reset]
       frame_budget_ms: 16.0  # auto: wall ms per frame on this device [applied at the next reset]
       auto_shape_needed: false  # auto: the scene needs the shell (no rigid body) [applied at the next reset]
+      auto_margin: 2.0  # auto: a table error must be <= error_tolerance / auto_margin; on a held-out scene errors were up to 2.5x the table's (bench/auto_eval.py) [applied at the next reset]
       auto_table: ''  # auto: speed/accuracy CSV ('' = bench/results/speed_accuracy_<device>.csv) [applied at the next reset]
       device: auto  # "auto", "cuda", "cuda:N" or "cpu" [read-only: set at start-up]
       dt: 0.016666666666666666  # s, one frame [applied at the next reset]

@@ -63,7 +63,9 @@ def resolve(cfg: SimConfig, device_kind: str) -> tuple[SimConfig, str]:
         raise ConfigError(f"fidelity auto needs a measured speed/accuracy table, '{path}' is missing: "
                           f"run `python -m bench accuracy --device {device_kind}` or set solver.auto_table")
     rows, meta = load_table(path)
-    row, why = choose(rows, s.error_tolerance, s.frame_budget_ms, s.auto_shape_needed)
+    row, why = choose(rows, s.error_tolerance / s.auto_margin, s.frame_budget_ms, s.auto_shape_needed)
+    if s.auto_margin != 1.0:
+        why += f" (tolerance {s.error_tolerance:g} / margin {s.auto_margin:g})"
     solver = {"fidelity": row["fidelity"], "substeps": row["substeps"]}
     if row["fidelity"] == "shell":
         solver.update(method=row["method"], iterations=row["iterations"])

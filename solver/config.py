@@ -99,6 +99,8 @@ class SolverConfig:
     error_tolerance: float = 0.1  # auto: max relative error against the converged reference
     frame_budget_ms: float = 16.0  # auto: wall ms per frame on this device
     auto_shape_needed: bool = False  # auto: the scene needs the shell (no rigid body)
+    auto_margin: float = 2.0  # auto: a table error must be <= error_tolerance / auto_margin; on a
+    #                          held-out scene errors were up to 2.5x the table's (bench/auto_eval.py)
     auto_table: str = ""  # auto: speed/accuracy CSV ('' = bench/results/speed_accuracy_<device>.csv)
     device: str = "auto"  # "auto", "cuda", "cuda:N" or "cpu"
     dt: float = 1.0 / 60.0  # s, one frame
@@ -225,6 +227,8 @@ class SimConfig:
             raise ConfigError(f"solver.fidelity must be 'shell', 'rigid' or 'auto', got {self.solver.fidelity!r}")
         positive("solver", "error_tolerance", self.solver.error_tolerance)
         positive("solver", "frame_budget_ms", self.solver.frame_budget_ms)
+        if not 1.0 <= self.solver.auto_margin <= 100.0:
+            raise ConfigError(f"solver.auto_margin must be in 1..100, got {self.solver.auto_margin!r}")
         if self.shell.material != "springs" and self.solver.method != "gauss_seidel":
             raise ConfigError("a rubber shell.material needs solver.method 'gauss_seidel'")
         if self.solver.method not in ("gauss_seidel", "jacobi"):

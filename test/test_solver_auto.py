@@ -28,9 +28,10 @@ def test_choice_rules_on_a_small_table():
 def test_auto_builds_the_chosen_simulator_and_says_why():
     rows, _ = load_table(TABLE)
     cfg = SimConfig.from_dict({"mesh": {"path": "icosphere:4", "size": 0.12},
-                               "solver": {"device": "cpu", "fidelity": "auto", "error_tolerance": 0.05,
-                                          "frame_budget_ms": 16.0}})
+                               "solver": {"device": "cpu", "fidelity": "auto", "error_tolerance": 0.1,
+                                          "auto_margin": 2.0, "frame_budget_ms": 16.0}})
     sim = make_simulator(cfg)
+    # the margin: the table's error must be within 0.1 / 2
     best = min((r for r in rows if r["error"] <= 0.05 and r["ms"] <= 16.0), key=lambda r: r["ms"])
     assert sim.cfg.solver.fidelity == best["fidelity"] and sim.cfg.solver.substeps == best["substeps"]
     assert "fidelity auto chose" in sim.auto_reason and "cheapest" in sim.auto_reason
