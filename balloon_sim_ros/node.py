@@ -83,16 +83,13 @@ class BalloonNode(Node):
         if getattr(self.sim, 'auto_reason', ''):
             self.get_logger().info(self.sim.auto_reason)  # what fidelity auto chose, and why
         self._pending: set[str] = set()  # solver params changed since the build (apply on reset)
-        self._display = None  # SurfaceMap when a coarser display mesh is shown
+        self._remeshed = None  # simulator on a new mesh.path, between check and apply
+        self._shown = None  # the display mesh, when a coarser one is shown
         if self.values['display_mesh']:
-            from solver.mesh import SurfaceMap, load_mesh
+            from solver.mesh import load_mesh
 
-            shown = load_mesh(self.values['display_mesh'], self.values['mesh.size'])  # MeshError: start-up fails
-            self._display = SurfaceMap(self.sim.mesh.vertices, self.sim.mesh.faces, shown)
-        rest = self.sim.mesh if self._display is None else self._display
-        rest_v = rest.vertices if self._display is None else rest.rest_vertices
-        self._rest_areas = M.vertex_areas(rest_v, rest.faces)
-        self._faces = np.ascontiguousarray(rest.faces)
+            self._shown = load_mesh(self.values['display_mesh'], self.values['mesh.size'])  # MeshError: start-up fails
+        self._setup_display()
 
         # Sim time bookkeeping (exact ns from a frame counter; reset sets it back to 0).
         self.frame = 0
@@ -448,13 +445,44 @@ class BalloonNode(Node):
         self.get_logger().info(response.message)
         return response
 
+    def _setup_display(self):
+        """What the mesh marker shows: the simulated mesh, or the display mesh carried on it."""
+        self._display = None  # SurfaceMap when a coarser display mesh is shown
+        if self._shown is not None:
+            from solver.mesh import SurfaceMap
+
+            self._display = SurfaceMap(self.sim.mesh.vertices, self.sim.mesh.faces, self._shown)
+        rest = self.sim.mesh if self._display is None else self._display
+        rest_v = rest.vertices if self._display is None else rest.rest_vertices
+        self._rest_areas = M.vertex_areas(rest_v, rest.faces)
+        self._faces = np.ascontiguousarray(rest.faces)
+
     # ---- parameters -----------------------------------------------------------------------------
     def _on_set_parameters(self, parameters):
         changes = {p.name: p.value for p in parameters}
         reason = P.check_update(self.values, changes)
+        if reason is None and changes.get('mesh.path', self.values['mesh.path']) != self.values['mesh.path']:
+            reason = self._prepare_remesh(str(changes['mesh.path']))
         if reason:
             self.get_logger().warning(f'parameter change refused: {reason}')
         return SetParametersResult(successful=reason is None, reason=reason or '')
+
+    def _prepare_remesh(self, path: str) -> str | None:
+        """Build the simulator on the new mesh in the running balloon's state (applied once the
+        parameter is set); a reason when it cannot be."""
+        if not hasattr(self.sim, 'remeshed'):
+            return 'mesh.path can change at runtime only with solver.fidelity shell'
+        try:
+            self._remeshed = self.sim.remeshed(path)
+        except Exception as e:  # noqa: BLE001 - MeshError, ConfigError...: the reason goes back
+            return f'mesh.path {path!r}: {e}'
+        return None
+
+    def _switch_mesh(self):
+        old_n, self.sim, self._remeshed = self.sim.n_vertices, self._remeshed, None
+        self._setup_display()
+        self.get_logger().info(f't = {self.sim_seconds:.3f} s: mesh {self.values["mesh.path"]} '
+                               f'({old_n} -> {self.sim.n_vertices} vertices), gas, pose and momentum kept')
 
     def _on_parameters_set(self, parameters):
         known = P.spec_map()
@@ -463,7 +491,10 @@ class BalloonNode(Node):
             if spec is None:
                 continue
             self.values[p.name] = P.normalise(p.value)
-            if spec.sim and not spec.live:
+            if p.name == 'mesh.path':
+                if self._remeshed is not None:
+                    self._switch_mesh()
+            elif spec.sim and not spec.live:
                 self._pending.add(p.name)
                 self.get_logger().info(f'{p.name} = {self.values[p.name]!r}: takes effect at the next reset')
             elif p.name == 'forces.wind':

@@ -7,7 +7,7 @@ Next to them are the node's own parameters (``NODE_PARAMS``).
 
 When a parameter takes effect:
 
-* read-only (``mesh.*``, ``solver.device``, ``solver.cuda_graph``, ``record``): only at start-up
+* read-only (``mesh.size``, ``mesh.fill_holes``, ``solver.device``, ``solver.cuda_graph``, ``record``): only at start-up
   (``--ros-args -p name:=value`` or a params file); they need a new mesh/device/bag.
   Setting them at runtime is refused with "read-only".
 * ``forces.wind`` and every node parameter: immediately.
@@ -42,9 +42,10 @@ SCENE_DEFAULTS: dict[str, Any] = {
 }
 
 # Solver parameters that need a new mesh / device (a restart of the node).
-READ_ONLY_SIM = {'mesh.path', 'mesh.size', 'mesh.fill_holes', 'solver.device', 'solver.cuda_graph'}
-# Solver parameters applied immediately (not at the next reset).
-LIVE_SIM = {'forces.wind'}
+READ_ONLY_SIM = {'mesh.size', 'mesh.fill_holes', 'solver.device', 'solver.cuda_graph'}
+# Solver parameters applied immediately (not at the next reset). mesh.path: another mesh of the
+# same shape (e.g. another resolution); the running balloon's gas, pose and momentum carry over.
+LIVE_SIM = {'forces.wind', 'mesh.path'}
 
 # Inclusive bounds advertised in the descriptors (rclpy enforces them).  They are a superset of
 # what SimConfig.validate() accepts, which decides the open ends (e.g. dt > 0).

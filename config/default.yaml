@@ -23,7 +23,7 @@ balloon_sim:
     trail_length: 300  # CoM trail: most points kept (one per publish; 0 = off).
     thrust_scale: 1.0  # Thrust arrow length per newton (m/N).
     mesh:
-      path: icosphere:4  # file (OBJ/STL/PLY/GLB) or "icosphere:SUBDIV" [read-only: set at start-up]
+      path: icosphere:4  # file (OBJ/STL/PLY/GLB) or "icosphere:SUBDIV" [applied at once]
       size: 0.12  # m, largest extent of the shape the mesh is scaled to (start shape) [read-only: set at start-up]
       fill_holes: false  # try to close small holes instead of refusing an open mesh [read-only: set at start-up]
     shell:

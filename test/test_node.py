@@ -495,7 +495,8 @@ def _param(name, value):
 def test_bad_parameters_are_refused_with_a_reason(client):
     cases = [('solver.iterations', 0, 'solver.iterations'),
              ('gas.species', 'hydrogen', 'gas.species'),
-             ('mesh.path', 'icosphere:2', 'read-only'),
+             ('mesh.path', 'no_such_mesh.obj', 'does not exist'),
+             ('mesh.size', 0.3, 'read-only'),
              ('publish_rate', 0.0, 'publish_rate'),
              ('publish_rate', -5.0, ''),
              ('frame_id', 'balloon', 'differ'),
@@ -513,6 +514,36 @@ def test_bad_parameters_are_refused_with_a_reason(client):
     ok = client.call(client.set_params, SetParameters.Request(
         parameters=[_param('solver.iterations', 6), _param('trail_length', 10)]))
     assert all(r.successful for r in ok.results), [r.reason for r in ok.results]
+
+
+def test_mesh_resolution_switches_at_runtime_keeping_the_gas(client):
+    """mesh.path is live: the node swaps in the same balloon on a finer mesh (solver/remesh.py)
+    and the marker shows the new triangles. The gas carries over: n R T = P V stays (1e-3)
+    although V changes by the two meshes' rest-volume difference (icosphere:3 encloses 0.6% less
+    than icosphere:4, which moves a slack balloon's pressure by ~650 Pa). Switching back restores
+    the coarse mesh."""
+    def last(topic):
+        client.msgs[topic].clear()
+        client.spin_until(lambda: client.msgs[topic], what=f'a {topic} message')
+        m = client.msgs[topic][-1]
+        return m.fluid_pressure if topic == 'pressure' else m.data
+
+    pv_before = last('pressure') * last('volume')
+    client.mark()
+    res = client.call(client.set_params, SetParameters.Request(parameters=[_param('mesh.path', 'icosphere:4')]))
+    try:
+        assert res.results[0].successful, res.results[0].reason
+        client.applied(r'mesh icosphere:4 \(642 -> 2562 vertices\), gas, pose and momentum kept')
+        client.wait_sim(0.3)
+        pv_after = last('pressure') * last('volume')
+        assert abs(pv_after / pv_before - 1) < 1e-3, (pv_before, pv_after)
+        client.msgs['mesh'].clear()
+        client.spin_until(lambda: any(len(deserialize_message(r, Marker).points) == 3 * 20 * 4 ** 4
+                                      for r in client.msgs['mesh']), what='a marker of the finer mesh')
+    finally:
+        res = client.call(client.set_params, SetParameters.Request(parameters=[_param('mesh.path', 'icosphere:3')]))
+    assert res.results[0].successful, res.results[0].reason
+    client.applied(r'mesh icosphere:3 \(2562 -> 642 vertices\)')
 
 
 # ---- commander ------------------------------------------------------------------------------------
