@@ -75,9 +75,10 @@ class ColumnSum:
         self.blocks = n_blocks(n, self.width)
         self.partial = wp.zeros((columns, self.blocks), dtype=wp.float64, device=device)
 
-    def __call__(self, values: wp.array2d, out: wp.array2d):
+    def __call__(self, values: wp.array2d, out: wp.array2d, launch=wp.launch):
+        """`launch`: wp.launch or a caller's wrapper with its signature (e.g. a recorder)."""
         k = values.shape[0]
-        wp.launch(block_sums, dim=(k, self.blocks, self.width), block_dim=self.width,
-                  inputs=[values, self.width], outputs=[self.partial], device=values.device)
-        wp.launch(condense, dim=(k, self.width), block_dim=self.width,
-                  inputs=[self.partial, self.blocks, self.width], outputs=[out], device=values.device)
+        launch(block_sums, (k, self.blocks, self.width), block_dim=self.width,
+               inputs=[values, self.width], outputs=[self.partial], device=values.device)
+        launch(condense, (k, self.width), block_dim=self.width,
+               inputs=[self.partial, self.blocks, self.width], outputs=[out], device=values.device)

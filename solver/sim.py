@@ -70,6 +70,9 @@ class BalloonSim(Commands):
         self.mesh = mesh or load_mesh(cfg.mesh.path, cfg.mesh.size, cfg.mesh.fill_holes)
         self._build_model()
         self._graphs = {}
+        self._recorded = {}  # CPU: (dt, substeps, fused) -> the frame's recorded launches
+        self._recording = None
+        self.replay = True  # CPU: replay recorded frames (False: launch each one afresh; tests)
         self.rejections = 0  # frames the guards rolled back
         self.last_rejection = ""
         self.warnings = 0  # frames kept at the substep limit although a soft check failed
@@ -303,16 +306,45 @@ class BalloonSim(Commands):
             self._maybe_refresh_geodesics(float(self.body.numpy()[0]["volume"]))
 
     def _launch_frame(self, dt: float, substeps: int):
+        key = (dt, substeps, self.fused)  # a graph / recording replays the path it captured
         with wp.ScopedDevice(self.device):
             if self.cfg.solver.cuda_graph and wp.get_device(self.device).is_cuda:
-                key = (dt, substeps, self.fused)  # a graph replays the path it captured
                 if key not in self._graphs:
                     with wp.ScopedCapture(device=self.device) as capture:
                         self._frame(dt, substeps)
                     self._graphs[key] = capture.graph
                 wp.capture_launch(self._graphs[key])
+            elif wp.get_device(self.device).is_cpu and self.replay:
+                # The CPU's counterpart of a CUDA graph: the frame's launches recorded once with
+                # their arguments packed (wp.launch(record_cmd=True)) and replayed, which skips
+                # most of the Python cost of a launch (~half a small mesh's frame).
+                if key not in self._recorded:
+                    self._recording = []
+                    try:
+                        self._frame(dt, substeps)
+                        self._recorded[key] = self._recording
+                    finally:
+                        self._recording = None
+                else:
+                    for run in self._recorded[key]:
+                        run()
             else:
                 self._frame(dt, substeps)
+
+    def _launch(self, kernel, dim, **kwargs):
+        """wp.launch, recorded for replay while a CPU frame is being recorded."""
+        if self._recording is None:
+            wp.launch(kernel, dim, **kwargs)
+            return
+        cmd = wp.launch(kernel, dim, record_cmd=True, **kwargs)
+        cmd.launch()
+        self._recording.append(cmd.launch)
+
+    def _call(self, fn):
+        """A non-kernel step of the frame (e.g. zeroing an array), recorded likewise."""
+        fn()
+        if self._recording is not None:
+            self._recording.append(fn)
 
     def _check_frame(self, h: float, last_try: bool) -> str | None:
         """What is wrong with the frame just run, or None. Non-finite or non-physical numbers
@@ -351,8 +383,8 @@ class BalloonSim(Commands):
         return "; ".join(soft)
 
     def _frame(self, dt: float, substeps: int):
-        wp.launch(rotation.rebase_body, 1, device=self.device, inputs=[self.body, self.shift])
-        wp.launch(rotation.rebase_vertices, self.n_vertices, device=self.device, inputs=[self.shift, self.x])
+        self._launch(rotation.rebase_body, 1, device=self.device, inputs=[self.body, self.shift])
+        self._launch(rotation.rebase_vertices, self.n_vertices, device=self.device, inputs=[self.shift, self.x])
         h = dt / substeps
         for _ in range(substeps):
             self._substep(h)
@@ -361,45 +393,45 @@ class BalloonSim(Commands):
         dev, prm = self.device, self.params
         n = self.n_vertices
         inv_h2 = 1.0 / (h * h)
-        wp.launch(forces.surface_pass, n, device=dev,
+        self._launch(forces.surface_pass, n, device=dev,
                   inputs=[self.d_face_offsets, self.d_face_pair, self.d_geo, self.control, self.x],
                   outputs=[self.normal, self.weight_cols, self.outlet_frame])
         if prm.reaction_mode == REACTION_GEODESIC:
-            self._sum_weights(self.weight_cols, self.weight_sum2)
-        wp.launch(gas.gas_step, 1, device=dev,
+            self._sum_weights(self.weight_cols, self.weight_sum2, self._launch)
+        self._launch(gas.gas_step, 1, device=dev,
                   inputs=[prm, h, self.control, self.outlet_frame, self.body, self.weight_sum])
-        wp.launch(forces.apply_forces, n, device=dev,
+        self._launch(forces.apply_forces, n, device=dev,
                   inputs=[prm, h, self.d_mass, self.d_face_offsets, self.d_face_pair, self.control,
                           self.body, self.x, self.weight_cols, self.grad, self.d_corner_dm_inv,
                           self.d_corner_area0, self.v], outputs=[self.v_forced, self.moment_cols])
-        self._sum_moments(self.moment_cols, self.moment_sums2)
-        wp.launch(rotation.rigid_step, 1, device=dev, inputs=[h, self.moment_sums, self.body])
+        self._sum_moments(self.moment_cols, self.moment_sums2, self._launch)
+        self._launch(rotation.rigid_step, 1, device=dev, inputs=[h, self.moment_sums, self.body])
         p_a, p_b = self.p
         l_a, l_b = self.lam
-        wp.launch(rotation.predict, n, device=dev,
+        self._launch(rotation.predict, n, device=dev,
                   inputs=[h, self.cfg.solver.damping, self.body, self.x, self.v_forced],
                   outputs=[self.v, p_a, self.p_pred])
-        l_a.zero_()
+        self._call(l_a.zero_)
         if self.fused:
             p_a = self._iterate_fused(inv_h2, p_a, p_b, l_a, l_b)
         else:
             p_a = self._iterate_unfused(inv_h2, p_a, p_b, l_a, l_b)
         if self.cfg.shell.min_area_fraction > 0 and not self.rubber:
             p_b = self.p[1] if p_a is self.p[0] else self.p[0]
-            wp.launch(constraints.area_floor, n, device=dev,
+            self._launch(constraints.area_floor, n, device=dev,
                       inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.d_pair_area,
                               self.cfg.shell.min_area_fraction, self.body, p_a], outputs=[p_b])
             p_a = p_b
-        wp.launch(rotation.finish, n, device=dev, inputs=[h, self.body, p_a, self.p_pred, self.x, self.v])
+        self._launch(rotation.finish, n, device=dev, inputs=[h, self.body, p_a, self.p_pred, self.x, self.v])
         self._volume_sums(self.x)
-        wp.launch(gas.gas_finish, 1, device=dev, inputs=[prm, h, self.volume_sums, self.body])
+        self._launch(gas.gas_finish, 1, device=dev, inputs=[prm, h, self.volume_sums, self.body])
 
     def _gauss_seidel_sweep(self, inv_h2, p, lam, last):
         """One coloured sweep over the springs, in place (rubber: no springs to sweep)."""
         dev, prm = self.device, self.params
         first_spring = len(self.topology.springs) if self.rubber else 0
         if wp.get_device(dev).is_cpu:
-            wp.launch(constraints.project_springs_serial, 1, device=dev,
+            self._launch(constraints.project_springs_serial, 1, device=dev,
                       inputs=[prm, inv_h2, self.d_inv_mass, self.d_springs, self.d_rest_length,
                               first_spring, len(self.topology.springs), int(last), self.body, p, lam,
                               self.residual])
@@ -408,27 +440,27 @@ class BalloonSim(Commands):
             first, end = self.colour_offsets[c], self.colour_offsets[c + 1]
             if first < first_spring:
                 continue
-            wp.launch(constraints.project_springs_colour, end - first, device=dev,
+            self._launch(constraints.project_springs_colour, end - first, device=dev,
                       inputs=[prm, inv_h2, self.d_inv_mass, self.d_springs, self.d_rest_length,
                               first, int(last), self.body, p, lam, self.residual])
 
     def _volume_partials(self, p):
         """grad V at p and the sums the volume step needs: (partials, how many)."""
         dev, w = self.device, self.width
-        wp.launch(constraints.volume_partials, (self.blocks, w), block_dim=w, device=dev,
+        self._launch(constraints.volume_partials, (self.blocks, w), block_dim=w, device=dev,
                   inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, w, self.body, p],
                   outputs=[self.grad, self.volume_partials])
-        wp.launch(reduce.condense, (VOLUME_COLUMNS, w), block_dim=w, device=dev,
+        self._launch(reduce.condense, (VOLUME_COLUMNS, w), block_dim=w, device=dev,
                   inputs=[self.volume_partials, self.blocks, w], outputs=[self.volume_sums2])
         return self.volume_sums2, 1
 
     def _volume_sums(self, p):
         """grad V at p, and V and sum w |grad V|^2 into volume_sums."""
         if not self.fused:
-            wp.launch(constraints.volume_gradient, self.n_vertices, device=self.device,
+            self._launch(constraints.volume_gradient, self.n_vertices, device=self.device,
                       inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.body, p],
                       outputs=[self.grad, self.volume_cols])
-            self._sum_volume(self.volume_cols, self.volume_sums2)
+            self._sum_volume(self.volume_cols, self.volume_sums2, self._launch)
             return
         self._volume_partials(p)
 
@@ -437,24 +469,24 @@ class BalloonSim(Commands):
         the array holding the result."""
         dev, prm, w = self.device, self.params, self.width
         iterations = self.cfg.solver.iterations
-        self.volume_lambda.zero_()
+        self._call(self.volume_lambda.zero_)
         k = 0  # volume steps taken
         partials, count = self.volume_partials, 0  # no volume step pending
         volume = not self.rubber  # rubber: the gas is a pressure force, not a volume target
         for it in range(iterations):
             last = it == iterations - 1
             if last:
-                self.residual.zero_()
+                self._call(self.residual.zero_)
             if self.cfg.solver.method == "gauss_seidel":
                 self._gauss_seidel_sweep(inv_h2, p_a, l_a, last)
                 if volume:
                     partials, count = self._volume_partials(p_a)
-                    wp.launch(constraints.apply_volume, (self.blocks, w), block_dim=w, device=dev,
+                    self._launch(constraints.apply_volume, (self.blocks, w), block_dim=w, device=dev,
                               inputs=[prm, inv_h2, self.d_inv_mass, w, self.body, self.grad, partials, count,
                                       self.volume_lambda, k, p_a])
                     k += 1
                 continue
-            wp.launch(constraints.project_springs_fused, (self.blocks, w), block_dim=w, device=dev,
+            self._launch(constraints.project_springs_fused, (self.blocks, w), block_dim=w, device=dev,
                       inputs=[prm, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
                               self.d_spring_index, self.d_rest_length, self.d_jacobi_scale, w, int(last),
                               self.body, p_a, self.grad, partials, count, self.volume_lambda, k, l_a],
@@ -464,7 +496,7 @@ class BalloonSim(Commands):
             l_a, l_b = l_b, l_a
             partials, count = self._volume_partials(p_a)
         if volume and self.cfg.solver.method != "gauss_seidel":
-            wp.launch(constraints.apply_volume, (self.blocks, w), block_dim=w, device=dev,
+            self._launch(constraints.apply_volume, (self.blocks, w), block_dim=w, device=dev,
                       inputs=[prm, inv_h2, self.d_inv_mass, w, self.body, self.grad, partials, count,
                               self.volume_lambda, k, p_a])
         return p_a
@@ -476,13 +508,13 @@ class BalloonSim(Commands):
         for it in range(iterations):
             last = it == iterations - 1
             if last:
-                self.residual.zero_()
+                self._call(self.residual.zero_)
             if self.cfg.solver.method == "gauss_seidel":
                 self._gauss_seidel_sweep(inv_h2, p_a, l_a, last)
                 if not self.rubber:  # rubber: the gas is a pressure force, not a volume target
                     self._project_volume(p_a, inv_h2)
                 continue
-            wp.launch(constraints.project_springs, n, device=dev,
+            self._launch(constraints.project_springs, n, device=dev,
                       inputs=[prm, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
                               self.d_spring_index, self.d_rest_length, self.d_jacobi_scale, int(last),
                               self.body, p_a, l_a], outputs=[p_b, l_b, self.residual])
@@ -493,13 +525,13 @@ class BalloonSim(Commands):
 
     def _project_volume(self, p, inv_h2):
         dev, n = self.device, self.n_vertices
-        wp.launch(constraints.volume_gradient, n, device=dev,
+        self._launch(constraints.volume_gradient, n, device=dev,
                   inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.body, p],
                   outputs=[self.grad, self.volume_cols])
-        self._sum_volume(self.volume_cols, self.volume_sums2)
-        wp.launch(constraints.volume_multiplier, 1, device=dev,
+        self._sum_volume(self.volume_cols, self.volume_sums2, self._launch)
+        self._launch(constraints.volume_multiplier, 1, device=dev,
                   inputs=[self.params, inv_h2, self.volume_sums, self.body])
-        wp.launch(constraints.project_volume, n, device=dev, inputs=[self.d_inv_mass, self.body, self.grad, p])
+        self._launch(constraints.project_volume, n, device=dev, inputs=[self.d_inv_mass, self.body, self.grad, p])
 
     # ---- output -----------------------------------------------------------------------------
     def state(self) -> BalloonState:

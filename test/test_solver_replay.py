@@ -1,0 +1,34 @@
+"""CPU frames are recorded once and replayed (sim._launch_frame); the replay must be the very
+same computation as launching every kernel afresh: identical bits after inflating, a release
+whose violent frames the guards redo with more substeps (new recordings), and a reset."""
+import numpy as np
+
+from solver_scenes import make_sim
+
+
+def run(replay: bool):
+    sim = make_sim(gas={"initial_excess_pressure": 3e4, "excess_pressure": 3e4}, outlet={"area": 1e-3})
+    sim.replay = replay
+    sim.inflate(0.2)
+    for _ in range(10):
+        sim.step()
+    sim.inflate(0.0)
+    sim.open_outlet(1.0)
+    for _ in range(20):
+        sim.step()
+    mid = sim.vertices()
+    sim.reset()
+    sim.inflate(0.1)
+    for _ in range(5):
+        sim.step(1 / 120)  # another dt: another recording
+    return sim, mid
+
+
+def test_replayed_frames_are_bitwise_the_launched_ones():
+    a, mid_a = run(False)
+    b, mid_b = run(True)
+    assert b.rejections == a.rejections > 0  # the guards did redo frames
+    assert np.array_equal(mid_a, mid_b)
+    assert np.array_equal(a.vertices(), b.vertices())
+    assert a.state().moles == b.state().moles
+    assert len(b._recorded) >= 3 and not a._recorded
