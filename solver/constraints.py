@@ -1,6 +1,7 @@
 """Constraint projection (METHOD.md §1-2): distance springs and the global volume, XPBD.
 
-Springs: Jacobi over vertices. Each vertex gathers its springs (CSR) and evaluates every one of
+Springs: Jacobi over vertices (`project_springs_fused`; with no volume step pending it is the plain
+Jacobi pass). Each vertex gathers its springs (CSR) and evaluates every one of
 them exactly as its other end does (same operands, same order), so both ends agree on the
 multiplier without atomics. A spring's multiplier step is scaled by relaxation / max(degree of
 its ends); both ends move by equal and opposite mass-weighted amounts, so the corrections conserve
@@ -20,62 +21,6 @@ in between. `apply_volume` applies the last pending correction.
 import warp as wp
 
 from .types import Body, Params
-
-
-@wp.kernel
-def project_springs(
-    # Model:
-    params: Params,
-    inv_dt2: float,
-    inv_mass_rest: wp.array(dtype=float),
-    spring_offsets: wp.array(dtype=int),
-    spring_other: wp.array(dtype=int),
-    spring_index: wp.array(dtype=int),
-    rest_length: wp.array(dtype=float),
-    jacobi_scale: wp.array(dtype=float),
-    report: int,
-    # State in:
-    body: wp.array(dtype=Body),
-    p_in: wp.array(dtype=wp.vec3),
-    lambda_in: wp.array(dtype=float),
-    # State out:
-    p_out: wp.array(dtype=wp.vec3),
-    lambda_out: wp.array(dtype=float),
-    residual: wp.array(dtype=float),
-):
-    i = wp.tid()
-    b = body[0]
-    mass_scale = float(b.mass_scale)
-    rest_scale = float(b.rest_scale)
-    w_i = inv_mass_rest[i] / mass_scale
-    p_i = p_in[i]
-    dp = wp.vec3(0.0)
-    worst = float(0.0)
-    for e in range(spring_offsets[i], spring_offsets[i + 1]):
-        j = spring_other[e]
-        s = spring_index[e]
-        w_j = inv_mass_rest[j] / mass_scale
-        d = p_i - p_in[j]
-        length = wp.length(d)
-        rest = rest_length[s] * rest_scale
-        alpha = params.bending_compliance
-        if s < params.n_structural:
-            alpha = params.structural_compliance
-        alpha_t = alpha * inv_dt2
-        denom = wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t  # same sum at both ends
-        lam = lambda_in[s]
-        dlam = float(0.0)
-        if length > 1.0e-12 and denom > 0.0:
-            c = length - rest
-            dlam = (-c - alpha_t * lam) / denom * params.relaxation * jacobi_scale[s]
-            dp += (w_i * dlam / length) * d
-            if report != 0:
-                worst = wp.max(worst, wp.abs(c) / rest)
-        if i < j:
-            lambda_out[s] = lam + dlam  # one writer per spring: the lower-numbered end
-    p_out[i] = p_i + dp
-    if report != 0:
-        wp.atomic_max(residual, 0, worst)  # max is order-independent: still deterministic
 
 
 @wp.kernel

@@ -52,23 +52,18 @@ def fibonacci_sphere(n: int, radius: float = 1.0) -> tuple[np.ndarray, np.ndarra
 def load_mesh(path: str, size: float, fill_holes: bool = False) -> ShellMesh:
     """Load a closed shell, merged by position, checked, centred and scaled so its largest
     extent is `size` metres. `path` may be "icosphere:SUBDIV" or "sphere:VERTICES"."""
-    if path.startswith("sphere:"):
+    generated = {"sphere": (fibonacci_sphere, "VERTICES", 12, 4_000_000, 100000),
+                 "icosphere": (icosphere, "SUBDIVISIONS", 0, 9, 4)}
+    kind = path.split(":", 1)[0]
+    if ":" in path and kind in generated:
+        make, what, lo, hi, example = generated[kind]
         try:
-            n = int(path.split(":", 1)[1])
+            count = int(path.split(":", 1)[1])
         except ValueError:
-            raise MeshError(f"'{path}': expected sphere:VERTICES, e.g. sphere:100000") from None
-        if not 12 <= n <= 4_000_000:
-            raise MeshError(f"'{path}': vertices must be in 12..4000000")
-        v, f = fibonacci_sphere(n, radius=0.5 * size)
-        return ShellMesh(v, f, path)
-    if path.startswith("icosphere:"):
-        try:
-            sub = int(path.split(":", 1)[1])
-        except ValueError:
-            raise MeshError(f"'{path}': expected icosphere:SUBDIVISIONS, e.g. icosphere:4") from None
-        if not 0 <= sub <= 9:
-            raise MeshError(f"'{path}': subdivisions must be in 0..9")
-        v, f = icosphere(sub, radius=0.5 * size)
+            raise MeshError(f"'{path}': expected {kind}:{what}, e.g. {kind}:{example}") from None
+        if not lo <= count <= hi:
+            raise MeshError(f"'{path}': {what.lower()} must be in {lo}..{hi}")
+        v, f = make(count, radius=0.5 * size)
         return ShellMesh(v, f, path)
     p = Path(path)
     if not p.is_file():

@@ -464,10 +464,24 @@ class BalloonSim(Commands):
             return
         self._volume_partials(p)
 
+    def _jacobi_pass(self, inv_h2, p_in, p_out, lam_in, lam_out, last, partials, count, k):
+        """One Jacobi spring pass, applying first the volume step pending in `partials` (count 0: none)."""
+        w = self.width
+        self._launch(constraints.project_springs_fused, (self.blocks, w), block_dim=w, device=self.device,
+                     inputs=[self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
+                             self.d_spring_index, self.d_rest_length, self.d_jacobi_scale, w, int(last),
+                             self.body, p_in, self.grad, partials, count, self.volume_lambda, k, lam_in],
+                     outputs=[p_out, lam_out, self.residual])
+
+    def _apply_volume(self, inv_h2, partials, count, k, p):
+        w = self.width
+        self._launch(constraints.apply_volume, (self.blocks, w), block_dim=w, device=self.device,
+                     inputs=[self.params, inv_h2, self.d_inv_mass, w, self.body, self.grad, partials, count,
+                             self.volume_lambda, k, p])
+
     def _iterate_fused(self, inv_h2, p_a, p_b, l_a, l_b):
-        """solver.iterations passes, 2 launches each (Jacobi) - see constraints.py. Returns
+        """solver.iterations passes, 3 launches each (Jacobi) - see constraints.py. Returns
         the array holding the result."""
-        dev, prm, w = self.device, self.params, self.width
         iterations = self.cfg.solver.iterations
         self._call(self.volume_lambda.zero_)
         k = 0  # volume steps taken
@@ -481,29 +495,20 @@ class BalloonSim(Commands):
                 self._gauss_seidel_sweep(inv_h2, p_a, l_a, last)
                 if volume:
                     partials, count = self._volume_partials(p_a)
-                    self._launch(constraints.apply_volume, (self.blocks, w), block_dim=w, device=dev,
-                              inputs=[prm, inv_h2, self.d_inv_mass, w, self.body, self.grad, partials, count,
-                                      self.volume_lambda, k, p_a])
+                    self._apply_volume(inv_h2, partials, count, k, p_a)
                     k += 1
                 continue
-            self._launch(constraints.project_springs_fused, (self.blocks, w), block_dim=w, device=dev,
-                      inputs=[prm, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
-                              self.d_spring_index, self.d_rest_length, self.d_jacobi_scale, w, int(last),
-                              self.body, p_a, self.grad, partials, count, self.volume_lambda, k, l_a],
-                      outputs=[p_b, l_b, self.residual])
+            self._jacobi_pass(inv_h2, p_a, p_b, l_a, l_b, last, partials, count, k)
             k += 1
             p_a, p_b = p_b, p_a
             l_a, l_b = l_b, l_a
             partials, count = self._volume_partials(p_a)
         if volume and self.cfg.solver.method != "gauss_seidel":
-            self._launch(constraints.apply_volume, (self.blocks, w), block_dim=w, device=dev,
-                      inputs=[prm, inv_h2, self.d_inv_mass, w, self.body, self.grad, partials, count,
-                              self.volume_lambda, k, p_a])
+            self._apply_volume(inv_h2, partials, count, k, p_a)
         return p_a
 
     def _iterate_unfused(self, inv_h2, p_a, p_b, l_a, l_b):
         """The reference sequence: springs, then volume gradient / sum / multiplier / apply."""
-        dev, prm, n = self.device, self.params, self.n_vertices
         iterations = self.cfg.solver.iterations
         for it in range(iterations):
             last = it == iterations - 1
@@ -514,10 +519,7 @@ class BalloonSim(Commands):
                 if not self.rubber:  # rubber: the gas is a pressure force, not a volume target
                     self._project_volume(p_a, inv_h2)
                 continue
-            self._launch(constraints.project_springs, n, device=dev,
-                      inputs=[prm, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
-                              self.d_spring_index, self.d_rest_length, self.d_jacobi_scale, int(last),
-                              self.body, p_a, l_a], outputs=[p_b, l_b, self.residual])
+            self._jacobi_pass(inv_h2, p_a, p_b, l_a, l_b, last, self.volume_partials, 0, 0)  # no volume step
             self._project_volume(p_b, inv_h2)
             p_a, p_b = p_b, p_a
             l_a, l_b = l_b, l_a
