@@ -460,6 +460,7 @@ class BalloonNode(Node):
     # ---- parameters -----------------------------------------------------------------------------
     def _on_set_parameters(self, parameters):
         changes = {p.name: p.value for p in parameters}
+        self._remeshed = None  # a simulator prepared for an earlier request is never used later
         reason = P.check_update(self.values, changes)
         if reason is None and changes.get('mesh.path', self.values['mesh.path']) != self.values['mesh.path']:
             reason = self._prepare_remesh(str(changes['mesh.path']))
@@ -473,13 +474,13 @@ class BalloonNode(Node):
         if not hasattr(self.sim, 'remeshed'):
             return 'mesh.path can change at runtime only with solver.fidelity shell'
         try:
-            self._remeshed = self.sim.remeshed(path)
+            self._remeshed = (path, self.sim.remeshed(path))
         except Exception as e:  # noqa: BLE001 - MeshError, ConfigError...: the reason goes back
             return f'mesh.path {path!r}: {e}'
         return None
 
     def _switch_mesh(self):
-        old_n, self.sim, self._remeshed = self.sim.n_vertices, self._remeshed, None
+        old_n, self.sim, self._remeshed = self.sim.n_vertices, self._remeshed[1], None
         self._setup_display()
         self.get_logger().info(f't = {self.sim_seconds:.3f} s: mesh {self.values["mesh.path"]} '
                                f'({old_n} -> {self.sim.n_vertices} vertices), gas, pose and momentum kept')
@@ -492,7 +493,7 @@ class BalloonNode(Node):
                 continue
             self.values[p.name] = P.normalise(p.value)
             if p.name == 'mesh.path':
-                if self._remeshed is not None:
+                if self._remeshed is not None and self._remeshed[0] == self.values['mesh.path']:
                     self._switch_mesh()
             elif spec.sim and not spec.live:
                 self._pending.add(p.name)

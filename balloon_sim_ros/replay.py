@@ -337,10 +337,13 @@ def resimulate(recording: Recording, values: dict, *, device: str | None = None,
         for k in range(seg.last_frame + 1):
             for c in by_frame.get(k, ()):
                 if isinstance(c, ParamChange):
-                    old_wind = values.get('forces.wind')
+                    old_wind, old_mesh = values.get('forces.wind'), values.get('mesh.path')
                     values.update(c.values)
                     if values.get('forces.wind') != old_wind:
                         sim.set_wind(values['forces.wind'])
+                    if values.get('mesh.path') != old_mesh and hasattr(sim, 'remeshed'):
+                        sim = sim.remeshed(values['mesh.path'])  # as the node does (live parameter)
+                        built['mesh.path'] = values['mesh.path']
                     continue
                 if apply_command(sim, c.role, c.msg, values.get('frame_id', 'world'),
                                  values.get('child_frame_id', 'balloon')) is not None:

@@ -213,9 +213,12 @@ def volume_partials(
 
 @wp.func
 def corrected(p: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3), inv_mass_rest: wp.array(dtype=float),
-              j: int, shift: float):
+              j: int, shift: float, pending: int):
     """Position of vertex j after the pending volume correction (the same expression wherever
-    it is evaluated, so both ends of a spring see the same numbers)."""
+    it is evaluated, so both ends of a spring see the same numbers); p[j] itself when no step
+    is pending (grad is not read then: it may be from another shape)."""
+    if pending == 0:
+        return p[j]
     return p[j] + (shift * inv_mass_rest[j]) * grad[j]
 
 
@@ -259,14 +262,14 @@ def project_springs_fused(
         mass_scale = float(b.mass_scale)
         rest_scale = float(b.rest_scale)
         w_i = inv_mass_rest[i] / mass_scale
-        p_i = corrected(p_in, grad, inv_mass_rest, i, shift)
+        p_i = corrected(p_in, grad, inv_mass_rest, i, shift, count)
         dp = wp.vec3(0.0)
         worst = float(0.0)
         for e in range(spring_offsets[i], spring_offsets[i + 1]):
             j = spring_other[e]
             s = spring_index[e]
             w_j = inv_mass_rest[j] / mass_scale
-            d = p_i - corrected(p_in, grad, inv_mass_rest, j, shift)
+            d = p_i - corrected(p_in, grad, inv_mass_rest, j, shift, count)
             length = wp.length(d)
             rest = rest_length[s] * rest_scale
             alpha = params.bending_compliance
@@ -315,7 +318,7 @@ def apply_volume(
     if blk == 0 and lane == 0:
         volume_lambda[k + 1] = lam_v + dlam_v
     if i < p.shape[0]:
-        p[i] = corrected(p, grad, inv_mass_rest, i, float(dlam_v / b.mass_scale))
+        p[i] = corrected(p, grad, inv_mass_rest, i, float(dlam_v / b.mass_scale), count)
 
 
 # ---- triangle-area floor ----------------------------------------------------------------------
@@ -336,14 +339,16 @@ def area_floor(
     """Unilateral PBD constraint A_f >= min_fraction * A_rest * rest_scale^2 on every triangle
     (issue: stability): a collapsing triangle is pushed back open in its own plane instead of
     passing through zero area and inverting. Jacobi: each vertex evaluates its incident faces
-    (all three gradients, so the three corners agree) and averages its shares. The gradients of
-    a triangle's area sum to zero, so the correction moves no centre of mass."""
+    (all three gradients, so the three corners agree) and takes its full share of each face's
+    correction. The gradients of a triangle's area sum to zero, so each face's correction, and
+    the whole pass, keeps the centre of mass and the momentum. (Averaging a vertex's shares
+    would not: its corners' counts differ. A vertex between two collapsing faces may overshoot
+    a little, which a one-sided floor tolerates.)"""
     i = wp.tid()
     rs = float(body[0].rest_scale)
     p_i = p_in[i]
     w_i = inv_mass_rest[i]
     dp = wp.vec3(0.0)
-    active = int(0)
     for s in range(face_offsets[i], face_offsets[i + 1]):
         jk = face_pair[s]
         p_j = p_in[jk[0]]
@@ -360,7 +365,4 @@ def area_floor(
                      + inv_mass_rest[jk[1]] * wp.dot(g_k, g_k))
             if denom > 0.0:
                 dp += (-0.5 * (twice - floor) / denom * w_i) * g_i
-                active += 1
-    if active > 1:
-        dp = dp / float(active)
     p_out[i] = p_i + dp

@@ -292,6 +292,7 @@ class BalloonSim(Commands):
                 break
             for dst, src in zip((self.x, self.v, self.body), self.backup):
                 wp.copy(dst, src)
+            self._volume_sums(self.x)  # grad V of the restored shape (the rejected one may be NaN)
             self.rejections += 1
             self.last_rejection = f"frame at t={self.time:.4f} s with {substeps} substeps: {problem}"
             if substeps * 2 > limit:
@@ -579,7 +580,11 @@ class BalloonSim(Commands):
         (solver/remesh.py). The old simulator is left as it was."""
         from . import remesh
 
-        new = BalloonSim(self.cfg.replace(mesh={"path": path}))
+        mesh = load_mesh(path, self.cfg.mesh.size, self.cfg.mesh.fill_holes)
+        outlet = self.cfg.outlet.vertex
+        if outlet >= 0:  # the configured outlet (used at reset): the same point of the rest shape
+            outlet = int(np.argmin(np.linalg.norm(mesh.vertices - self.mesh.vertices[outlet], axis=1)))
+        new = BalloonSim(self.cfg.replace(mesh={"path": path}, outlet={"vertex": outlet}), mesh)
         remesh.transfer(self, new)
         return new
 

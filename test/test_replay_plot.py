@@ -169,6 +169,8 @@ class FakeNode:
         self.values[name] = value
         if name == 'forces.wind':
             self.sim.set_wind(value)
+        elif name == 'mesh.path':
+            self.sim = self.sim.remeshed(value)  # live: the same balloon on another mesh
         else:
             self.pending = True
         meta = {'node': f'{NS}/balloon_sim', 'params_yaml': P.params_yaml(self.values, 'balloon_sim')}
@@ -316,6 +318,20 @@ def test_resimulate_follows_timed_parameter_changes(tmp_path, capsys, timed):
     else:
         assert rc == 1 and 'DIFFERENT (first difference at segment 0, t = 0.2000 s)' in cap.out
         assert 'forces.wind, shell.mass' in cap.err and 'does not say when' in cap.err
+
+
+def test_resimulate_follows_a_mid_run_resolution_switch(tmp_path, capsys):
+    """mesh.path changed while the balloon flies (the node remeshes, keeping its state): the
+    resimulation does the same at the same frame and reproduces the run bit for bit."""
+    n = FakeNode(tmp_path / 'remesh')
+    n.command('inflate', Float64(data=0.02))
+    n.step(10)
+    n.set_param('mesh.path', 'icosphere:4')
+    n.step(8)
+    n.close()
+    rc = replay.main([str(tmp_path / 'remesh'), '--resimulate', '--device', 'cpu'])
+    cap = capsys.readouterr()
+    assert rc == 0 and 'IDENTICAL' in cap.out, cap.out + cap.err
 
 
 # ---- plot and render ----------------------------------------------------------------------------

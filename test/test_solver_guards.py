@@ -133,3 +133,43 @@ def test_area_floor(floor):
         assert worst < 0.02
     else:
         assert worst > 0.8 * floor
+
+
+def test_area_floor_pass_keeps_momentum():
+    """One pass of the floor on a shell with a pinched patch: triangles pushed open, and the
+    mass-weighted sum of the corrections is zero (each face's gradients sum to zero), to float32
+    rounding: |sum m dp| < 1e-5 sum m |dp|."""
+    import warp as wp
+
+    from solver import constraints
+
+    sim = make_sim(mesh={"path": "icosphere:2", "size": 0.2})
+    x = sim.vertices() - sim.state().com
+    nb = sim.mesh.faces[sim.mesh.faces[:, 0] == 0][0, 1]
+    x[0] = 0.95 * x[nb] + 0.05 * x[0]  # vertex 0 almost onto a neighbour: two triangles become slivers
+    p_in = wp.array(x.astype(np.float32), dtype=wp.vec3, device=sim.device)
+    p_out = wp.zeros_like(p_in)
+    wp.launch(constraints.area_floor, sim.n_vertices, device=sim.device,
+              inputs=[sim.d_inv_mass, sim.d_face_offsets, sim.d_face_pair, sim.d_pair_area, 0.5, sim.body, p_in],
+              outputs=[p_out])
+    dp = p_out.numpy().astype(np.float64) - x.astype(np.float32)
+    m = sim.mass_rest[:, None]
+    moved = (m * np.abs(dp)).sum()
+    assert moved > 0  # the floor acted
+    assert np.linalg.norm((m * dp).sum(0)) < 1e-5 * moved
+
+
+def test_rollback_restores_every_input_of_the_next_try():
+    """A rejected frame may leave non-finite scratch state behind (here: grad V, which the rubber's
+    pressure force reads first thing); the rollback recomputes it from the restored shape, so the
+    retry starts clean: one rejection, then a finite frame (before the fix every retry failed)."""
+    import warp as wp
+
+    sim = make_sim(shell={"material": "neo_hookean"}, solver={"method": "gauss_seidel"})
+    sim.inflate(0.05)
+    sim.step()
+    sim.grad.assign(np.full((sim.n_vertices, 3), np.nan, dtype=np.float32))
+    sim.step()
+    assert sim.rejections == 1
+    assert np.isfinite(sim.vertices()).all() and np.isfinite(sim.state().pressure)
+    assert isinstance(sim.grad, wp.array)

@@ -61,3 +61,20 @@ def test_switch_gives_no_kick():
     assert np.linalg.norm(b.com - a.com) < 1e-2 * np.linalg.norm(a.com - start)
     assert np.linalg.norm(b.linear_velocity - a.linear_velocity) < 1e-2 * np.linalg.norm(a.linear_velocity)
     assert np.linalg.norm(b.angular_velocity - a.angular_velocity) < 3e-2 * np.linalg.norm(a.angular_velocity)
+
+
+def test_configured_outlet_maps_to_the_same_point_on_a_coarser_mesh():
+    """An explicit outlet.vertex (600 of icosphere:3's 642) does not exist on icosphere:2 (162):
+    the switch maps it, for now and for the next reset, to the nearest vertex of the new rest
+    mesh (within one coarse edge, 0.2 m sphere: ~4 cm)."""
+    sim = make_sim(mesh={"path": "icosphere:3", "size": 0.2}, outlet={"vertex": 600}, solver={"guards": False})
+    sim.inflate(0.1)
+    for _ in range(5):
+        sim.step()
+    coarse = sim.remeshed("icosphere:2")
+    assert coarse.n_vertices == 162
+    k = coarse.cfg.outlet.vertex
+    assert 0 <= k < 162
+    assert np.linalg.norm(coarse.mesh.vertices[k] - sim.mesh.vertices[600]) < 0.04
+    coarse.reset()
+    assert coarse.state().outlet_vertex == k
