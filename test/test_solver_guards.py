@@ -127,7 +127,7 @@ def smallest_area_ratio(min_area_fraction):
 def test_area_floor(floor):
     """Without the floor a dog's triangle collapses to ~1% of its rest area (measured 1.4%); with
     shell.min_area_fraction 0.05 none goes below ~0.05 (one Jacobi pass per substep: measured
-    4.8%, asserted 4%)."""
+    4.7%, asserted 4%)."""
     worst = smallest_area_ratio(floor)
     if floor == 0.0:
         assert worst < 0.02
