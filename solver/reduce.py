@@ -78,6 +78,10 @@ class ColumnSum:
     def __call__(self, values: wp.array2d, out: wp.array2d, launch=wp.launch):
         """`launch`: wp.launch or a caller's wrapper with its signature (e.g. a recorder)."""
         k = values.shape[0]
+        if self.width == 1:  # one thread per block: the block partials would be the values themselves
+            launch(condense, (k, 1), block_dim=1, inputs=[values, values.shape[1], 1], outputs=[out],
+                   device=values.device)
+            return
         launch(block_sums, (k, self.blocks, self.width), block_dim=self.width,
                inputs=[values, self.width], outputs=[self.partial], device=values.device)
         launch(condense, (k, self.width), block_dim=self.width,
