@@ -28,8 +28,9 @@ def frames_for(ctx) -> dict:
 def steady_scene(sim) -> None:
     """The timed scene: gas held at 3000 Pa by the regulator, a 2 m/s wind, outlet closed. Every
     kernel of the full model runs each substep (the geodesic reaction with zero thrust costs the
-    same), and the state stays finite at 1 substep on fine meshes. (A released jet at 1 substep
-    diverges from ~10k vertices on: that is the stability suite's business, not a timing.)"""
+    same). A released jet at 1 substep diverges from ~10k vertices on; this scene stays finite
+    longer (Gauss-Seidel: all sizes over 500 H100 frames; Jacobi: up to 10k), and the `finite`
+    column says which timings ran on a finite state. Accuracy is the accuracy part's business."""
     sim.hold_pressure(3000.0)
     sim.set_wind((2.0, 0.0, 0.0))
 
