@@ -170,6 +170,18 @@ def volume_step(params: Params, inv_dt2: wp.float64, body: Body, sums: wp.array2
     return dlam
 
 
+@wp.func
+def take_volume_step(params: Params, inv_dt2: float, body: Body, sums: wp.array2d(dtype=wp.float64), count: int,
+                     volume_lambda: wp.array(dtype=wp.float64), k: int, thread: int):
+    """The pending volume step from volume_lambda[k]; thread 0 of the launch records the new
+    multiplier in volume_lambda[k + 1] (another index than every reader's)."""
+    lam_v = volume_lambda[k]
+    dlam_v = volume_step(params, wp.float64(inv_dt2), body, sums, count, lam_v)
+    if thread == 0:
+        volume_lambda[k + 1] = lam_v + dlam_v
+    return dlam_v
+
+
 @wp.kernel
 def volume_partials(
     # Model:
@@ -253,10 +265,7 @@ def project_springs_fused(
     blk, lane = wp.tid()
     i = blk * width + lane
     b = body[0]
-    lam_v = volume_lambda[k]
-    dlam_v = volume_step(params, wp.float64(inv_dt2), b, partials, count, lam_v)
-    if blk == 0 and lane == 0:
-        volume_lambda[k + 1] = lam_v + dlam_v
+    dlam_v = take_volume_step(params, inv_dt2, b, partials, count, volume_lambda, k, i)
     if i < p_in.shape[0]:
         shift = float(dlam_v / b.mass_scale)
         mass_scale = float(b.mass_scale)
@@ -313,10 +322,7 @@ def apply_volume(
     blk, lane = wp.tid()
     i = blk * width + lane
     b = body[0]
-    lam_v = volume_lambda[k]
-    dlam_v = volume_step(params, wp.float64(inv_dt2), b, partials, count, lam_v)
-    if blk == 0 and lane == 0:
-        volume_lambda[k + 1] = lam_v + dlam_v
+    dlam_v = take_volume_step(params, inv_dt2, b, partials, count, volume_lambda, k, i)
     if i < p.shape[0]:
         p[i] = corrected(p, grad, inv_mass_rest, i, float(dlam_v / b.mass_scale), count)
 

@@ -413,10 +413,7 @@ class BalloonSim(Commands):
                   inputs=[h, self.cfg.solver.damping, self.body, self.x, self.v_forced],
                   outputs=[self.v, p_a, self.p_pred])
         self._call(l_a.zero_)
-        if self.fused:
-            p_a = self._iterate_fused(inv_h2, p_a, p_b, l_a, l_b)
-        else:
-            p_a = self._iterate_unfused(inv_h2, p_a, p_b, l_a, l_b)
+        p_a = self._iterate(inv_h2, p_a, p_b, l_a, l_b)
         if self.cfg.shell.min_area_fraction > 0 and not self.rubber:
             p_b = self.p[1] if p_a is self.p[0] else self.p[0]
             self._launch(constraints.area_floor, n, device=dev,
@@ -480,50 +477,39 @@ class BalloonSim(Commands):
                      inputs=[self.params, inv_h2, self.d_inv_mass, w, self.body, self.grad, partials, count,
                              self.volume_lambda, k, p])
 
-    def _iterate_fused(self, inv_h2, p_a, p_b, l_a, l_b):
-        """solver.iterations passes, 3 launches each (Jacobi) - see constraints.py. Returns
-        the array holding the result."""
-        iterations = self.cfg.solver.iterations
-        self._call(self.volume_lambda.zero_)
-        k = 0  # volume steps taken
-        partials, count = self.volume_partials, 0  # no volume step pending
+    def _iterate(self, inv_h2, p_a, p_b, l_a, l_b):
+        """solver.iterations constraint passes; returns the array holding the result.
+        Fused (constraints.py): each volume step is formed from block sums and, for Jacobi,
+        applied inside the next spring pass (3 launches an iteration). Unfused: the reference
+        sequence springs -> volume gradient / sum / multiplier / apply."""
+        fused, jacobi = self.fused, self.cfg.solver.method == "jacobi"
         volume = not self.rubber  # rubber: the gas is a pressure force, not a volume target
-        for it in range(iterations):
-            last = it == iterations - 1
-            if last:
-                self._call(self.residual.zero_)
-            if self.cfg.solver.method == "gauss_seidel":
-                self._gauss_seidel_sweep(inv_h2, p_a, l_a, last)
-                if volume:
-                    partials, count = self._volume_partials(p_a)
-                    self._apply_volume(inv_h2, partials, count, k, p_a)
-                    k += 1
-                continue
-            self._jacobi_pass(inv_h2, p_a, p_b, l_a, l_b, last, partials, count, k)
-            k += 1
-            p_a, p_b = p_b, p_a
-            l_a, l_b = l_b, l_a
-            partials, count = self._volume_partials(p_a)
-        if volume and self.cfg.solver.method != "gauss_seidel":
-            self._apply_volume(inv_h2, partials, count, k, p_a)
-        return p_a
-
-    def _iterate_unfused(self, inv_h2, p_a, p_b, l_a, l_b):
-        """The reference sequence: springs, then volume gradient / sum / multiplier / apply."""
+        if fused:
+            self._call(self.volume_lambda.zero_)
+        k, partials, count = 0, self.volume_partials, 0  # volume steps taken; none pending
         iterations = self.cfg.solver.iterations
         for it in range(iterations):
             last = it == iterations - 1
             if last:
                 self._call(self.residual.zero_)
-            if self.cfg.solver.method == "gauss_seidel":
+            if jacobi:
+                pending = (partials, count, k) if fused else (self.volume_partials, 0, 0)
+                self._jacobi_pass(inv_h2, p_a, p_b, l_a, l_b, last, *pending)
+                p_a, p_b, l_a, l_b = p_b, p_a, l_b, l_a
+                k += 1
+            else:
                 self._gauss_seidel_sweep(inv_h2, p_a, l_a, last)
-                if not self.rubber:  # rubber: the gas is a pressure force, not a volume target
-                    self._project_volume(p_a, inv_h2)
+            if not volume:
                 continue
-            self._jacobi_pass(inv_h2, p_a, p_b, l_a, l_b, last, self.volume_partials, 0, 0)  # no volume step
-            self._project_volume(p_b, inv_h2)
-            p_a, p_b = p_b, p_a
-            l_a, l_b = l_b, l_a
+            if not fused:
+                self._project_volume(p_a, inv_h2)
+                continue
+            partials, count = self._volume_partials(p_a)
+            if not jacobi:  # (Jacobi: the next pass applies it)
+                self._apply_volume(inv_h2, partials, count, k, p_a)
+                k += 1
+        if fused and jacobi and volume:
+            self._apply_volume(inv_h2, partials, count, k, p_a)
         return p_a
 
     def _project_volume(self, p, inv_h2):
