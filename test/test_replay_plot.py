@@ -33,6 +33,8 @@ from sensor_msgs.msg import FluidPressure  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 from visualization_msgs.msg import Marker  # noqa: E402
 
+from conftest import child_env  # noqa: E402  (the node tests' child environment)
+
 from balloon_sim_ros import messages as M  # noqa: E402
 from balloon_sim_ros import params as P  # noqa: E402
 from balloon_sim_ros import plot, render, replay  # noqa: E402
@@ -55,15 +57,6 @@ TYPES = {
     'outlet_direction': 'geometry_msgs/msg/Vector3Stamped',
 }
 WAIT = 30.0
-
-
-def child_env() -> dict:
-    env = dict(os.environ)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env['ROS_DOMAIN_ID'] = os.environ['ROS_DOMAIN_ID']
-    env['PYTHONPATH'] = os.pathsep.join(p for p in (str(REPO), env.get('PYTHONPATH', '')) if p)
-    env['PYTHONUNBUFFERED'] = '1'
-    return env
 
 
 def _next_tick(previous_target, now_ns, rate_hz):
