@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import math
 import sys
 from pathlib import Path
@@ -63,7 +64,7 @@ def main(argv=None) -> int:
     meta = metadata(args.device, False)
     table_path = REPO / "bench" / "results" / f"speed_accuracy_{meta['device_tag']}.csv"
     rows, table_meta = load_table(table_path)
-    ref_cfg = __import__("json").loads((REPO / "bench" / "results" / f"accuracy_{meta['device_tag']}.json").read_text())["reference"]
+    ref_cfg = json.loads((REPO / "bench" / "results" / f"accuracy_{meta['device_tag']}.json").read_text())["reference"]
     log(f"auto held-out evaluation on {meta['device_name']}: {len(rows)} table settings, reference "
         f"icosphere:{ref_cfg['subdiv']} {ref_cfg['method']} {ref_cfg['substeps']} x {ref_cfg['iterations']}")
     with held_out_scene():

@@ -73,7 +73,8 @@ class ColumnSum:
     def __init__(self, columns: int, n: int, device):
         self.width = block_width(device)
         self.blocks = n_blocks(n, self.width)
-        self.partial = wp.zeros((columns, self.blocks), dtype=wp.float64, device=device)
+        # block partials only where blocks are wider than one thread (CPU: rows summed directly)
+        self.partial = wp.zeros((columns, self.blocks), dtype=wp.float64, device=device) if self.width > 1 else None
 
     def __call__(self, values: wp.array2d, out: wp.array2d, launch=wp.launch):
         """`launch`: wp.launch or a caller's wrapper with its signature (e.g. a recorder)."""
