@@ -23,6 +23,33 @@ import warp as wp
 from .types import Body, Params
 
 
+@wp.func
+def volume_terms(p: wp.array(dtype=wp.vec3), face_offsets: wp.array(dtype=int), face_pair: wp.array(dtype=wp.vec2i),
+                 inv_mass_rest: wp.array(dtype=float), mass_scale: wp.float64, i: int):
+    """grad_i V (a gather over vertex i's triangles) and vertex i's shares of V (p.grad/3) and of
+    sum w |grad V|^2."""
+    g = wp.vec3(0.0)
+    for s in range(face_offsets[i], face_offsets[i + 1]):
+        jk = face_pair[s]
+        g += wp.cross(p[jk[0]], p[jk[1]])
+    g = g / 6.0
+    share = wp.float64(wp.dot(p[i], g)) / wp.float64(3.0)
+    weight = wp.float64(inv_mass_rest[i] * wp.dot(g, g)) / mass_scale
+    return g, share, weight
+
+
+@wp.func
+def volume_dlambda(params: Params, inv_dt2: wp.float64, volume: wp.float64, weight: wp.float64,
+                   rest_volume: wp.float64, lambda_before: wp.float64):
+    """XPBD step of the volume multiplier: (-C - alpha~ lambda) / (sum w |grad V|^2 + alpha~)."""
+    alpha_t = params.volume_compliance * inv_dt2
+    denom = weight + alpha_t
+    dlam = wp.float64(0.0)
+    if denom > wp.float64(0.0):
+        dlam = (-(volume - rest_volume) - alpha_t * lambda_before) / denom
+    return dlam
+
+
 @wp.kernel
 def volume_gradient(
     # Model:
@@ -37,27 +64,17 @@ def volume_gradient(
     columns: wp.array2d(dtype=wp.float64),  # (2, N): p.grad/3, w |grad|^2
 ):
     i = wp.tid()
-    p_i = p[i]
-    g = wp.vec3(0.0)
-    for s in range(face_offsets[i], face_offsets[i + 1]):
-        jk = face_pair[s]
-        g += wp.cross(p[jk[0]], p[jk[1]])
-    g = g / 6.0
+    g, share, weight = volume_terms(p, face_offsets, face_pair, inv_mass_rest, body[0].mass_scale, i)
     grad[i] = g
-    columns[0, i] = wp.float64(wp.dot(p_i, g)) / wp.float64(3.0)
-    columns[1, i] = wp.float64(inv_mass_rest[i] * wp.dot(g, g)) / body[0].mass_scale
+    columns[0, i] = share
+    columns[1, i] = weight
 
 
 @wp.kernel
 def volume_multiplier(params: Params, inv_dt2: wp.float64, sums: wp.array(dtype=wp.float64),
                       body: wp.array(dtype=Body)):
     b = body[0]
-    alpha_t = params.volume_compliance * inv_dt2
-    c = sums[0] - b.rest_volume
-    denom = sums[1] + alpha_t
-    dlam = wp.float64(0.0)
-    if denom > wp.float64(0.0):
-        dlam = (-c - alpha_t * b.volume_lambda) / denom
+    dlam = volume_dlambda(params, inv_dt2, sums[0], sums[1], b.rest_volume, b.volume_lambda)
     b.volume_dlambda = dlam
     b.volume_lambda = b.volume_lambda + dlam
     body[0] = b
@@ -160,13 +177,9 @@ def volume_step(params: Params, inv_dt2: wp.float64, body: Body, sums: wp.array2
                 count: int, lambda_before: wp.float64):
     """XPBD step of the volume multiplier from the sums (V, sum w |grad V|^2; reduce.condense)
     of the shape the gradient was taken at; count 0: no step pending."""
-    volume = sums[0, 0]
-    weight = sums[1, 0]
-    alpha_t = params.volume_compliance * inv_dt2
-    denom = weight + alpha_t
     dlam = wp.float64(0.0)
-    if count > 0 and denom > wp.float64(0.0):
-        dlam = (-(volume - body.rest_volume) - alpha_t * lambda_before) / denom
+    if count > 0:
+        dlam = volume_dlambda(params, inv_dt2, sums[0, 0], sums[1, 0], body.rest_volume, lambda_before)
     return dlam
 
 
@@ -202,14 +215,8 @@ def volume_partials(
     share = wp.float64(0.0)
     weight = wp.float64(0.0)
     if i < p.shape[0]:
-        g = wp.vec3(0.0)
-        for s in range(face_offsets[i], face_offsets[i + 1]):
-            jk = face_pair[s]
-            g += wp.cross(p[jk[0]], p[jk[1]])
-        g = g / 6.0
+        g, share, weight = volume_terms(p, face_offsets, face_pair, inv_mass_rest, body[0].mass_scale, i)
         grad[i] = g
-        share = wp.float64(wp.dot(p[i], g)) / wp.float64(3.0)
-        weight = wp.float64(inv_mass_rest[i] * wp.dot(g, g)) / body[0].mass_scale
     if width == 1:  # CPU: one thread per block, the partial is the vertex's own value
         partials[0, blk] = share
         partials[1, blk] = weight
