@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from . import scenes
 from .common import deep_update, log, make_sim, still_air
 
 G = 9.80665
@@ -34,13 +35,7 @@ def free_fall(device):
 
 
 def rigid_vessel(device, dp0, area, cd, species="air", substeps=4, flow="bernoulli"):
-    size = 2 * (3 * 0.010 / (4 * math.pi)) ** (1 / 3)
-    return _sim(device, mesh={"path": "icosphere:3", "size": size},
-                gas={"species": species, "initial_excess_pressure": dp0, "rest_volume_follows_gas": False},
-                shell={"rest_shape_follows_gas": False},
-                outlet={"area": area, "discharge_coefficient": cd, "flow_model": flow},
-                forces=still_air(reaction_distribution="uniform"),
-                solver={"dt": 1 / 240, "substeps": substeps})
+    return _sim(device, **scenes.rigid_vessel(dp0, area, cd, species, substeps, flow))
 
 
 def vessel_decay(device):
@@ -87,12 +82,7 @@ def thrust_identity(device):
 
 
 def helium_balloon(device, **forces):
-    size = 2 * (3 * 0.0114 / (4 * math.pi)) ** (1 / 3)
-    f = {"gravity": [0.0, 0.0, -G], "buoyancy": True, "drag_coefficient": 0.47}
-    f.update(forces)
-    return _sim(device, mesh={"path": "icosphere:3", "size": size}, shell={"mass": 0.003},
-                gas={"species": "helium", "initial_excess_pressure": 0.0}, forces=f,
-                solver={"dt": 1 / 120, "substeps": 4})
+    return _sim(device, **scenes.helium_balloon(**forces))
 
 
 def buoyancy(device):

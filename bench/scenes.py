@@ -1,19 +1,24 @@
 """The scenes the benchmarks run (config dicts for solver.SimConfig).
 
-Timing scene (scaling / speed): an inflated helium balloon, 3000 Pa above ambient at the start
-(gas.initial_excess_pressure, rest_volume_follows_gas on), outlet open (opening 1.0) at the lowest
-vertex, full model: gas outflow, gravity, buoyancy, drag, geodesic-weighted reaction, rigid
-rotation. Solver: iterations 10, substeps 1, everything else the SimConfig defaults except
-solver.guards, which is off (it would redo frames with more substeps, so the settings timed would
-not be the settings stated); one extra row per mesh times the default (guards on).
+Timing scene (scaling / speed): a helium balloon, 3000 Pa above ambient at the start
+(gas.initial_excess_pressure, rest_volume_follows_gas on), then held there by the regulator in a
+2 m/s wind with the outlet shut (scaling.steady_scene), full model: gas, gravity, buoyancy, drag,
+geodesic-weighted reaction, rigid rotation. Solver: iterations 10, substeps 1, everything else
+the SimConfig defaults except solver.guards, which is off (it would redo frames with more
+substeps, so the settings timed would not be the settings stated); one extra row per mesh times
+the default (guards on).
+
+Physics scenes (METHOD.md section 8), shared by bench/physics.py and test/test_solver_physics.py:
+`rigid_vessel` and `helium_balloon` return config sections for a make_sim of either.
 
 Accuracy scene: see accuracy.py.
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
-from .common import REPO, SHARED, geodesic_method, load_mesh_cached, set_guards
+from .common import REPO, SHARED, geodesic_method, load_mesh_cached, set_guards, still_air
 
 TIMING_ITERATIONS = 10
 TIMING_SUBSTEPS = 1
@@ -56,3 +61,30 @@ def scaling_meshes(is_cuda: bool, quick: bool) -> list[dict]:
     meshes.append({"name": "stanford-bunny", "path": str(bunny) if bunny else None, "fill_holes": True,
                    "note": None if bunny else "stanford-bunny.obj not found"})
     return meshes
+
+
+G = 9.80665  # m/s^2
+
+
+def rigid_vessel(dp0: float, area: float, cd: float, species: str = "air", substeps: int = 4,
+                 flow: str = "bernoulli") -> dict:
+    """10 L vessel that cannot change volume: V0 fixed, hard volume constraint, no motion forces;
+    dp0 Pa above ambient, outlet area m^2, discharge coefficient cd."""
+    size = 2 * (3 * 0.010 / (4 * math.pi)) ** (1 / 3)
+    return {"mesh": {"path": "icosphere:3", "size": size},
+            "gas": {"species": species, "initial_excess_pressure": dp0, "rest_volume_follows_gas": False},
+            "shell": {"rest_shape_follows_gas": False},
+            "outlet": {"area": area, "discharge_coefficient": cd, "flow_model": flow},
+            "forces": still_air(reaction_distribution="uniform"),
+            "solver": {"dt": 1 / 240, "substeps": substeps}}
+
+
+def helium_balloon(**forces) -> dict:
+    """An 11-inch helium balloon (METHOD.md section 8): 11.4 L of helium, 3 g shell, slack start
+    shape. Skin friction off: the references use the sphere's total C_d (friction included)."""
+    size = 2 * (3 * 0.0114 / (4 * math.pi)) ** (1 / 3)
+    f = {"gravity": [0.0, 0.0, -G], "buoyancy": True, "drag_coefficient": 0.47, "skin_friction": 0.0}
+    f.update(forces)
+    return {"mesh": {"path": "icosphere:3", "size": size}, "shell": {"mass": 0.003},
+            "gas": {"species": "helium", "initial_excess_pressure": 0.0}, "forces": f,
+            "solver": {"dt": 1 / 120, "substeps": 4}}

@@ -6,6 +6,7 @@ import pytest
 
 from solver.config import GASES, P_ATM, R_GAS
 
+from bench import scenes
 from solver_scenes import make_sim, mesh_volume, momenta, still_air
 
 G = 9.80665
@@ -64,14 +65,8 @@ def test_ideal_gas_law_every_step_and_inflation_adds_rate_times_time():
 
 
 def rigid_vessel(dp0, area, cd, species="air", substeps=4):
-    """10 L vessel that cannot change volume: V0 fixed, hard volume constraint, no motion forces."""
-    size = 2 * (3 * 0.010 / (4 * math.pi)) ** (1 / 3)
-    return make_sim(mesh={"path": "icosphere:3", "size": size},
-                    gas={"species": species, "initial_excess_pressure": dp0, "rest_volume_follows_gas": False},
-                    shell={"rest_shape_follows_gas": False},
-                    outlet={"area": area, "discharge_coefficient": cd, "flow_model": "bernoulli"},
-                    forces=still_air(reaction_distribution="uniform"),
-                    solver={"dt": 1 / 240, "substeps": substeps})
+    """10 L vessel that cannot change volume (bench/scenes.py, the benchmark's scene too)."""
+    return make_sim(**scenes.rigid_vessel(dp0, area, cd, species, substeps))
 
 
 def test_rigid_vessel_release_follows_closed_form():
@@ -122,14 +117,8 @@ def test_thrust_identity():
 
 
 def helium_balloon(**forces):
-    """An 11-inch helium balloon (METHOD.md §8): 11.4 L of helium, 3 g shell, slack start shape."""
-    size = 2 * (3 * 0.0114 / (4 * math.pi)) ** (1 / 3)
-    # skin friction off: the references use the sphere's total C_d (friction included)
-    f = {"gravity": [0.0, 0.0, -G], "buoyancy": True, "drag_coefficient": 0.47, "skin_friction": 0.0}
-    f.update(forces)
-    return make_sim(mesh={"path": "icosphere:3", "size": size}, shell={"mass": 0.003},
-                    gas={"species": "helium", "initial_excess_pressure": 0.0}, forces=f,
-                    solver={"dt": 1 / 120, "substeps": 4})
+    """An 11-inch helium balloon, skin friction off (bench/scenes.py, the benchmark's scene too)."""
+    return make_sim(**scenes.helium_balloon(**forces))
 
 
 def test_buoyant_acceleration_at_rest():
