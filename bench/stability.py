@@ -70,7 +70,7 @@ from .common import REPO, log, meta_line, metadata, still_air, write_csv, write_
 TOL_STRAIN = 0.10  # final max edge strain above this: degraded
 TOL_VOLUME = 0.05  # final |V - V0| / V0 above this: degraded
 TOL_DRIFT = 0.05  # relative CoM-velocity / angular-momentum drift: reported (drift_ok), not in the status
-FAIL_STRAIN = 0.50  # any sampled edge strain above this: failed (= solver.max_spring_residual)
+FAIL_STRAIN = 0.50  # any sampled edge strain above this: failed (twice solver.max_spring_residual)
 FAIL_INVERTED = 0.05  # share of faces inverted at any sample above this: failed
 FAIL_ENERGY = 1.0  # deformation KE above the energy put in: failed
 

@@ -82,5 +82,5 @@ balloon_sim:
       guards: true  # check every frame; roll back and retry with more substeps [applied at the next reset]
       max_substeps: 64  # the guards' retry limit [applied at the next reset]
       max_edge_fraction: 1.0  # a vertex may deform at most this share of an edge per substep [applied at the next reset]
-      max_spring_residual: 0.5  # |C| / L0 above this rejects the frame [applied at the next reset]
+      max_spring_residual: 0.25  # |C| / L0 above this rejects the frame [applied at the next reset]
       max_folded_fraction: 0.01  # share of triangles allowed to fold over within a frame [applied at the next reset]

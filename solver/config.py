@@ -115,7 +115,9 @@ class SolverConfig:
     guards: bool = True  # check every frame; roll back and retry with more substeps
     max_substeps: int = 64  # the guards' retry limit
     max_edge_fraction: float = 1.0  # a vertex may deform at most this share of an edge per substep
-    max_spring_residual: float = 0.5  # |C| / L0 above this rejects the frame
+    # |C| / L0 above this rejects the frame. 0.25: an under-converged step over-stretches the
+    # shell long before it goes non-finite (a fast deflation: 0.49 at 4 substeps, 0.07 converged)
+    max_spring_residual: float = 0.25
     max_folded_fraction: float = 0.01  # share of triangles allowed to fold over within a frame
 
 

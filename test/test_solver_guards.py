@@ -7,7 +7,7 @@ import pytest
 from solver import DivergenceError
 from solver.config import GASES, P_ATM, R_GAS
 
-from solver_scenes import make_sim
+from solver_scenes import make_sim, still_air
 
 
 def violent_release(guards: bool, dp: float = 10000.0):
@@ -33,7 +33,7 @@ def test_guards_roll_back_and_substep_through_it():
         st = sim.state()
         assert np.all(np.isfinite(sim.vertices())) and math.isfinite(st.pressure)
     assert sim.rejections > 0 and sim.substeps_used > 1
-    assert any(why in sim.last_rejection for why in ("per substep", "non-finite", "spring residual"))
+    assert any(why in sim.last_rejection for why in ("per substep", "non-finite", "edges strained"))
 
 
 def test_hopeless_frame_is_refused_and_the_state_kept():
@@ -173,3 +173,37 @@ def test_rollback_restores_every_input_of_the_next_try():
     assert sim.rejections == 1
     assert np.isfinite(sim.vertices()).all() and np.isfinite(sim.state().pressure)
     assert isinstance(sim.grad, wp.array)
+
+
+def inverted_after_fast_deflation(max_spring_residual: float) -> int:
+    """Inflate to 8x the slack volume in 0.5 s, then empty it through a 45 mm hole (the jet's
+    reaction on the rubber near the outlet): the most faces seen inverted against the rest mesh
+    (the (centroid, face) tetrahedron changed sign). At the default 4 substeps x 10 iterations the
+    step under-converges and over-stretches the shell (edge strain 0.49; converged, 32 x 40: 0.07),
+    which folds a ring of faces around the outlet; the strain guard redoes those frames finer."""
+    sim = make_sim(mesh={"path": "icosphere:3", "size": 0.28}, forces=still_air(),
+                   outlet={"area": 1.6e-3}, solver={"max_spring_residual": max_spring_residual})
+    f = sim.mesh.faces
+    tet = lambda x: np.einsum("ij,ij->i", x[f[:, 0]] - x.mean(0),  # noqa: E731
+                              np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]))
+    rest_sign = np.sign(tet(sim.vertices()))
+    st = sim.state()
+    rate = (st.pressure + 3000.0) * 7.0 * st.volume / (R_GAS * 293.15) / 0.5  # 7x more moles in 0.5 s
+    sim.inflate(rate)
+    worst = 0
+    for frame in range(60):
+        if frame == 30:
+            sim.inflate(0.0)
+            sim.open_outlet(1.0)
+        sim.step()
+        worst = max(worst, int((np.sign(tet(sim.vertices())) != rest_sign).sum()))
+    return worst
+
+
+@pytest.mark.parametrize("limit", [10.0, 0.25])
+def test_strain_guard_keeps_a_fast_deflation_from_folding(limit):
+    worst = inverted_after_fast_deflation(limit)
+    if limit < 1:  # the default: frames strained past 25% are redone with more substeps
+        assert worst == 0
+    else:  # strain check off: over 3% of the 1280 faces fold over
+        assert worst > 40
