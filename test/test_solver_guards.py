@@ -175,11 +175,12 @@ def test_rollback_restores_every_input_of_the_next_try():
     assert isinstance(sim.grad, wp.array)
 
 
-def inverted_after_fast_deflation(max_spring_residual: float) -> int:
+def fast_deflation(max_spring_residual: float, frames: int = 60):
     """Inflate to 8x the slack volume in 0.5 s, then empty it through a 45 mm hole (the jet's
-    reaction on the rubber near the outlet): the most faces seen inverted against the rest mesh
-    (the (centroid, face) tetrahedron changed sign). At the default 4 substeps x 10 iterations the
-    step under-converges and over-stretches the shell (edge strain 0.49; converged, 32 x 40: 0.07),
+    reaction on the rubber near the outlet). Returns the sim, the most faces seen inverted against
+    the rest mesh (the (centroid, face) tetrahedron changed sign) and per frame after the opening
+    (excess pressure Pa, rest volume m^3). At the default 4 substeps x 10 iterations the step
+    under-converges and over-stretches the shell (edge strain 0.49; converged, 32 x 40: 0.07),
     which folds a ring of faces around the outlet; the strain guard redoes those frames finer."""
     sim = make_sim(mesh={"path": "icosphere:3", "size": 0.28}, forces=still_air(),
                    outlet={"area": 1.6e-3}, solver={"max_spring_residual": max_spring_residual})
@@ -190,20 +191,42 @@ def inverted_after_fast_deflation(max_spring_residual: float) -> int:
     st = sim.state()
     rate = (st.pressure + 3000.0) * 7.0 * st.volume / (R_GAS * 293.15) / 0.5  # 7x more moles in 0.5 s
     sim.inflate(rate)
-    worst = 0
-    for frame in range(60):
+    worst, history = 0, []
+    for frame in range(frames):
         if frame == 30:
             sim.inflate(0.0)
             sim.open_outlet(1.0)
         sim.step()
         worst = max(worst, int((np.sign(tet(sim.vertices())) != rest_sign).sum()))
-    return worst
+        if frame >= 30:
+            st = sim.state()
+            history.append((st.excess_pressure, st.rest_volume))
+    return sim, worst, history
 
 
 @pytest.mark.parametrize("limit", [10.0, 0.25])
 def test_strain_guard_keeps_a_fast_deflation_from_folding(limit):
-    worst = inverted_after_fast_deflation(limit)
+    _, worst, _ = fast_deflation(limit)
     if limit < 1:  # the default: frames strained past 25% are redone with more substeps
         assert worst == 0
     else:  # strain check off: over 3% of the 1280 faces fold over
         assert worst > 40
+
+
+def test_an_emptied_balloon_lies_slack_at_ambient_pressure():
+    """The volume floor: the release drains the gas down to ambient pressure and no further, the
+    rest volume never drops below the shell's slack volume, and the emptied balloon ends at its
+    slack shape: V = V_slack (1%), n = P_atm V / (R T) (1e-5), no face inverted."""
+    sim, worst, history = fast_deflation(0.25, frames=90)
+    dp = np.array([h[0] for h in history])
+    v0 = np.array([h[1] for h in history])
+    slack = sim.rest_volume0
+    # Never drained below ambient: once the outflow stops, the slack shell's volume still rings by
+    # ~1e-6 of V (its compliance), which moves P = nRT/V by as much (no inflow is modelled).
+    assert dp.min() > -1e-5 * P_ATM
+    assert v0.min() >= slack * (1 - 1e-9)
+    assert dp[-1] == pytest.approx(0.0, abs=1e-5 * P_ATM) and v0[-1] == pytest.approx(slack, rel=1e-9)
+    st = sim.state()
+    assert st.volume == pytest.approx(slack, rel=0.01)
+    assert st.moles == pytest.approx(P_ATM * st.volume / (R_GAS * 293.15), rel=1e-5)
+    assert worst == 0
