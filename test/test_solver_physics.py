@@ -4,9 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from solver.config import GASES, P_ATM, R_GAS
+from solver.config import P_ATM, R_GAS
 
-from bench import scenes
+from bench import physics, scenes
 from solver_scenes import make_sim, mesh_volume, momenta, still_air
 
 G = 9.80665
@@ -16,14 +16,8 @@ def test_free_fall_follows_half_g_t_squared():
     """z(t) = -1/2 g t^2. Symplectic Euler with substep h adds exactly -1/2 g t h (first order in
     h), so the tolerance is derived from dt: the bias must equal h/t and the rest be < 1e-4."""
     sim = make_sim(forces=still_air(gravity=[0.0, 0.0, -G]), solver={"dt": 1 / 60, "substeps": 4})
-    z0 = sim.state().com[2]
-    h = sim.cfg.solver.dt / sim.cfg.solver.substeps
-    for _ in range(60):
-        sim.step()
-    t = sim.time
-    z = sim.state().com[2] - z0
-    exact = -0.5 * G * t * t
-    discrete = exact - 0.5 * G * t * h
+    m = physics.measure_free_fall(sim)
+    z, exact, discrete, h, t = m["z"], m["exact"], m["discrete"], m["h"], m["t"]
     assert abs(z - discrete) / abs(exact) < 1e-4
     assert abs(discrete - exact) / abs(exact) == pytest.approx(h / t, rel=1e-9)
     # the shell falls as one body: constraints did not move it relative to its CoM
@@ -75,21 +69,9 @@ def test_rigid_vessel_release_follows_closed_form():
     pressure, a 1.5% effect at 3 kPa, inside the 1% of dP0 asked for."""
     dp0, area, cd = 3000.0, math.pi * 0.005 ** 2, 0.62
     sim = rigid_vessel(dp0, area, cd)
-    st = sim.state()
-    V = st.volume
-    M = GASES["air"].molar_mass
-    rs, T = R_GAS / M, sim.cfg.gas.temperature
-    rho = P_ATM * M / (R_GAS * T)
-    tau = 2 * V * math.sqrt(dp0) / (cd * area * rs * T * math.sqrt(2 * rho))
-    assert tau == pytest.approx(0.17, abs=0.01)  # METHOD.md's worked example
-    sim.open_outlet(1.0)
-    worst = 0.0
-    while sim.time < 1.2 * tau:
-        sim.step()
-        st = sim.state()
-        ref = dp0 * max(0.0, 1 - sim.time / tau) ** 2
-        worst = max(worst, abs(st.excess_pressure - ref) / dp0)
-    assert worst < 0.01
+    m = physics.measure_vessel_decay(sim, dp0, area, cd)
+    assert m["tau"] == pytest.approx(0.17, abs=0.01)  # METHOD.md's worked example
+    assert m["worst"] < 0.01
     # the release stopped at ambient pressure and stays there
     n_end = sim.state().moles
     for _ in range(20):
@@ -104,16 +86,9 @@ def test_rigid_vessel_release_follows_closed_form():
 def test_thrust_identity():
     """F = 2 Cd A dP (momentum flux of the Bernoulli jet), dP taken at the start of the step."""
     dp0, area, cd = 2000.0, 3e-5, 0.7
-    sim = rigid_vessel(dp0, area, cd, substeps=1)
-    sim.open_outlet(0.5)
-    for _ in range(10):
-        p_before = sim.state().pressure
-        sim.step()
-        st = sim.state()
-        expected = 2 * cd * (0.5 * area) * (p_before - P_ATM)
-        assert np.linalg.norm(st.thrust) == pytest.approx(expected, rel=1e-6)
-        # pointing against the jet (outward normal at the outlet)
-        assert np.dot(st.thrust, st.outlet_normal) < 0
+    m = physics.measure_thrust_identity(rigid_vessel(dp0, area, cd, substeps=1), area, cd, opening=0.5)
+    assert m["worst"] < 1e-6
+    assert m["max_cos_to_normal"] < -0.999  # against the jet (the outward normal at the outlet)
 
 
 def helium_balloon(**forces):
@@ -123,50 +98,24 @@ def helium_balloon(**forces):
 
 def test_buoyant_acceleration_at_rest():
     """a = (F_b - m g) / m with m = shell + gas mass, F_b = rho_air V g (no added mass)."""
-    sim = helium_balloon(drag_coefficient=0.0)
-    st = sim.state()
-    m = 0.003 + st.moles * GASES["helium"].molar_mass
-    fb = sim.cfg.gas.ambient_density * st.volume * G
-    expected = (fb - m * G) / m
-    assert expected == pytest.approx(17.7, abs=0.3)  # METHOD.md: ~17.7 m/s^2 without added mass
-    sim.step()
-    a = sim.state().linear_velocity[2] / sim.time
-    assert a == pytest.approx(expected, rel=0.01)
+    m = physics.measure_buoyancy(helium_balloon(drag_coefficient=0.0))
+    assert m["expected"] == pytest.approx(17.7, abs=0.3)  # METHOD.md: ~17.7 m/s^2 without added mass
+    assert m["a"] == pytest.approx(m["expected"], rel=0.01)
 
 
 def test_terminal_ascent_speed():
     """v_t = sqrt(2 F_net / (rho Cd A)), A = pi r^2 of the equivalent sphere (METHOD.md: ~2.2 m/s)."""
-    sim = helium_balloon()
-    for _ in range(360):
-        sim.step()
-    st = sim.state()
-    m = 0.003 + st.moles * GASES["helium"].molar_mass
-    rho = sim.cfg.gas.ambient_density
-    f_net = rho * st.volume * G - m * G
-    r = (3 * st.volume / (4 * math.pi)) ** (1 / 3)
-    vt = math.sqrt(2 * f_net / (rho * 0.47 * math.pi * r * r))
-    assert vt == pytest.approx(2.2, abs=0.15)
-    assert st.linear_velocity[2] == pytest.approx(vt, rel=0.02)
+    m = physics.measure_terminal_ascent(helium_balloon())
+    assert m["v_terminal"] == pytest.approx(2.2, abs=0.15)
+    assert m["v"] == pytest.approx(m["v_terminal"], rel=0.02)
 
 
 def test_first_step_angular_acceleration_is_inverse_inertia_times_torque():
     """An outlet at +x jetting along +y: tau = r x F about -z; d omega/dt = I^-1 tau."""
     # a small hole in an air vessel: the pressure (so the thrust) changes < 0.1% in the frame
     area = 2e-6
-    sim = rigid_vessel(3000.0, area, 1.0, species="air", substeps=4)
-    x = sim.vertices()
-    outlet = int(np.argmax(x[:, 0]))
-    sim.set_outlet_vertex(outlet)
-    sim.set_jet_direction([0.0, 1.0, 0.0])
-    st0 = sim.state()
-    inertia = sim.inertia_now()
-    sim.open_outlet(1.0)
-    sim.step()
-    st = sim.state()
-    F = np.array([0.0, -2 * 1.0 * area * (st0.pressure - P_ATM), 0.0])
-    r = x[outlet] - st0.com
-    alpha_ref = np.linalg.solve(inertia, np.cross(r, F))
-    alpha = st.angular_velocity / sim.time
+    m = physics.measure_angular_acceleration(rigid_vessel(3000.0, area, 1.0, species="air", substeps=4), area)
+    alpha, alpha_ref = m["alpha"], m["alpha_ref"]
     assert np.linalg.norm(alpha - alpha_ref) / np.linalg.norm(alpha_ref) < 0.01
     axis = alpha / np.linalg.norm(alpha)
     assert axis[2] < -0.999  # spins about r x F
