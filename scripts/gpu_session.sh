@@ -4,6 +4,7 @@
 #   tests      the solver tests on CUDA (BALLOON_TEST_DEVICE=cuda)   -> $OUT/cuda_tests.log
 #   bench      python -m bench perf|all --device cuda (scaling, probes, Newton[, accuracy]) -> $OUT/bench.tgz
 #   stability  python -m bench stability --device cuda --quick      -> $OUT/stability.tgz
+# Limits (s) and knobs from the environment: TEST_S, BENCH_S, BENCH_PART, BENCH_MIN, STAB_S, STAB_JOBS.
 # Results come back under $OUT (at most 8 files), copied into bench/results/gpu by the caller.
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
@@ -15,14 +16,14 @@ for stage in "$@"; do
   start=$(date +%s)
   case "$stage" in
     tests)
-      BALLOON_TEST_DEVICE=cuda timeout 420 python3 -m pytest -q -rfEs test/test_solver_*.py \
+      BALLOON_TEST_DEVICE=cuda timeout ${TEST_S:-240} python3 -m pytest -q -rfEs test/test_solver_*.py \
         test/test_meshes.py::test_fibonacci_sphere_is_a_closed_outward_sphere > "$OUT/cuda_tests.log" 2>&1 ;;
     bench)
-      timeout 560 python3 -m bench ${BENCH_PART:-perf} --device cuda --budget-min "${BENCH_MIN:-8.5}" --no-charts \
+      timeout ${BENCH_S:-560} python3 -m bench ${BENCH_PART:-perf} --device cuda --budget-min "${BENCH_MIN:-8.5}" --no-charts \
         --out "$OUT/results" > "$OUT/bench.log" 2>&1
       tar -C "$OUT" -czf "$OUT/bench.tgz" results bench.log && rm -rf "$OUT/results" ;;
     stability)
-      timeout 560 python3 -m bench stability --device cuda --quick --no-charts --out "$OUT/stab" \
+      timeout ${STAB_S:-560} python3 -m bench stability --device cuda --quick --jobs ${STAB_JOBS:-1} --no-charts --out "$OUT/stab" \
         > "$OUT/stability.log" 2>&1
       tar -C "$OUT" -czf "$OUT/stability.tgz" stab stability.log && rm -rf "$OUT/stab" ;;
     *) echo "unknown stage $stage" >&2 ;;
