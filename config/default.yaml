@@ -34,6 +34,7 @@ balloon_sim:
       rest_shape_follows_gas: true  # spring rest lengths scale with (V0/V_rest)^(1/3) [applied at the next reset]
       min_area_fraction: 0.05  # 1, no triangle's area below this share of its rest area (0: off) [applied at the next reset]
       prestrain: 0.02  # 1, springs rest this much shorter than the inflated shape: the membrane tension that keeps a pressurised balloon taut [applied at the next reset]
+      shape_frequency: 40.0  # Hz, an XPBD spring of this natural frequency holds the whole-body shape to the rest shape scaled to V0 (0: off, the paper's springs alone) [applied at the next reset]
       material: springs  # "springs" (paper), "neo_hookean" or "mooney_rivlin" rubber (membrane.py) [applied at the next reset]
       shear_modulus: 300000.0  # Pa, mu = 2 c1 of the rubber (latex ~0.3 MPa) [applied at the next reset]
       mooney_alpha: 0.0  # c2 / c1 (mooney_rivlin); > 0.214 removes the pressure peak [applied at the next reset]

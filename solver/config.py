@@ -50,6 +50,10 @@ class ShellConfig:
     min_area_fraction: float = 0.05  # 1, no triangle's area below this share of its rest area (0: off)
     prestrain: float = 0.02  # 1, springs rest this much shorter than the inflated shape: the
     #                          membrane tension that keeps a pressurised balloon taut
+    shape_frequency: float = 40.0  # Hz, the whole-body shape is held to the springs' own
+    #                                equilibrium (the rest shape scaled to V0) by an XPBD spring of
+    #                                this natural frequency per vertex (0: off, the paper's springs
+    #                                alone; see rotation.predict for why)
     material: str = "springs"  # "springs" (paper), "neo_hookean" or "mooney_rivlin" rubber (membrane.py)
     shear_modulus: float = 3.0e5  # Pa, mu = 2 c1 of the rubber (latex ~0.3 MPa)
     mooney_alpha: float = 0.0  # c2 / c1 (mooney_rivlin); > 0.214 removes the pressure peak
@@ -182,6 +186,7 @@ class SimConfig:
         positive("solver", "damping", self.solver.damping, allow_zero=True)
         if not 0.0 <= self.shell.min_area_fraction < 1.0:
             raise ConfigError(f"shell.min_area_fraction must be in [0, 1), got {self.shell.min_area_fraction!r}")
+        positive("shell", "shape_frequency", self.shell.shape_frequency, allow_zero=True)
         if not 0.0 <= self.shell.prestrain < 0.5:
             raise ConfigError(f"shell.prestrain must be in [0, 0.5), got {self.shell.prestrain!r}")
         for name in ("structural_compliance", "bending_compliance", "volume_compliance"):

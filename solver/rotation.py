@@ -9,7 +9,7 @@ PBD's artificial spin decay (the (omega dt)^2 / 2 per step loss of predict-then-
 """
 import warp as wp
 
-from .types import Body
+from .types import Body, Params
 
 
 @wp.func
@@ -64,8 +64,11 @@ def rigid_step(dt: wp.float64, moment_sums: wp.array(dtype=wp.float64), body: wp
 
 @wp.kernel
 def predict(
+    # Model:
+    params: Params,
     dt: float,
     damping: float,
+    rest_offset: wp.array(dtype=wp.vec3),  # m, rest position - rest CoM (body frame)
     # State in:
     body: wp.array(dtype=Body),
     x: wp.array(dtype=wp.vec3),
@@ -75,7 +78,17 @@ def predict(
     p: wp.array(dtype=wp.vec3),
     p_pred: wp.array(dtype=wp.vec3),
 ):
-    """p = x + dt v (spin removed from v), then rotated about the predicted CoM."""
+    """p = x + dt v (spin removed from v), then rotated about the predicted CoM; then the
+    whole-body shape spring: an XPBD zero-length spring from each vertex to its goal, the rest
+    shape scaled to V0 and turned by the body's orientation about the same CoM, with compliance
+    1 / (m omega^2): p += (h omega)^2 / (1 + (h omega)^2) (goal - p), a shape mode of natural
+    frequency omega whatever the step.
+    Why: a Gauss-Seidel or Jacobi pass carries a load only a few edges, so at 10 iterations a
+    2.6k-vertex balloon rising at 2 m/s dents by 25% of its radius (0.03% converged) and finer
+    meshes worse. The goal moves with the CoM and the rigid rotation, so it takes no momentum
+    (the sum of m (goal - p) is zero; a torque it leaves is stripped with the vertices' spin, L
+    is the body's) and the local springs still shape everything finer than the whole body.
+    p_pred keeps the bare prediction: the correction becomes velocity like any constraint's."""
     i = wp.tid()
     b = body[0]
     com = wp.vec3(b.com)
@@ -88,8 +101,13 @@ def predict(
     com_p = com + dt * wp.vec3(b.com_velocity)
     dq = wp.quat(b.rotation_step)
     pi = com_p + wp.quat_rotate(dq, x[i] + dt * vi - com_p)
-    p[i] = pi
     p_pred[i] = pi
+    if params.shape_omega > 0.0 and params.material == 0:  # (rubber: the membrane forces shape it)
+        scale = float(wp.pow(b.rest_volume / params.shell_rest_volume, wp.float64(1.0) / wp.float64(3.0)))
+        goal = com_p + wp.quat_rotate(wp.quat(b.orientation), scale * rest_offset[i])
+        hw2 = (dt * params.shape_omega) * (dt * params.shape_omega)
+        pi = pi + (hw2 / (1.0 + hw2)) * (goal - pi)
+    p[i] = pi
 
 
 @wp.kernel

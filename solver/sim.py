@@ -114,6 +114,7 @@ class BalloonSim(Commands):
         self.d_mass = arr(mass.astype(np.float32), float)
         self.d_inv_mass = arr((1.0 / mass).astype(np.float32), float)
         self.d_rest_length = arr(rest.astype(np.float32), float)
+        self.d_rest_offset = wp.zeros(len(v), dtype=wp.vec3, device=dev)  # set by reset() (mass-weighted CoM)
         self.d_jacobi_scale = arr(topo.jacobi_scale, float)
         self.d_spring_offsets = arr(topo.spring_offsets, int)
         self.d_spring_other = arr(topo.spring_other, int)
@@ -206,6 +207,7 @@ class BalloonSim(Commands):
         com = (self.mass_rest[:, None] * v).sum(0) / self.mass_rest.sum()
         body.com = wp.vec3d(*com)
         r = v - com
+        self.d_rest_offset.assign(r.astype(np.float32))
         m = self.mass_rest * body.mass_scale
         inertia = np.einsum("i,ij->", m, r * r) * np.eye(3) - np.einsum("i,ij,ik->jk", m, r, r)
         body.inertia = wp.mat33d(*inertia.ravel())
@@ -410,7 +412,7 @@ class BalloonSim(Commands):
         p_a, p_b = self.p
         l_a, l_b = self.lam
         self._launch(rotation.predict, n, device=dev,
-                  inputs=[h, self.cfg.solver.damping, self.body, self.x, self.v_forced],
+                  inputs=[prm, h, self.cfg.solver.damping, self.d_rest_offset, self.body, self.x, self.v_forced],
                   outputs=[self.v, p_a, self.p_pred])
         self._call(l_a.zero_)
         p_a = self._iterate(inv_h2, p_a, p_b, l_a, l_b)
@@ -613,6 +615,7 @@ def make_params(cfg: SimConfig, shell_rest_volume: float, n_structural: int,
     p.rest_shape_follows_gas = int(cfg.shell.rest_shape_follows_gas)
     p.shell_rest_volume = shell_rest_volume
     p.prestrain = cfg.shell.prestrain
+    p.shape_omega = 2.0 * np.pi * cfg.shell.shape_frequency
     p.shell_mass = cfg.shell.mass if shell_mass is None else shell_mass
     p.outlet_area = cfg.outlet.area
     p.discharge_coefficient = cfg.outlet.discharge_coefficient

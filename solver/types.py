@@ -33,6 +33,7 @@ class Params:
     rest_volume_follows_gas: wp.int32
     rest_shape_follows_gas: wp.int32
     prestrain: wp.float64  # 1
+    shape_omega: wp.float32  # rad/s, natural frequency of the whole-body shape spring (0: off)
     shell_rest_volume: wp.float64  # m^3, volume of the slack shell (mesh as loaded)
     shell_mass: wp.float64  # kg
     outlet_area: wp.float64  # m^2

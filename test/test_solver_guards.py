@@ -1,18 +1,21 @@
-"""The stability guards: each test shows the failure with the guard off and its fix with it on."""
+"""The stability guards: each test shows the failure with the guard off and its fix with it on.
+The failures are shown on the paper's springs alone (shell.shape_frequency 0): the default's
+whole-body shape spring avoids most of them by itself (README, stability)."""
 import math
 
 import numpy as np
 import pytest
 
-from solver import DivergenceError
+from solver import DivergenceError, SimConfig
 from solver.config import GASES, P_ATM, R_GAS
 
 from solver_scenes import make_sim, still_air
 
 
 def violent_release(guards: bool, dp: float = 10000.0):
-    """10 kPa through a 16 mm hole at dt = 1/15 s in one substep: far too large a step."""
-    sim = make_sim(gas={"initial_excess_pressure": dp, "excess_pressure": dp},
+    """10 kPa through a 16 mm hole at dt = 1/15 s in one substep: far too large a step for the
+    paper's springs alone (shape_frequency 0; the default's whole-body shape spring survives it)."""
+    sim = make_sim(gas={"initial_excess_pressure": dp, "excess_pressure": dp}, shell={"shape_frequency": 0.0},
                    solver={"dt": 1 / 15, "substeps": 1, "iterations": 5, "guards": guards},
                    outlet={"area": 2e-4})
     sim.open_outlet(1.0)
@@ -37,7 +40,7 @@ def test_guards_roll_back_and_substep_through_it():
 
 
 def test_hopeless_frame_is_refused_and_the_state_kept():
-    sim = make_sim(gas={"initial_excess_pressure": 2e5, "excess_pressure": 2e5},
+    sim = make_sim(gas={"initial_excess_pressure": 2e5, "excess_pressure": 2e5}, shell={"shape_frequency": 0.0},
                    solver={"dt": 1 / 15, "substeps": 1, "iterations": 3, "max_substeps": 8},
                    outlet={"area": 1e-3, "flow_model": "bernoulli"})
     sim.open_outlet(1.0)
@@ -90,6 +93,7 @@ def test_folding_guard(guards):
     """A 30 kPa release through a 36 mm hole at the default step folds hundreds of triangles
     within single frames without the guards; with them those frames are redone finer and none fold."""
     sim = make_sim(gas={"initial_excess_pressure": 3e4, "excess_pressure": 3e4}, outlet={"area": 1e-3},
+                   shell={"shape_frequency": 0.0},
                    solver={"guards": guards})
     sim.open_outlet(1.0)
     folded = 0
@@ -107,7 +111,7 @@ def smallest_area_ratio(min_area_fraction):
     """Balloon dog (thin legs): inflate, then a full release at few iterations, no guards; the
     smallest triangle area seen, over its rest area (host, from the vertices)."""
     sim = make_sim(mesh={"path": "meshes/dog_2k5.obj", "size": 0.2},
-                   shell={"min_area_fraction": min_area_fraction},
+                   shell={"min_area_fraction": min_area_fraction, "shape_frequency": 0.0},
                    solver={"iterations": 6, "substeps": 2, "guards": False})
     f = sim.mesh.faces
     area = lambda x: 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)  # noqa: E731
@@ -175,7 +179,7 @@ def test_rollback_restores_every_input_of_the_next_try():
     assert isinstance(sim.grad, wp.array)
 
 
-def fast_deflation(max_spring_residual: float, frames: int = 60):
+def fast_deflation(max_spring_residual: float, frames: int = 60, shape_frequency: float = 0.0):
     """Inflate to 8x the slack volume in 0.5 s, then empty it through a 45 mm hole (the jet's
     reaction on the rubber near the outlet). Returns the sim, the most faces seen inverted against
     the rest mesh (the (centroid, face) tetrahedron changed sign) and per frame after the opening
@@ -183,7 +187,8 @@ def fast_deflation(max_spring_residual: float, frames: int = 60):
     under-converges and over-stretches the shell (edge strain 0.49; converged, 32 x 40: 0.07),
     which folds a ring of faces around the outlet; the strain guard redoes those frames finer."""
     sim = make_sim(mesh={"path": "icosphere:3", "size": 0.28}, forces=still_air(),
-                   outlet={"area": 1.6e-3}, solver={"max_spring_residual": max_spring_residual})
+                   outlet={"area": 1.6e-3}, solver={"max_spring_residual": max_spring_residual},
+                   shell={"shape_frequency": shape_frequency})
     f = sim.mesh.faces
     tet = lambda x: np.einsum("ij,ij->i", x[f[:, 0]] - x.mean(0),  # noqa: E731
                               np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]))
@@ -217,7 +222,7 @@ def test_an_emptied_balloon_lies_slack_at_ambient_pressure():
     """The volume floor: the release drains the gas down to ambient pressure and no further, the
     rest volume never drops below the shell's slack volume, and the emptied balloon ends at its
     slack shape: V = V_slack (1%), n = P_atm V / (R T) (1e-5), no face inverted."""
-    sim, worst, history = fast_deflation(0.25, frames=90)
+    sim, worst, history = fast_deflation(0.25, frames=90, shape_frequency=SimConfig().shell.shape_frequency)
     dp = np.array([h[0] for h in history])
     v0 = np.array([h[1] for h in history])
     slack = sim.rest_volume0

@@ -1,0 +1,93 @@
+"""The whole-body shape spring (shell.shape_frequency, rotation.predict): what it fixes, and that it
+is an XPBD spring whose natural frequency is the configured one whatever the step."""
+import math
+
+import numpy as np
+import pytest
+
+from solver_scenes import make_sim, momenta, still_air
+
+G = 9.80665
+
+
+def rising_balloon(shape_frequency: float):
+    """A 2.6k-vertex helium balloon (28 cm, 3 kPa) rising from rest in still air for 1 s: drag
+    pushes on the upper half only, at the default 4 substeps x 10 iterations. Returns the radius
+    spread (min, max of |x - c| / mean) and the largest edge strain at the end."""
+    sim = make_sim(mesh={"path": "icosphere:4", "size": 0.28}, gas={"initial_excess_pressure": 3000.0},
+                   forces={"gravity": [0.0, 0.0, -G], "buoyancy": True}, shell={"shape_frequency": shape_frequency},
+                   solver={"guards": False})
+    e = sim.topology.springs[:sim.topology.n_structural]
+    x0 = sim.vertices()
+    rest = np.linalg.norm(x0[e[:, 0]] - x0[e[:, 1]], axis=1)
+    for _ in range(60):
+        sim.step()
+    x = sim.vertices()
+    r = np.linalg.norm(x - x.mean(0), axis=1)
+    scale = float(sim.body.numpy()[0]["rest_scale"])
+    strain = np.abs(np.linalg.norm(x[e[:, 0]] - x[e[:, 1]], axis=1) / (rest * scale) - 1).max()
+    return r.min() / r.mean(), r.max() / r.mean(), strain, sim
+
+
+@pytest.mark.parametrize("shape_frequency", [0.0, 40.0])
+def test_a_rising_balloon_keeps_its_shape(shape_frequency):
+    """Converged (32 substeps x 40 iterations, springs alone) the balloon stays round to 0.03% at
+    edge strain 3e-4: 3 kPa against 2 Pa of dynamic pressure. At 4 x 10 the springs alone carry
+    the drag only a few edges per iteration: a dent of ~25% of the radius (strain 0.13). With the
+    40 Hz shape spring: round to 0.5%."""
+    lo, hi, strain, sim = rising_balloon(shape_frequency)
+    assert sim.state().linear_velocity[2] > 2.0  # it rose, at close to its terminal 2.2 m/s
+    if shape_frequency:
+        assert lo > 0.99 and hi < 1.01 and strain < 0.01
+    else:
+        assert lo < 0.9 and strain > 0.05
+
+
+def shape_mode_quarter_period(f_hz: float, substeps: int) -> float:
+    """Time (s) for a volume-preserving ellipsoidal deformation (x stretched 5%) to first reach
+    the round shape under the shape spring alone (springs made negligible, still air): T / 4."""
+    sim = make_sim(mesh={"path": "icosphere:2", "size": 0.28}, forces=still_air(),
+                   gas={"initial_excess_pressure": 0.0},
+                   shell={"shape_frequency": f_hz, "structural_compliance": 1e3, "bending_compliance": 1e3},
+                   solver={"substeps": substeps, "dt": 1 / 600, "guards": False})
+    x = sim.vertices()
+    c = x.mean(0)
+    stretch = np.array([1.05, 1.05 ** -0.5, 1.05 ** -0.5])
+    sim.x.assign((c + (x - c) * stretch).astype(np.float32))  # (origin 0 at the start)
+
+    def ellipticity():
+        y = sim.vertices()
+        return np.ptp(y[:, 0]) / np.ptp(y[:, 1]) - 1.0
+
+    e_prev, t_prev = ellipticity(), 0.0
+    for _ in range(600):
+        sim.step()
+        e = ellipticity()
+        if e <= 0.0:  # linear interpolation of the crossing
+            return t_prev + (sim.time - t_prev) * e_prev / (e_prev - e)
+        e_prev, t_prev = e, sim.time
+    raise AssertionError("the shape never came back round")
+
+
+@pytest.mark.parametrize("substeps", [1, 4])
+def test_shape_spring_rings_at_its_frequency_whatever_the_step(substeps):
+    """XPBD: compliance 1 / (m omega^2) per vertex, so the mode's period is 1/f for any step
+    (h omega = 0.1 and 0.026 here; backward-Euler-like error O((h omega)^2)): T/4 within 2%."""
+    f = 10.0
+    assert shape_mode_quarter_period(f, substeps) == pytest.approx(1 / (4 * f), rel=0.02)
+
+
+def test_shape_spring_takes_no_momentum():
+    """A spinning, drifting balloon with a deformed shape: the shape spring pulls it round without
+    changing P or L (goal about the CoM; its torque stripped with the vertices' spin)."""
+    sim = make_sim(forces=still_air(), solver={"substeps": 2})
+    x = sim.vertices()
+    c = x.mean(0)
+    sim.x.assign((c + (x - c) * np.array([1.04, 0.98, 0.98])).astype(np.float32))  # (origin 0 at the start)
+    sim.set_motion(linear=(0.3, -0.2, 0.1), angular=(0.5, 1.0, -2.0))
+    p0, L0 = momenta(sim)
+    for _ in range(30):
+        sim.step()
+    p1, L1 = momenta(sim)
+    assert np.linalg.norm(p1 - p0) / np.linalg.norm(p0) < 1e-5
+    assert np.linalg.norm(L1 - L0) / np.linalg.norm(L0) < 1e-5
