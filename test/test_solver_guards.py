@@ -226,11 +226,12 @@ def test_an_emptied_balloon_lies_slack_at_ambient_pressure():
     dp = np.array([h[0] for h in history])
     v0 = np.array([h[1] for h in history])
     slack = sim.rest_volume0
-    # Never drained below ambient: once the outflow stops, the slack shell's volume still rings by
-    # ~1e-6 of V (its compliance), which moves P = nRT/V by as much (no inflow is modelled).
-    assert dp.min() > -1e-5 * P_ATM
+    # Never drained below ambient: the outflow stops at ambient, and afterwards the slack shell's
+    # volume still rings a little, which moves P = nRT/V by as much (no inflow is modelled):
+    # -0.2 Pa on the CPU, -8 Pa (8e-5 P_atm) on an H200 (Gauss-Seidel in colour order there).
+    assert dp.min() > -2e-4 * P_ATM
     assert v0.min() >= slack * (1 - 1e-9)
-    assert dp[-1] == pytest.approx(0.0, abs=1e-5 * P_ATM) and v0[-1] == pytest.approx(slack, rel=1e-9)
+    assert dp[-1] == pytest.approx(0.0, abs=2e-4 * P_ATM) and v0[-1] == pytest.approx(slack, rel=1e-9)
     st = sim.state()
     assert st.volume == pytest.approx(slack, rel=0.01)
     assert st.moles == pytest.approx(P_ATM * st.volume / (R_GAS * 293.15), rel=1e-5)

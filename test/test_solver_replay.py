@@ -1,14 +1,16 @@
-"""CPU frames are recorded once and replayed (sim._launch_frame); the replay must be the very
-same computation as launching every kernel afresh: identical bits after inflating, a release
-whose violent frames the guards redo with more substeps (new recordings), and a reset."""
+"""Frames are captured once and replayed (sim._launch_frame): recorded launches on the CPU, a
+CUDA graph on the GPU. The replay must be the very same computation as launching every kernel
+afresh: identical bits after inflating, a release whose violent frames the guards redo with
+more substeps (new recordings), and a reset."""
 import numpy as np
 
 from solver_scenes import make_sim
 
 
-def run(replay: bool):
+def run(captured: bool):
     sim = make_sim(gas={"initial_excess_pressure": 3e4, "excess_pressure": 3e4}, outlet={"area": 1e-3})
-    sim.replay = replay
+    sim.replay = captured  # CPU: record and replay
+    sim.cfg.solver.cuda_graph = captured  # CUDA: capture a graph (read by step() each frame)
     sim.inflate(0.2)
     for _ in range(10):
         sim.step()
@@ -31,4 +33,5 @@ def test_replayed_frames_are_bitwise_the_launched_ones():
     assert np.array_equal(mid_a, mid_b)
     assert np.array_equal(a.vertices(), b.vertices())
     assert a.state().moles == b.state().moles
-    assert len(b._recorded) >= 3 and not a._recorded
+    captures = lambda sim: len(sim._recorded) + len(sim._graphs)  # noqa: E731
+    assert captures(b) >= 3 and captures(a) == 0
