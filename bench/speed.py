@@ -198,6 +198,7 @@ def probes(ctx, subs) -> tuple[list[dict], list[dict], list[str]]:
         nw = [r[key] for r in mine if r["probe"] == "newton_probe"]
         if nw:
             row["ours_gs_over_newton"] = row["ms_ours_gauss_seidel"] / nw[0]
+            row["ours_jacobi_over_newton"] = row["ms_ours_jacobi"] / nw[0]
         comp.append(row)
     return all_rows, comp, notes
 
@@ -206,6 +207,16 @@ def run(ctx) -> dict:
     log(f"== speed baselines on {ctx.meta['device_name']} ==")
     bw = perf.copy_bandwidth(ctx.device)
     subs = [m["subdiv"] for m in scaling_meshes(ctx.is_cuda, ctx.quick) if m.get("subdiv") is not None]
+    # The peers first: when the time budget runs short, ours / Newton and ours / probe are the
+    # ratios most worth having (the GPU run of session 3 lost them at the end).
+    log("(d) probes")
+    probe_rows, probe_cmp, notes = probes(ctx, subs)
+    print_table(probe_cmp, [k for k in ("mesh", "n_vertices", "ms_ours_gauss_seidel", "ms_ours_jacobi", "ms_atomic",
+                                        "ms_reduce", "ms_gather", "ms_newton-xpbd", "ours_gs_over_probe_best",
+                                        "ours_jacobi_over_probe_best", "ours_gs_over_newton", "ours_jacobi_over_newton")
+                            if any(k in r for r in probe_cmp)], "(d) ours vs the probes (ms/frame)")
+    for n in notes:
+        print("note:", n, flush=True)
     log("(a) simple PBD (uniform reaction) vs geodesic")
     spbd = simple_pbd(ctx, subs)
     print_table(spbd, ["mesh", "n_vertices", "method", "ms_geodesic", "ms_uniform", "uniform_over_geodesic_speed"],
@@ -232,14 +243,6 @@ def run(ctx) -> dict:
     print_table(roof, ["mesh", "n_vertices", "method", "ms_mean", "bytes_iter_access", "mem_limit_ms_access",
                        "pct_of_mem_limit_access", "pct_of_mem_limit_compulsory"],
                 f"(c) roofline (copy bandwidth {bw['bandwidth_GBps']:.1f} GB/s)")
-    log("(d) probes")
-    probe_rows, probe_cmp, notes = probes(ctx, subs)
-    print_table(probe_cmp, [k for k in ("mesh", "n_vertices", "ms_ours_gauss_seidel", "ms_ours_jacobi", "ms_atomic",
-                                        "ms_reduce", "ms_gather", "ms_newton-xpbd", "ours_gs_over_probe_best",
-                                        "ours_jacobi_over_probe_best", "ours_gs_over_newton")
-                            if any(k in r for r in probe_cmp)], "(d) ours vs the probes (ms/frame)")
-    for n in notes:
-        print("note:", n, flush=True)
     rows = ([{"table": "simple_pbd", **r} for r in spbd] + [{"table": "numpy", **r} for r in nps]
             + [{"table": "roofline", **r} for r in roof] + [{"table": "probe_compare", **r} for r in probe_cmp]
             + [{"table": "probe_raw", **r} for r in probe_rows])
