@@ -723,7 +723,7 @@ def test_coarse_display_mesh_in_the_marker(launch_node, client_factory):
     assert len(marker.points) == 3 * 80
     pts = np.array([[p.x, p.y, p.z] for p in marker.points])
     r = np.linalg.norm(pts - pts.mean(axis=0), axis=1)
-    # on the balloon of 6 cm radius (slack, so it flaps in the drag as it falls); the exact
+    # on the balloon of 6 cm radius (slack; the shape spring keeps it round as it falls); the exact
     # placement on the simulated surface is tested in test_solver_mesh_geodesic.py
     assert np.all((r > 0.03) & (r < 0.09)), (r.min(), r.max())
     assert abs(np.median(r) / 0.06 - 1) < 0.1
