@@ -3,7 +3,7 @@
 # ../shared/device/README.md). Usage on the device:  scripts/gpu_session.sh STAGE...
 #   tests      the solver tests on CUDA (BALLOON_TEST_DEVICE=cuda)   -> $OUT/cuda_tests.log
 #   bench      python -m bench perf|all --device cuda (scaling, probes, Newton[, accuracy]) -> $OUT/bench.tgz
-#   stability  python -m bench stability --device cuda --quick      -> $OUT/stability.tgz
+#   stability  python -m bench.stability --device cuda --quick --jobs N -> $OUT/stability.tgz (H200: 137 s with 8 jobs)
 # Limits (s) and knobs from the environment: TEST_S, BENCH_S, BENCH_PART, BENCH_MIN, STAB_S, STAB_JOBS.
 # Results come back under $OUT (at most 8 files), copied into bench/results/gpu by the caller.
 set -uo pipefail
@@ -23,7 +23,7 @@ for stage in "$@"; do
         --out "$OUT/results" > "$OUT/bench.log" 2>&1
       tar -C "$OUT" -czf "$OUT/bench.tgz" results bench.log && rm -rf "$OUT/results" ;;
     stability)
-      timeout ${STAB_S:-560} python3 -m bench stability --device cuda --quick --jobs ${STAB_JOBS:-1} --no-charts --out "$OUT/stab" \
+      timeout ${STAB_S:-560} python3 -m bench.stability --device cuda --quick --jobs ${STAB_JOBS:-8} --no-charts --out "$OUT/stab" \
         > "$OUT/stability.log" 2>&1
       tar -C "$OUT" -czf "$OUT/stability.tgz" stab stability.log && rm -rf "$OUT/stab" ;;
     *) echo "unknown stage $stage" >&2 ;;
