@@ -186,11 +186,12 @@ class BagWriter:
     :param queue_size: most messages waiting for the writer thread; more are dropped.
     :param queue_bytes: most payload bytes waiting; more are dropped.
     :param compression: 'zstd', 'lz4' or 'none' (chunk compression).
+    :param chunk_bytes: a chunk is also finished once it holds this many (uncompressed) bytes.
     """
 
     def __init__(self, path: str | os.PathLike, *, chunk_seconds: float = 1.0,
                  queue_size: int = 10000, compression: str = 'zstd',
-                 queue_bytes: int = _DEFAULT_QUEUE_BYTES):
+                 queue_bytes: int = _DEFAULT_QUEUE_BYTES, chunk_bytes: int = _CHUNK_BYTES):
         self.path = Path(path)
         self.mcap_path = self.path / f'{self.path.name}_0.mcap'
         comp = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
@@ -205,7 +206,7 @@ class BagWriter:
             self._file = open(self.mcap_path, 'xb')  # never overwrite a recording
         except OSError as e:
             raise BagError(f'cannot create bag file {self.mcap_path}: {e}') from e
-        self._mcap = Writer(self._file, chunk_size=_CHUNK_BYTES, compression=comp)
+        self._mcap = Writer(self._file, chunk_size=int(chunk_bytes), compression=comp)
         self._mcap.start(profile='ros2', library='balloon_sim_ros.bag (mcap python)')
 
         self._topics: dict[str, _Topic] = {}

@@ -68,7 +68,7 @@ def _next_tick(previous_target, now_ns, rate_hz):
 class FakeNode:
     """What node.py does on publish / command / reset, recording into a bag (no DDS)."""
 
-    def __init__(self, path, tamper=None):
+    def __init__(self, path, tamper=None, chunk_bytes=4 << 20):
         import warp as wp
         wp.config.quiet = True
         wp.config.log_level = getattr(wp, 'LOG_WARNING', 30)
@@ -76,7 +76,7 @@ class FakeNode:
         self.values = {**P.default_values(), **SCENE, 'record': str(path)}
         self.sim = make_simulator(P.sim_config_from_values(self.values))
         self.dt = self.sim.cfg.solver.dt
-        self.bag = BagWriter(path, chunk_seconds=0.2)
+        self.bag = BagWriter(path, chunk_seconds=0.2, chunk_bytes=chunk_bytes)
         self.topic = {r: (('/clock' if r == 'clock' else f'{NS}/{r}')) for r in TYPES}
         for role, type_name in TYPES.items():
             self.bag.register(self.topic[role], type_name,
@@ -189,10 +189,10 @@ class FakeNode:
         self.bag.close()
 
 
-def make_bag(path, tamper=None) -> FakeNode:
+def make_bag(path, tamper=None, chunk_bytes=4 << 20) -> FakeNode:
     """~1.3 s of sim: inflate, stop, move the outlet (world frame), turn the jet, release,
     a reset, inflate again; one rejected command."""
-    n = FakeNode(path, tamper)
+    n = FakeNode(path, tamper, chunk_bytes)
     n.command('inflate', Float64(data=0.02))
     n.command('inflate', Float64(data=-1.0))  # rejected by the solver
     n.step(30)
@@ -438,15 +438,19 @@ def test_bad_bags_give_a_clear_error(bad_bag, tool, tmp_path, capsys):
     assert err.startswith('error: ') and str(named) in err and 'Traceback' not in err
 
 
-def test_salvage_reads_a_truncated_bag(bag, tmp_path, capsys):
-    path, _ = bag
+def test_salvage_reads_a_truncated_bag(tmp_path, capsys):
+    """A bag cut at 80% (as by SIGKILL) with its metadata gone: --salvage plots the complete
+    chunks. Small chunks, so some are complete wherever the cut falls (the shared fixture's bag
+    may be a single chunk when the run is fast: chunks are closed every 0.2 s of wall time)."""
+    path = tmp_path / 'src' / 'run'
+    make_bag(path, chunk_bytes=32 << 10)
     d, mcap = _copy(path, tmp_path / 'run')
     data = mcap.read_bytes()
     mcap.write_bytes(data[:int(len(data) * 0.8)])
     (d / 'metadata.yaml').unlink()  # as after SIGKILL
     rc = plot.main([str(d), '-o', str(tmp_path / 'plots'), '--salvage'])
     err = capsys.readouterr().err
-    assert rc == 0 and 'warning:' in err and str(mcap) in err
+    assert rc == 0 and 'warning:' in err and str(mcap) in err, err
     assert len(list((tmp_path / 'plots').glob('*.png'))) == 4
 
 
