@@ -4,7 +4,8 @@
 #   tests      the solver tests on CUDA (BALLOON_TEST_DEVICE=cuda)   -> $OUT/cuda_tests.log
 #   bench      python -m bench perf|all --device cuda (scaling, probes, Newton[, accuracy]) -> $OUT/bench.tgz
 #   stability  python -m bench.stability --device cuda --quick --jobs N -> $OUT/stability.tgz (H200: 137 s with 8 jobs)
-# Limits (s) and knobs from the environment: TEST_S, BENCH_S, BENCH_PART, BENCH_MIN, STAB_S, STAB_JOBS.
+# Limits (s) and knobs from the environment: TEST_S, BENCH_S, BENCH_PART, BENCH_MIN, STAB_S, STAB_JOBS;
+# pass BENCH_COMMIT=<sha of this checkout> too: the device copy's .git can be stale.
 # Results come back under $OUT (at most 8 files), copied into bench/results/gpu by the caller.
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
