@@ -24,12 +24,19 @@ def test_free_fall_follows_half_g_t_squared():
     assert sim.state().spring_residual < 1e-4  # float32 positions about a floating origin
 
 
-def test_constraints_conserve_momentum_of_spinning_drifting_balloon():
+@pytest.mark.parametrize("stretched", [False, True])
+def test_constraints_conserve_momentum_of_spinning_drifting_balloon(stretched):
     """Internal forces change neither P nor L: drift < 1e-5 relative over 1 s.
     The corrections are exactly central, so the drift left is float32 rounding of the vertex
     positions turned into velocity (~ulp(x)/h per substep): measured 2.5e-6 at h = 1/120 s and
-    2.4e-5 at h = 1/240 s (no constraints at all: 4e-15). Hence two substeps here."""
+    2.4e-5 at h = 1/240 s (no constraints at all: 4e-15). Hence two substeps here. `stretched`:
+    the shell starts 4% out of round, so the whole-body shape spring works too (its goal sits on
+    the CoM; the torque it leaves is stripped with the vertices' spin)."""
     sim = make_sim(forces=still_air(), solver={"substeps": 2})
+    if stretched:
+        x = sim.vertices()
+        c = x.mean(0)
+        sim.x.assign((c + (x - c) * np.array([1.04, 0.98, 0.98])).astype(np.float32))  # (origin 0 at the start)
     sim.set_motion(linear=(0.3, -0.2, 0.1), angular=(0.5, 1.0, -2.0))
     p0, L0 = momenta(sim)
     for _ in range(60):
@@ -37,6 +44,8 @@ def test_constraints_conserve_momentum_of_spinning_drifting_balloon():
     p1, L1 = momenta(sim)
     assert np.linalg.norm(p1 - p0) / np.linalg.norm(p0) < 1e-5
     assert np.linalg.norm(L1 - L0) / np.linalg.norm(L0) < 1e-5
+    if stretched:
+        return
     # and the orientation turned by |omega| t about omega (a sphere: I is isotropic)
     q = sim.state().orientation
     angle = 2 * math.atan2(np.linalg.norm(q[:3]), q[3])

@@ -1,11 +1,10 @@
 """The whole-body shape spring (shell.shape_frequency, rotation.predict): what it fixes, and that it
 is an XPBD spring whose natural frequency is the configured one whatever the step."""
-import math
 
 import numpy as np
 import pytest
 
-from solver_scenes import make_sim, momenta, still_air
+from solver_scenes import make_sim, still_air
 
 G = 9.80665
 
@@ -77,17 +76,4 @@ def test_shape_spring_rings_at_its_frequency_whatever_the_step(substeps):
     assert shape_mode_quarter_period(f, substeps) == pytest.approx(1 / (4 * f), rel=0.02)
 
 
-def test_shape_spring_takes_no_momentum():
-    """A spinning, drifting balloon with a deformed shape: the shape spring pulls it round without
-    changing P or L (goal about the CoM; its torque stripped with the vertices' spin)."""
-    sim = make_sim(forces=still_air(), solver={"substeps": 2})
-    x = sim.vertices()
-    c = x.mean(0)
-    sim.x.assign((c + (x - c) * np.array([1.04, 0.98, 0.98])).astype(np.float32))  # (origin 0 at the start)
-    sim.set_motion(linear=(0.3, -0.2, 0.1), angular=(0.5, 1.0, -2.0))
-    p0, L0 = momenta(sim)
-    for _ in range(30):
-        sim.step()
-    p1, L1 = momenta(sim)
-    assert np.linalg.norm(p1 - p0) / np.linalg.norm(p0) < 1e-5
-    assert np.linalg.norm(L1 - L0) / np.linalg.norm(L0) < 1e-5
+# Momentum with the shape spring at work: test_solver_physics.py, the stretched momentum case.
