@@ -82,8 +82,9 @@ def gas_step(
         b.rest_volume = wp.max(v0, params.shell_rest_volume)
     if params.material != 0:
         b.rest_volume = b.volume  # rubber: no volume target, the gas pushes on the membrane
+    growth = wp.pow(b.rest_volume / params.shell_rest_volume, wp.float64(1.0) / wp.float64(3.0))
+    b.shape_scale = growth  # (rotation.predict: the shape spring's goal, once here not per vertex)
     if params.rest_shape_follows_gas != 0 and params.material == 0:
-        growth = wp.pow(b.rest_volume / params.shell_rest_volume, wp.float64(1.0) / wp.float64(3.0))
         # Taut only once stretched: a slack balloon (V0 = V_rest) has unstrained springs.
         b.rest_scale = wp.max(growth / (wp.float64(1.0) + params.prestrain), wp.float64(1.0))
     b.mass_scale = wp.float64(1.0) + n * params.molar_mass / params.shell_mass

@@ -103,8 +103,7 @@ def predict(
     pi = com_p + wp.quat_rotate(dq, x[i] + dt * vi - com_p)
     p_pred[i] = pi
     if params.shape_omega > 0.0 and params.material == 0:  # (rubber: the membrane forces shape it)
-        scale = float(wp.pow(b.rest_volume / params.shell_rest_volume, wp.float64(1.0) / wp.float64(3.0)))
-        goal = com_p + wp.quat_rotate(wp.quat(b.orientation), scale * rest_offset[i])
+        goal = com_p + wp.quat_rotate(wp.quat(b.orientation), float(b.shape_scale) * rest_offset[i])
         hw2 = (dt * params.shape_omega) * (dt * params.shape_omega)
         pi = pi + (hw2 / (1.0 + hw2)) * (goal - pi)
     p[i] = pi

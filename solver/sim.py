@@ -202,6 +202,7 @@ class BalloonSim(Commands):
             body.rest_volume = self.rest_volume0
         growth = (body.rest_volume / self.rest_volume0) ** (1 / 3)
         body.rest_scale = max(growth / (1.0 + cfg.shell.prestrain), 1.0) if cfg.shell.rest_shape_follows_gas else 1.0
+        body.shape_scale = growth
         gas_mass = body.moles * GASES[cfg.gas.species].molar_mass
         body.mass_scale = 1.0 + gas_mass / self.shell_mass
         com = (self.mass_rest[:, None] * v).sum(0) / self.mass_rest.sum()

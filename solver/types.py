@@ -72,6 +72,7 @@ class Body:
     pressure: wp.float64  # Pa absolute, n R T / V
     rest_volume: wp.float64  # m^3, target V0 of the volume constraint
     rest_scale: wp.float64  # spring rest-length factor (V0 / V_rest)^(1/3)
+    shape_scale: wp.float64  # (V0 / V_rest)^(1/3): the size of the shape spring's goal
     mass_scale: wp.float64  # (shell + gas mass) / shell mass
     origin: wp.vec3d  # m, world position of the frame the vertices are stored in (floating origin)
     com: wp.vec3d  # m, relative to origin
