@@ -6,7 +6,7 @@ substeps x 40 iterations; from 16 x 40 it changes the speed by 0.18%). Swept: th
 shape spring's frequency at the default 4 x 10, and 40 Hz at the reference's 32 x 40 (where the
 springs already hold the shape, the spring should change nothing). Reported: rise speed and
 height against the reference, the dent (1 - min |x - c| / mean), the largest edge strain, and
-the cost per frame.
+the cost per frame. test/test_solver_shape.py asserts on the same measurement (rise()).
     python -m bench.shape_spring [--device cpu] [--out bench/results]
 """
 from __future__ import annotations
@@ -43,6 +43,7 @@ def rise(device: str, shape_frequency: float, substeps: int = 4, iterations: int
     st = sim.state()
     return {"shape_frequency_hz": shape_frequency, "substeps": substeps, "iterations": iterations,
             "rise_speed": st.linear_velocity[2], "rise_height": st.com[2] - z0, "dent": 1.0 - r.min() / r.mean(),
+            "bulge": r.max() / r.mean() - 1.0,
             "edge_strain_max": float(np.abs(np.linalg.norm(x[e[:, 0]] - x[e[:, 1]], axis=1) / (rest * scale) - 1).max()),
             "ms_per_frame": ms}
 

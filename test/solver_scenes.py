@@ -26,6 +26,20 @@ def still_air(**extra):
     return forces
 
 
+def inflate_then_release(sim: BalloonSim, rate: float, inflate_frames: int, release_frames: int,
+                         each=None) -> None:
+    """The tests' common command sequence: inflate at `rate` mol/s for `inflate_frames`, then stop
+    the inflow and open the outlet fully for `release_frames`; `each(frame)` after every step."""
+    sim.inflate(rate)
+    for frame in range(inflate_frames + release_frames):
+        if frame == inflate_frames:
+            sim.inflate(0.0)
+            sim.open_outlet(1.0)
+        sim.step()
+        if each is not None:
+            each(frame)
+
+
 def mesh_volume(x: np.ndarray, faces: np.ndarray) -> float:
     """Divergence theorem, float64 on the host: independent of the solver's reduction."""
     v = x[faces]

@@ -12,20 +12,14 @@ import pytest
 
 import warp as wp
 
-from solver_scenes import TEST_DEVICE, make_sim, mesh_volume
+from solver_scenes import TEST_DEVICE, inflate_then_release, make_sim, mesh_volume
 
 
 def run(fused: bool, method: str, mesh: str):
     sim = make_sim(mesh={"path": mesh, "size": 0.2},
                    solver={"method": method, "iterations": 6, "substeps": 2, "guards": False})
     sim.fused = fused
-    sim.inflate(0.2)
-    for _ in range(20):
-        sim.step()
-    sim.inflate(0.0)
-    sim.open_outlet(1.0)
-    for _ in range(20):
-        sim.step()
+    inflate_then_release(sim, 0.2, 20, 20)
     return sim
 
 

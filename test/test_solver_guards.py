@@ -9,7 +9,7 @@ import pytest
 from solver import DivergenceError, SimConfig
 from solver.config import GASES, P_ATM, R_GAS
 
-from solver_scenes import make_sim, still_air
+from solver_scenes import inflate_then_release, make_sim, still_air
 
 
 def violent_release(guards: bool, dp: float = 10000.0):
@@ -116,15 +116,9 @@ def smallest_area_ratio(min_area_fraction):
     f = sim.mesh.faces
     area = lambda x: 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)  # noqa: E731
     a0 = area(sim.vertices())
-    sim.inflate(0.2)
-    worst = 1.0
-    for frame in range(60):
-        if frame == 20:
-            sim.inflate(0.0)
-            sim.open_outlet(1.0)
-        sim.step()
-        worst = min(worst, float((area(sim.vertices()) / a0).min()))
-    return worst
+    ratios = []
+    inflate_then_release(sim, 0.2, 20, 40, lambda _frame: ratios.append(float((area(sim.vertices()) / a0).min())))
+    return min(1.0, *ratios)
 
 
 @pytest.mark.parametrize("floor", [0.0, 0.05])
@@ -195,18 +189,16 @@ def fast_deflation(max_spring_residual: float, frames: int = 60, shape_frequency
     rest_sign = np.sign(tet(sim.vertices()))
     st = sim.state()
     rate = (st.pressure + 3000.0) * 7.0 * st.volume / (R_GAS * 293.15) / 0.5  # 7x more moles in 0.5 s
-    sim.inflate(rate)
-    worst, history = 0, []
-    for frame in range(frames):
-        if frame == 30:
-            sim.inflate(0.0)
-            sim.open_outlet(1.0)
-        sim.step()
-        worst = max(worst, int((np.sign(tet(sim.vertices())) != rest_sign).sum()))
+    inverted, history = [0], []
+
+    def record(frame):
+        inverted.append(int((np.sign(tet(sim.vertices())) != rest_sign).sum()))
         if frame >= 30:
             st = sim.state()
             history.append((st.excess_pressure, st.rest_volume))
-    return sim, worst, history
+
+    inflate_then_release(sim, rate, 30, frames - 30, record)
+    return sim, max(inverted), history
 
 
 @pytest.mark.parametrize("limit", [10.0, 0.25])

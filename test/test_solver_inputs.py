@@ -6,7 +6,7 @@ import pytest
 
 from solver import CommandError, ConfigError, SimConfig
 
-from solver_scenes import make_sim
+from solver_scenes import inflate_then_release, make_sim
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -0.1, 1e9, "fast", None])
@@ -64,12 +64,10 @@ def test_bad_config_is_refused_with_reason(cfg, match):
 
 def test_state_is_always_finite_through_a_full_cycle():
     sim = make_sim()
-    sim.inflate(0.2)
-    for k in range(120):
-        if k == 60:
-            sim.inflate(0.0)
-            sim.open_outlet(1.0)
-        sim.step()
+
+    def finite(_frame):
         st = sim.state()
         assert np.all(np.isfinite(st.com)) and math.isfinite(st.pressure)
+
+    inflate_then_release(sim, 0.2, 60, 60, finite)
     assert np.all(np.isfinite(sim.vertices()))

@@ -9,7 +9,7 @@ from solver import BalloonSim, MeshError, SimConfig, load_mesh
 from solver.geodesic import geodesic_distances, geodesic_factor
 from solver.mesh import icosphere
 
-from solver_scenes import SHARED_MESHES, TEST_DEVICE, make_sim
+from solver_scenes import SHARED_MESHES, TEST_DEVICE, inflate_then_release, make_sim
 
 needs_shared = pytest.mark.skipif(not SHARED_MESHES.is_dir(),
                                   reason=f"shared test meshes not found at {SHARED_MESHES}")
@@ -142,12 +142,7 @@ def test_weights_fall_with_distance_and_sum_to_the_jet(capsys):
 def test_same_commands_give_bitwise_same_trajectory():
     def run():
         sim = make_sim()
-        sim.inflate(0.1)
-        for k in range(40):
-            if k == 20:
-                sim.inflate(0.0)
-                sim.open_outlet(1.0)
-            sim.step()
+        inflate_then_release(sim, 0.1, 20, 20)
         return sim.vertices(), sim.body.numpy().tobytes()
 
     (x1, b1), (x2, b2) = run(), run()

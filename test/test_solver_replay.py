@@ -4,20 +4,14 @@ afresh: identical bits after inflating, a release whose violent frames the guard
 more substeps (new recordings), and a reset."""
 import numpy as np
 
-from solver_scenes import make_sim
+from solver_scenes import inflate_then_release, make_sim
 
 
 def run(captured: bool):
     sim = make_sim(gas={"initial_excess_pressure": 3e4, "excess_pressure": 3e4}, outlet={"area": 1e-3})
     sim.replay = captured  # CPU: record and replay
     sim.cfg.solver.cuda_graph = captured  # CUDA: capture a graph (read by step() each frame)
-    sim.inflate(0.2)
-    for _ in range(10):
-        sim.step()
-    sim.inflate(0.0)
-    sim.open_outlet(1.0)
-    for _ in range(20):
-        sim.step()
+    inflate_then_release(sim, 0.2, 10, 20)
     mid = sim.vertices()
     sim.reset()
     sim.inflate(0.1)

@@ -4,28 +4,8 @@ is an XPBD spring whose natural frequency is the configured one whatever the ste
 import numpy as np
 import pytest
 
-from solver_scenes import make_sim, still_air
-
-G = 9.80665
-
-
-def rising_balloon(shape_frequency: float):
-    """A 2.6k-vertex helium balloon (28 cm, 3 kPa) rising from rest in still air for 1 s: drag
-    pushes on the upper half only, at the default 4 substeps x 10 iterations. Returns the radius
-    spread (min, max of |x - c| / mean) and the largest edge strain at the end."""
-    sim = make_sim(mesh={"path": "icosphere:4", "size": 0.28}, gas={"initial_excess_pressure": 3000.0},
-                   forces={"gravity": [0.0, 0.0, -G], "buoyancy": True}, shell={"shape_frequency": shape_frequency},
-                   solver={"guards": False})
-    e = sim.topology.springs[:sim.topology.n_structural]
-    x0 = sim.vertices()
-    rest = np.linalg.norm(x0[e[:, 0]] - x0[e[:, 1]], axis=1)
-    for _ in range(60):
-        sim.step()
-    x = sim.vertices()
-    r = np.linalg.norm(x - x.mean(0), axis=1)
-    scale = float(sim.body.numpy()[0]["rest_scale"])
-    strain = np.abs(np.linalg.norm(x[e[:, 0]] - x[e[:, 1]], axis=1) / (rest * scale) - 1).max()
-    return r.min() / r.mean(), r.max() / r.mean(), strain, sim
+from bench import shape_spring
+from solver_scenes import TEST_DEVICE, make_sim, still_air
 
 
 @pytest.mark.parametrize("shape_frequency", [0.0, 40.0])
@@ -34,12 +14,12 @@ def test_a_rising_balloon_keeps_its_shape(shape_frequency):
     edge strain 3e-4: 3 kPa against 2 Pa of dynamic pressure. At 4 x 10 the springs alone carry
     the drag only a few edges per iteration: a dent of ~25% of the radius (strain 0.13). With the
     40 Hz shape spring: round to 0.5%."""
-    lo, hi, strain, sim = rising_balloon(shape_frequency)
-    assert sim.state().linear_velocity[2] > 2.0  # it rose, at close to its terminal 2.2 m/s
+    m = shape_spring.rise(TEST_DEVICE, shape_frequency)  # 2.6k vertices, 1 s, 4 x 10 (bench/shape_spring.py)
+    assert m["rise_speed"] > 2.0  # it rose, at close to its terminal 2.2 m/s
     if shape_frequency:
-        assert lo > 0.99 and hi < 1.01 and strain < 0.01
+        assert m["dent"] < 0.01 and m["bulge"] < 0.01 and m["edge_strain_max"] < 0.01
     else:
-        assert lo < 0.9 and strain > 0.05
+        assert m["dent"] > 0.1 and m["edge_strain_max"] > 0.05
 
 
 def shape_mode_quarter_period(f_hz: float, substeps: int) -> float:
