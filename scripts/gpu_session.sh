@@ -3,6 +3,7 @@
 # ../shared/device/README.md). Usage on the device:  scripts/gpu_session.sh STAGE...
 #   tests      the solver tests on CUDA (BALLOON_TEST_DEVICE=cuda)   -> $OUT/cuda_tests.log
 #   bench      python -m bench perf|all --device cuda (scaling, probes, Newton[, accuracy]) -> $OUT/bench.tgz
+#   profile    python -m bench.kernel_profile (each kernel's device time per frame) -> $OUT/profile.tgz
 #   stability  python -m bench.stability --device cuda --quick --jobs N -> $OUT/stability.tgz (H200: 137 s with 8 jobs)
 # Limits (s) and knobs from the environment: TEST_S, BENCH_S, BENCH_PART, BENCH_MIN, STAB_S, STAB_JOBS;
 # pass BENCH_COMMIT=<sha of this checkout> too: the device copy's .git can be stale.
@@ -23,6 +24,11 @@ for stage in "$@"; do
       timeout ${BENCH_S:-560} python3 -m bench ${BENCH_PART:-perf} --device cuda --budget-min "${BENCH_MIN:-8.5}" --no-charts \
         --out "$OUT/results" > "$OUT/bench.log" 2>&1
       tar -C "$OUT" -czf "$OUT/bench.tgz" results bench.log && rm -rf "$OUT/results" ;;
+    profile)
+      { timeout ${PROF_S:-200} python3 -m bench.kernel_profile --meshes icosphere:4,sphere:100000 --out "$OUT/prof"
+        timeout ${PROF_S:-200} python3 -m bench.kernel_profile --meshes sphere:1000000 --methods jacobi:fused,gauss_seidel \
+          --out "$OUT/prof1m"; } > "$OUT/profile.log" 2>&1
+      tar -C "$OUT" -czf "$OUT/profile.tgz" prof prof1m profile.log && rm -rf "$OUT/prof" "$OUT/prof1m" ;;
     stability)
       timeout ${STAB_S:-560} python3 -m bench.stability --device cuda --quick --jobs ${STAB_JOBS:-8} --no-charts --out "$OUT/stab" \
         > "$OUT/stability.log" 2>&1
