@@ -213,7 +213,7 @@ def test_strain_guard_keeps_a_fast_deflation_from_folding(limit):
 def test_an_emptied_balloon_lies_slack_at_ambient_pressure():
     """The volume floor: the release drains the gas down to ambient pressure and no further, the
     rest volume never drops below the shell's slack volume, and the emptied balloon ends at its
-    slack shape: V = V_slack (1%), n = P_atm V / (R T) (1e-5), no face inverted."""
+    slack shape: V = V_slack (1%), n = P_atm V / (R T) (to the ringing's 2e-4), no face inverted."""
     sim, worst, history = fast_deflation(0.25, frames=90, shape_frequency=SimConfig().shell.shape_frequency)
     dp = np.array([h[0] for h in history])
     v0 = np.array([h[1] for h in history])
@@ -226,5 +226,7 @@ def test_an_emptied_balloon_lies_slack_at_ambient_pressure():
     assert dp[-1] == pytest.approx(0.0, abs=2e-4 * P_ATM) and v0[-1] == pytest.approx(slack, rel=1e-9)
     st = sim.state()
     assert st.volume == pytest.approx(slack, rel=0.01)
-    assert st.moles == pytest.approx(P_ATM * st.volume / (R_GAS * 293.15), rel=1e-5)
+    # n was fixed when the outflow stopped at ambient; the ringing volume since moves n R T / V by
+    # the pressure bound above (CPU 2e-6, H200 4e-5), so that bound is this one's tolerance too
+    assert st.moles == pytest.approx(P_ATM * st.volume / (R_GAS * 293.15), rel=2e-4)
     assert worst == 0
