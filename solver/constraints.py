@@ -29,9 +29,27 @@ def volume_terms(p: wp.array(dtype=wp.vec3), face_offsets: wp.array(dtype=int), 
     """grad_i V (a gather over vertex i's triangles) and vertex i's shares of V (p.grad/3) and of
     sum w |grad V|^2."""
     g = wp.vec3(0.0)
-    for s in range(face_offsets[i], face_offsets[i + 1]):
-        jk = face_pair[s]
-        g += wp.cross(p[jk[0]], p[jk[1]])
+    # three triangles at a time, their loads issued before any is used (see project_springs_fused);
+    # the kept terms are added in order, as a one-at-a-time loop would
+    s = face_offsets[i]
+    end = face_offsets[i + 1]
+    last = end - 1
+    while s < end:
+        jk0 = face_pair[s]
+        jk1 = face_pair[wp.min(s + 1, last)]
+        jk2 = face_pair[wp.min(s + 2, last)]
+        a0 = p[jk0[0]]
+        b0 = p[jk0[1]]
+        a1 = p[jk1[0]]
+        b1 = p[jk1[1]]
+        a2 = p[jk2[0]]
+        b2 = p[jk2[1]]
+        g += wp.cross(a0, b0)
+        if s + 1 < end:
+            g += wp.cross(a1, b1)
+        if s + 2 < end:
+            g += wp.cross(a2, b2)
+        s += 3
     g = g / 6.0
     share = wp.float64(wp.dot(p[i], g)) / wp.float64(3.0)
     weight = wp.float64(inv_mass_rest[i] * wp.dot(g, g)) / mass_scale
@@ -241,6 +259,29 @@ def corrected(p: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3), inv_mas
     return p[j] + (shift * inv_mass_rest[j]) * grad[j]
 
 
+@wp.func
+def jacobi_term(params: Params, inv_dt2: float, p_i: wp.vec3, w_i: float, p_j: wp.vec3, w_j: float, s: int,
+                rest: float, scale: float, lam: float):
+    """Vertex i's end of spring s in a Jacobi pass: (dlambda, dp_i, |C| / L0). Both ends evaluate
+    the same operands in the same order, so they agree on dlambda without atomics."""
+    d = p_i - p_j
+    length = wp.length(d)
+    alpha = params.bending_compliance
+    if s < params.n_structural:
+        alpha = params.structural_compliance
+    alpha_t = alpha * inv_dt2
+    denom = wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t  # same sum at both ends
+    dlam = float(0.0)
+    dp = wp.vec3(0.0)
+    strain = float(0.0)
+    if length > 1.0e-12 and denom > 0.0:
+        c = length - rest
+        dlam = (-c - alpha_t * lam) / denom * params.relaxation * scale
+        dp = (w_i * dlam / length) * d
+        strain = wp.abs(c) / rest
+    return dlam, dp, strain
+
+
 @wp.kernel
 def project_springs_fused(
     # Model:
@@ -268,7 +309,13 @@ def project_springs_fused(
     lambda_out: wp.array(dtype=float),
     residual: wp.array(dtype=float),
 ):
-    """Volume correction pending from the last iteration, then one Jacobi pass over the springs."""
+    """Volume correction pending from the last iteration, then one Jacobi pass over the springs.
+
+    The springs are taken four at a time, all four's loads issued before any is used: a GPU
+    thread stalls at the first use of a load, so a one-spring loop waits out two dependent
+    memory latencies per spring (index, then the other end), which made the pass latency-bound
+    below ~100k vertices. Past the vertex's last spring the slots repeat it and are dropped;
+    the kept terms are added in the loop's order, so the result is the one-at-a-time result."""
     blk, lane = wp.tid()
     i = blk * width + lane
     b = body[0]
@@ -281,28 +328,57 @@ def project_springs_fused(
         p_i = corrected(p_in, grad, inv_mass_rest, i, shift, count)
         dp = wp.vec3(0.0)
         worst = float(0.0)
-        for e in range(spring_offsets[i], spring_offsets[i + 1]):
-            j = spring_other[e]
-            s = spring_index[e]
-            w_j = inv_mass_rest[j] / mass_scale
-            d = p_i - corrected(p_in, grad, inv_mass_rest, j, shift, count)
-            length = wp.length(d)
-            rest = rest_length[s] * rest_scale
-            alpha = params.bending_compliance
-            if s < params.n_structural:
-                alpha = params.structural_compliance
-            alpha_t = alpha * inv_dt2
-            denom = wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t  # same sum at both ends
-            lam = lambda_in[s]
-            dlam = float(0.0)
-            if length > 1.0e-12 and denom > 0.0:
-                c = length - rest
-                dlam = (-c - alpha_t * lam) / denom * params.relaxation * jacobi_scale[s]
-                dp += (w_i * dlam / length) * d
-                if report != 0:
-                    worst = wp.max(worst, wp.abs(c) / rest)
-            if i < j:
-                lambda_out[s] = lam + dlam  # one writer per spring: the lower-numbered end
+        e = spring_offsets[i]
+        end = spring_offsets[i + 1]
+        last = end - 1
+        while e < end:
+            e1 = wp.min(e + 1, last)
+            e2 = wp.min(e + 2, last)
+            e3 = wp.min(e + 3, last)
+            j0 = spring_other[e]
+            j1 = spring_other[e1]
+            j2 = spring_other[e2]
+            j3 = spring_other[e3]
+            s0 = spring_index[e]
+            s1 = spring_index[e1]
+            s2 = spring_index[e2]
+            s3 = spring_index[e3]
+            q0 = corrected(p_in, grad, inv_mass_rest, j0, shift, count)
+            q1 = corrected(p_in, grad, inv_mass_rest, j1, shift, count)
+            q2 = corrected(p_in, grad, inv_mass_rest, j2, shift, count)
+            q3 = corrected(p_in, grad, inv_mass_rest, j3, shift, count)
+            l0 = lambda_in[s0]
+            l1 = lambda_in[s1]
+            l2 = lambda_in[s2]
+            l3 = lambda_in[s3]
+            d0, g0, c0 = jacobi_term(params, inv_dt2, p_i, w_i, q0, inv_mass_rest[j0] / mass_scale, s0,
+                                     rest_length[s0] * rest_scale, jacobi_scale[s0], l0)
+            d1, g1, c1 = jacobi_term(params, inv_dt2, p_i, w_i, q1, inv_mass_rest[j1] / mass_scale, s1,
+                                     rest_length[s1] * rest_scale, jacobi_scale[s1], l1)
+            d2, g2, c2 = jacobi_term(params, inv_dt2, p_i, w_i, q2, inv_mass_rest[j2] / mass_scale, s2,
+                                     rest_length[s2] * rest_scale, jacobi_scale[s2], l2)
+            d3, g3, c3 = jacobi_term(params, inv_dt2, p_i, w_i, q3, inv_mass_rest[j3] / mass_scale, s3,
+                                     rest_length[s3] * rest_scale, jacobi_scale[s3], l3)
+            dp += g0
+            worst = wp.max(worst, c0)
+            if i < j0:
+                lambda_out[s0] = l0 + d0  # one writer per spring: the lower-numbered end
+            if e + 1 < end:
+                dp += g1
+                worst = wp.max(worst, c1)
+                if i < j1:
+                    lambda_out[s1] = l1 + d1
+            if e + 2 < end:
+                dp += g2
+                worst = wp.max(worst, c2)
+                if i < j2:
+                    lambda_out[s2] = l2 + d2
+            if e + 3 < end:
+                dp += g3
+                worst = wp.max(worst, c3)
+                if i < j3:
+                    lambda_out[s3] = l3 + d3
+            e += 4
         p_out[i] = p_i + dp
         if report != 0:
             wp.atomic_max(residual, 0, worst)  # max is order-independent: still deterministic

@@ -1,0 +1,270 @@
+"""Why is a Jacobi spring pass latency-bound? Times variants of the pass on one mesh, each as a
+CUDA graph of back-to-back launches (so launch gaps are what a frame's graph sees):
+
+  copy            p_out[i] = p_in[i]: the floor of one launch over N vertices
+  real            constraints.project_springs_fused, no volume step pending (what a frame runs)
+  real+volume     the same with a volume step pending (reads grad V of each neighbour)
+  plain           the same arithmetic in a bare 1-D kernel (no Body / tile / multiplier prologue)
+  packed          plain, with each CSR entry's (other, spring, rest, scale) in one 16-byte record
+                  and each position with its inverse mass in one vec4 (2 dependent loads a spring)
+  packed+sums     packed, each block first folding 2 rows of per-block partials (a volume
+                  step's sums formed without a separate condense launch)
+
+    python -m bench.spring_variants --device cuda [--meshes icosphere:4,sphere:100000,sphere:1000000]
+"""
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+from solver.reduce import sum_partials
+
+from .common import REPO, log, make_sim, metadata, write_json
+from .scenes import timing_cfg
+
+
+@wp.struct
+class Entry:
+    other: int
+    spring: int
+    rest: float
+    scale: float
+
+
+@wp.kernel
+def copy_pass(p_in: wp.array(dtype=wp.vec3), p_out: wp.array(dtype=wp.vec3)):
+    i = wp.tid()
+    p_out[i] = p_in[i]
+
+
+@wp.kernel
+def plain_pass(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), other: wp.array(dtype=int),
+               index: wp.array(dtype=int), rest_length: wp.array(dtype=float), scale: wp.array(dtype=float),
+               alpha_t: float, p_in: wp.array(dtype=wp.vec3), lam_in: wp.array(dtype=float),
+               p_out: wp.array(dtype=wp.vec3), lam_out: wp.array(dtype=float)):
+    i = wp.tid()
+    w_i = inv_mass[i]
+    p_i = p_in[i]
+    dp = wp.vec3(0.0)
+    for e in range(offsets[i], offsets[i + 1]):
+        j = other[e]
+        s = index[e]
+        w_j = inv_mass[j]
+        d = p_i - p_in[j]
+        length = wp.length(d)
+        lam = lam_in[s]
+        dlam = (-(length - rest_length[s]) - alpha_t * lam) / (wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t) * scale[s]
+        dp += (w_i * dlam / length) * d
+        if i < j:
+            lam_out[s] = lam + dlam
+    p_out[i] = p_i + dp
+
+
+@wp.func
+def packed_body(i: int, offsets: wp.array(dtype=int), entries: wp.array(dtype=Entry), alpha_t: float,
+                p4: wp.array(dtype=wp.vec4), lam_in: wp.array(dtype=float), p_out: wp.array(dtype=wp.vec4),
+                lam_out: wp.array(dtype=float), shift: float):
+    q_i = p4[i]
+    p_i = wp.vec3(q_i[0], q_i[1], q_i[2])
+    w_i = q_i[3]
+    dp = wp.vec3(0.0)
+    for e in range(offsets[i], offsets[i + 1]):
+        en = entries[e]
+        q_j = p4[en.other]
+        w_j = q_j[3]
+        d = p_i - wp.vec3(q_j[0], q_j[1], q_j[2])
+        length = wp.length(d)
+        lam = lam_in[en.spring]
+        dlam = (-(length - en.rest) - alpha_t * lam) / (wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t) * en.scale
+        dp += (w_i * dlam / length) * d
+        if i < en.other:
+            lam_out[en.spring] = lam + dlam
+    p_i = p_i + dp * (1.0 + shift)
+    p_out[i] = wp.vec4(p_i[0], p_i[1], p_i[2], w_i)
+
+
+@wp.func
+def spring_term(p_i: wp.vec3, w_i: float, q_j: wp.vec4, en: Entry, lam: float, alpha_t: float):
+    w_j = q_j[3]
+    d = p_i - wp.vec3(q_j[0], q_j[1], q_j[2])
+    length = wp.length(d)
+    dlam = (-(length - en.rest) - alpha_t * lam) / (wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t) * en.scale
+    return dlam, (w_i * dlam / length) * d
+
+
+@wp.kernel
+def unroll4_pass(offsets: wp.array(dtype=int), entries: wp.array(dtype=Entry), alpha_t: float,
+                 p4: wp.array(dtype=wp.vec4), lam_in: wp.array(dtype=float),
+                 p_out: wp.array(dtype=wp.vec4), lam_out: wp.array(dtype=float)):
+    """packed, four springs at a time: their loads are all issued before any result is used."""
+    i = wp.tid()
+    q_i = p4[i]
+    p_i = wp.vec3(q_i[0], q_i[1], q_i[2])
+    w_i = q_i[3]
+    dp = wp.vec3(0.0)
+    e = offsets[i]
+    end = offsets[i + 1]
+    last = end - 1
+    while e < end:
+        ea = entries[e]
+        eb = entries[wp.min(e + 1, last)]
+        ec = entries[wp.min(e + 2, last)]
+        ed = entries[wp.min(e + 3, last)]
+        qa = p4[ea.other]
+        qb = p4[eb.other]
+        qc = p4[ec.other]
+        qd = p4[ed.other]
+        la = lam_in[ea.spring]
+        lb = lam_in[eb.spring]
+        lc = lam_in[ec.spring]
+        ld = lam_in[ed.spring]
+        da, ga = spring_term(p_i, w_i, qa, ea, la, alpha_t)
+        db, gb = spring_term(p_i, w_i, qb, eb, lb, alpha_t)
+        dc, gc = spring_term(p_i, w_i, qc, ec, lc, alpha_t)
+        dd, gd = spring_term(p_i, w_i, qd, ed, ld, alpha_t)
+        dp += ga
+        if i < ea.other:
+            lam_out[ea.spring] = la + da
+        if e + 1 < end:
+            dp += gb
+            if i < eb.other:
+                lam_out[eb.spring] = lb + db
+        if e + 2 < end:
+            dp += gc
+            if i < ec.other:
+                lam_out[ec.spring] = lc + dc
+        if e + 3 < end:
+            dp += gd
+            if i < ed.other:
+                lam_out[ed.spring] = ld + dd
+        e += 4
+    p_i = p_i + dp
+    p_out[i] = wp.vec4(p_i[0], p_i[1], p_i[2], w_i)
+
+
+@wp.kernel
+def packed_pass(offsets: wp.array(dtype=int), entries: wp.array(dtype=Entry), alpha_t: float,
+                p4: wp.array(dtype=wp.vec4), lam_in: wp.array(dtype=float),
+                p_out: wp.array(dtype=wp.vec4), lam_out: wp.array(dtype=float)):
+    packed_body(wp.tid(), offsets, entries, alpha_t, p4, lam_in, p_out, lam_out, 0.0)
+
+
+@wp.kernel
+def packed_sums_pass(offsets: wp.array(dtype=int), entries: wp.array(dtype=Entry), alpha_t: float,
+                     p4: wp.array(dtype=wp.vec4), lam_in: wp.array(dtype=float), partials: wp.array2d(dtype=wp.float64),
+                     count: int, width: int, p_out: wp.array(dtype=wp.vec4), lam_out: wp.array(dtype=float)):
+    blk, lane = wp.tid()
+    s0 = sum_partials(partials, 0, count, lane, width)
+    s1 = sum_partials(partials, 1, count, lane, width)
+    i = blk * width + lane
+    if i < p4.shape[0]:
+        packed_body(i, offsets, entries, alpha_t, p4, lam_in, p_out, lam_out, float(s0 * s1) * 0.0)
+
+
+def graph_time(device, launch, reps: int = 50, replays: int = 20) -> float:
+    """us per launch of `launch` inside a captured graph of `reps` launches."""
+    launch()
+    wp.synchronize_device(device)
+    if wp.get_device(device).is_cpu:  # (for checking the script here: no graphs on the CPU)
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            launch()
+        return 1e6 * (time.perf_counter() - t0) / reps
+    with wp.ScopedCapture(device=device) as cap:
+        for _ in range(reps):
+            launch()
+    wp.capture_launch(cap.graph)
+    wp.synchronize_device(device)
+    t0 = time.perf_counter()
+    for _ in range(replays):
+        wp.capture_launch(cap.graph)
+    wp.synchronize_device(device)
+    return 1e6 * (time.perf_counter() - t0) / (reps * replays)
+
+
+def measure(mesh: str, device: str) -> dict:
+    from solver import reduce as red
+    from solver.types import VOLUME_COLUMNS
+
+    sim = make_sim(timing_cfg(mesh, "jacobi", "geodesic", device))
+    sim.step()
+    topo, n = sim.topology, sim.n_vertices
+    rest = sim.d_rest_length.numpy()
+    scale = sim.d_jacobi_scale.numpy()
+    ent = np.zeros(len(topo.spring_other), dtype=Entry.numpy_dtype())
+    ent["other"] = topo.spring_other
+    ent["spring"] = topo.spring_index
+    ent["rest"] = rest[topo.spring_index]
+    ent["scale"] = scale[topo.spring_index]
+    entries = wp.array(ent, dtype=Entry, device=device)
+    x = sim.x.numpy()
+    p4 = wp.array(np.concatenate([x, sim.d_inv_mass.numpy()[:, None]], axis=1), dtype=wp.vec4, device=device)
+    p4_out = wp.zeros_like(p4)
+    l_in, l_out = sim.lam
+    p_in, p_out = sim.p
+    wp.copy(p_in, sim.x)
+    alpha_t = 1e-9
+    w, blocks = sim.width, sim.blocks
+    inv_h2 = 3600.0
+    rows = {}
+    rows["copy"] = graph_time(device, lambda: wp.launch(copy_pass, n, inputs=[p_in], outputs=[p_out], device=device))
+    rows["real"] = graph_time(device, lambda: sim._jacobi_pass(inv_h2, p_in, p_out, l_in, l_out, False,
+                                                                sim.volume_partials, 0, 0))
+    sim._volume_partials(p_in)
+    rows["real+volume"] = graph_time(device, lambda: sim._jacobi_pass(inv_h2, p_in, p_out, l_in, l_out, False,
+                                                                       sim.volume_sums2, 1, 0))
+    rows["plain"] = graph_time(device, lambda: wp.launch(
+        plain_pass, n, inputs=[sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index,
+                               sim.d_rest_length, sim.d_jacobi_scale, alpha_t, p_in, l_in],
+        outputs=[p_out, l_out], device=device))
+    rows["packed"] = graph_time(device, lambda: wp.launch(
+        packed_pass, n, inputs=[sim.d_spring_offsets, entries, alpha_t, p4, l_in], outputs=[p4_out, l_out],
+        device=device))
+    rows["unroll4"] = graph_time(device, lambda: wp.launch(
+        unroll4_pass, n, inputs=[sim.d_spring_offsets, entries, alpha_t, p4, l_in], outputs=[p4_out, l_out],
+        device=device))
+    ref = wp.zeros_like(p4)
+    wp.launch(packed_pass, n, inputs=[sim.d_spring_offsets, entries, alpha_t, p4, l_in], outputs=[ref, l_out], device=device)
+    wp.launch(unroll4_pass, n, inputs=[sim.d_spring_offsets, entries, alpha_t, p4, l_in], outputs=[p4_out, l_out],
+              device=device)
+    rows["unroll4_max_abs_diff_vs_packed"] = float(np.abs(ref.numpy() - p4_out.numpy()).max())
+    parts = wp.zeros((VOLUME_COLUMNS, blocks), dtype=wp.float64, device=device)
+    rows["packed+sums"] = graph_time(device, lambda: wp.launch(
+        packed_sums_pass, (blocks, w), block_dim=w,
+        inputs=[sim.d_spring_offsets, entries, alpha_t, p4, l_in, parts, blocks, w], outputs=[p4_out, l_out],
+        device=device))
+    red_out = wp.zeros((VOLUME_COLUMNS, 1), dtype=wp.float64, device=device)
+    rows["condense"] = graph_time(device, lambda: wp.launch(
+        red.condense, (VOLUME_COLUMNS, w), block_dim=w, inputs=[parts, blocks, w], outputs=[red_out], device=device))
+    return {"mesh": mesh, "n_vertices": n, "us_per_launch": rows}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bench.spring_variants", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", default="cuda")
+    ap.add_argument("--meshes", default="icosphere:4,sphere:100000,sphere:1000000")
+    ap.add_argument("--out", default=str(REPO / "bench" / "results"))
+    args = ap.parse_args(argv)
+    wp.config.quiet = True
+    wp.init()
+    if not wp.get_device(args.device).is_cuda:
+        log("spring_variants: CUDA only (graphs)")
+        return 1
+    results = []
+    for mesh in args.meshes.split(","):
+        r = measure(mesh, args.device)
+        results.append(r)
+        log(f"{mesh} N={r['n_vertices']}: " + ", ".join(f"{k} {v:.2f}" for k, v in r["us_per_launch"].items())
+            + " us/launch")
+    write_json(Path(args.out), f"spring_variants_{args.device.split(':')[0]}", metadata(args.device, False),
+               {"results": results})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
