@@ -30,6 +30,8 @@ def _fin(v):
 def _graph_label(r: dict) -> str:
     """'on' / 'off' / 'n/a' (CPU), with ' unfused' for the CUDA reference rows."""
     g = r["cuda_graph"]
+    if r.get("reference"):  # e.g. the multi-launch sequence beside the default block loop
+        return f"{g} {r['reference']}"
     return g + " unfused" if g != "n/a" and r.get("fused") == "off" else g
 
 

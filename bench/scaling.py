@@ -45,8 +45,11 @@ def measure(ctx, mesh: dict, method: str, reaction: str, graph_modes=None, guard
     dev = ctx.device
     # (CUDA graph, fused iterations): the default (unfused) with the graph, without it, then the
     # fused iterations (solver.fused_iterations, constraints.py) for the fusion ratio.
-    graph_modes = graph_modes or ([True, False, (True, True)] if ctx.is_cuda else [False])
-    graph_modes = [m if isinstance(m, tuple) else (m, False) for m in graph_modes]
+    # (CUDA graph, fused, block loop): block loop None = the sim's default for the mesh
+    # (solver.block_loop_max_vertices); where that is the one-launch loop, one more row times the
+    # multi-launch sequence with the graph for the block loop's ratio (fused rows are multi-launch).
+    graph_modes = graph_modes or ([True, False, (True, True, False), (True, False, False)] if ctx.is_cuda else [False])
+    graph_modes = [m if isinstance(m, tuple) else (m, False, None) for m in graph_modes]
     cfg = timing_cfg(mesh["path"], method, reaction, dev, graph=graph_modes[0][0], fill_holes=mesh["fill_holes"],
                      guards=guards)
     pool0 = None
@@ -69,10 +72,16 @@ def measure(ctx, mesh: dict, method: str, reaction: str, graph_modes=None, guard
     traffic = perf.traffic(sim)
     fr = frames_for(ctx)
     rows = []
-    for k, (graph, fused) in enumerate(graph_modes):
+    block_default = getattr(sim, "block_loop", False)
+    for k, (graph, fused, block) in enumerate(graph_modes):
+        block = block_default if block is None else block
+        if block is False and not fused and not block_default and k > 0:
+            continue  # the multi-launch row is the default row already
         sim.cfg.solver.cuda_graph = graph  # read by step() each frame; no other state depends on it
         if hasattr(sim, "fused"):
             sim.fused = fused
+        if hasattr(sim, "block_loop"):
+            sim.block_loop = block
         warm = 10 if k == 0 else 5
         if guards:  # frames may be redone several times: a short loop
             frames, warm = (100 if sim.n_vertices < 200_000 else 50) if ctx.is_cuda else 10, 3
@@ -104,6 +113,9 @@ def measure(ctx, mesh: dict, method: str, reaction: str, graph_modes=None, guard
             "method": method, "reaction": reaction,
             "cuda_graph": (("on" if graph else "off") if ctx.is_cuda else "n/a"),
             "fused": "on" if fused else "off",
+            "block_loop": "on" if block else "off",
+            # the multi-launch sequence timed beside a default that is the block loop
+            "reference": "multi-launch" if (block_default and not block and not fused) else "",
             "guards": "on" if guards else "off",
             "iterations": TIMING_ITERATIONS, "substeps": TIMING_SUBSTEPS,
             "frames": t["frames"], "ms_mean": ms, "ms_sync_mean": t["ms_sync_mean"],
@@ -120,7 +132,7 @@ def measure(ctx, mesh: dict, method: str, reaction: str, graph_modes=None, guard
         }
         rows.append(row)
         log(f"  {mesh['name']:>16} N={sim.n_vertices:>7} {method:>12} {reaction:>8} graph={row['cuda_graph']:>3}"
-            f" fused={row['fused']:>3}{' guards' if guards else ''}: "
+            f" fused={row['fused']:>3} block={row['block_loop']:>3}{' guards' if guards else ''}: "
             f"{ms:8.3f} ms/frame (sync'd mean {t['ms_sync_mean']:.3f}, p95 {t['ms_sync_p95']:.3f}; "
             f"{t['frames']} frames) {row['us_per_iteration']:.1f} us/iter, {row['bytes_per_vertex']:.0f} B/vertex"
             + ("" if finite else "  ** NOT FINITE **"))
@@ -166,8 +178,9 @@ def fit_exponents(rows: list[dict]) -> list[dict]:
     for r in rows:
         if (str(r["mesh"]).startswith(("icosphere", "sphere:")) and r.get("ms_mean") and r.get("guards") != "on"
                 and r.get("fidelity", "shell") == "shell"):
-            groups.setdefault((r["method"], r["reaction"], r["cuda_graph"], r.get("fused")), []).append(r)
-    for (method, reaction, graph, fused), rs in groups.items():
+            groups.setdefault((r["method"], r["reaction"], r["cuda_graph"], r.get("fused"), r.get("reference", "")),
+                              []).append(r)
+    for (method, reaction, graph, fused, ref), rs in groups.items():
         rs = sorted(rs, key=lambda r: r["n_vertices"])
         if len(rs) < 2:
             continue
@@ -175,7 +188,8 @@ def fit_exponents(rows: list[dict]) -> list[dict]:
         t = np.log([r["ms_mean"] for r in rs])
         slope_all = float(np.polyfit(n, t, 1)[0])
         slope_big = float(np.polyfit(n[-3:], t[-3:], 1)[0]) if len(rs) >= 3 else slope_all
-        out.append({"method": method, "reaction": reaction, "cuda_graph": graph, "fused": fused, "points": len(rs),
+        out.append({"method": method, "reaction": reaction, "cuda_graph": graph, "fused": fused, "reference": ref,
+                    "points": len(rs),
                     "n_min": rs[0]["n_vertices"], "n_max": rs[-1]["n_vertices"],
                     "exponent_all": slope_all, "exponent_largest3": slope_big})
     return out
@@ -227,13 +241,17 @@ def run(ctx) -> dict:
                 and all(q.get(k) == v for k, v in want.items())]
     for r in rows:
         if r.get("cuda_graph") == "off" and "ms_mean" in r:
-            on = twin(r, cuda_graph="on", fused=r.get("fused"))
+            on = twin(r, cuda_graph="on", fused=r.get("fused"), block_loop=r.get("block_loop"))
             if on:
                 r["graph_off_over_on"] = r["ms_mean"] / on[0]["ms_mean"]
-        if ctx.is_cuda and r.get("fused") == "off" and "ms_mean" in r:
+        if ctx.is_cuda and r.get("fused") == "off" and r.get("block_loop") != "on" and "ms_mean" in r:
             on = twin(r, cuda_graph=r["cuda_graph"], fused="on")
             if on:
                 r["unfused_over_fused"] = r["ms_mean"] / on[0]["ms_mean"]
+        if ctx.is_cuda and r.get("block_loop") == "on" and "ms_mean" in r:
+            multi = twin(r, cuda_graph=r["cuda_graph"], fused="off", block_loop="off")
+            if multi:
+                r["multi_launch_over_block_loop"] = multi[0]["ms_mean"] / r["ms_mean"]
     # simple PBD ratio: uniform / geodesic, same method and graph
     for r in rows:
         if r.get("reaction") == "uniform" and r.get("fidelity", "shell") == "shell" and "ms_mean" in r:
@@ -243,7 +261,8 @@ def run(ctx) -> dict:
             if g:
                 r["geodesic_over_uniform"] = g[0]["ms_mean"] / r["ms_mean"]
     fits = fit_exponents(rows)
-    print_table(rows, ["mesh", "n_vertices", "method", "reaction", "cuda_graph", "fused", "guards", "frames", "ms_mean",
+    print_table(rows, ["mesh", "n_vertices", "method", "reaction", "cuda_graph", "fused", "block_loop", "guards",
+                       "frames", "ms_mean",
                        "ms_sync_p95", "us_per_iteration", "vertex_iterations_per_s", "bytes_per_vertex",
                        "pct_of_mem_limit_access", "finite", "rejected_frames_per_frame"], "scaling:")
     print_table(fits, ["method", "reaction", "cuda_graph", "fused", "points", "n_min", "n_max", "exponent_all",

@@ -34,8 +34,8 @@ def _ours(ctx, subdiv: int) -> dict:
         for reaction in ("geodesic", "uniform"):
             modes = None if reaction == "geodesic" else ([True] if ctx.is_cuda else [False])
             for r in measure(ctx, mesh, method, reaction, modes):
-                if r.get("fused", "off") == "off":  # the default
-                    out[(method, reaction, r["cuda_graph"])] = r
+                if r.get("fused", "off") == "off":  # the default: the first such row (then the multi-launch one)
+                    out.setdefault((method, reaction, r["cuda_graph"]), r)
     return out
 
 

@@ -116,6 +116,8 @@ class SolverConfig:
     cuda_graph: bool = True  # capture a frame as a CUDA graph on cuda devices
     fused_iterations: bool = False  # GPU: volume step fused into the spring pass (fewer launches;
     #                                matches the default sequence on an H200, 1.06-1.11x faster)
+    block_loop_max_vertices: int = 8192  # CUDA: up to this many vertices a substep's constraint loop
+    #                                     runs as one launch of one block (block_loop.py; the CPU always)
     guards: bool = True  # check every frame; roll back and retry with more substeps
     max_substeps: int = 64  # the guards' retry limit
     max_edge_fraction: float = 1.0  # a vertex may deform at most this share of an edge per substep
@@ -226,6 +228,9 @@ class SimConfig:
         if not self.solver.substeps <= self.solver.max_substeps <= 4096:
             raise ConfigError("solver.max_substeps must be in substeps..4096, "
                               f"got {self.solver.max_substeps!r}")
+        if not isinstance(self.solver.block_loop_max_vertices, int) or self.solver.block_loop_max_vertices < 0:
+            raise ConfigError("solver.block_loop_max_vertices must be an integer >= 0, "
+                              f"got {self.solver.block_loop_max_vertices!r}")
         positive("solver", "max_edge_fraction", self.solver.max_edge_fraction)
         positive("solver", "max_spring_residual", self.solver.max_spring_residual)
         positive("solver", "max_folded_fraction", self.solver.max_folded_fraction, allow_zero=True)

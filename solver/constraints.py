@@ -282,6 +282,81 @@ def jacobi_term(params: Params, inv_dt2: float, p_i: wp.vec3, w_i: float, p_j: w
     return dlam, dp, strain
 
 
+@wp.func
+def jacobi_vertex(
+    params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=float), spring_offsets: wp.array(dtype=int),
+    spring_other: wp.array(dtype=int), spring_index: wp.array(dtype=int), rest_length: wp.array(dtype=float),
+    jacobi_scale: wp.array(dtype=float), mass_scale: float, rest_scale: float, p_in: wp.array(dtype=wp.vec3),
+    grad: wp.array(dtype=wp.vec3), shift: float, pending: int, lambda_in: wp.array(dtype=float),
+    lambda_out: wp.array(dtype=float), i: int,
+):
+    """Vertex i's Jacobi spring pass (after the pending volume correction `shift`, pending 0: none):
+    its new position and the largest |C| / L0 of its springs; writes the multipliers of the springs
+    it owns (the lower-numbered end).
+
+    The springs are taken four at a time, all four's loads issued before any is used: a GPU
+    thread stalls at the first use of a load, so a one-spring loop waits out two dependent
+    memory latencies per spring (index, then the other end), which made the pass latency-bound
+    below ~100k vertices. Past the vertex's last spring the slots repeat it and are dropped;
+    the kept terms are added in the loop's order, so the result is the one-at-a-time result."""
+    w_i = inv_mass_rest[i] / mass_scale
+    p_i = corrected(p_in, grad, inv_mass_rest, i, shift, pending)
+    dp = wp.vec3(0.0)
+    worst = float(0.0)
+    e = spring_offsets[i]
+    end = spring_offsets[i + 1]
+    last = end - 1
+    while e < end:
+        e1 = wp.min(e + 1, last)
+        e2 = wp.min(e + 2, last)
+        e3 = wp.min(e + 3, last)
+        j0 = spring_other[e]
+        j1 = spring_other[e1]
+        j2 = spring_other[e2]
+        j3 = spring_other[e3]
+        s0 = spring_index[e]
+        s1 = spring_index[e1]
+        s2 = spring_index[e2]
+        s3 = spring_index[e3]
+        q0 = corrected(p_in, grad, inv_mass_rest, j0, shift, pending)
+        q1 = corrected(p_in, grad, inv_mass_rest, j1, shift, pending)
+        q2 = corrected(p_in, grad, inv_mass_rest, j2, shift, pending)
+        q3 = corrected(p_in, grad, inv_mass_rest, j3, shift, pending)
+        l0 = lambda_in[s0]
+        l1 = lambda_in[s1]
+        l2 = lambda_in[s2]
+        l3 = lambda_in[s3]
+        d0, g0, c0 = jacobi_term(params, inv_dt2, p_i, w_i, q0, inv_mass_rest[j0] / mass_scale, s0,
+                                 rest_length[s0] * rest_scale, jacobi_scale[s0], l0)
+        d1, g1, c1 = jacobi_term(params, inv_dt2, p_i, w_i, q1, inv_mass_rest[j1] / mass_scale, s1,
+                                 rest_length[s1] * rest_scale, jacobi_scale[s1], l1)
+        d2, g2, c2 = jacobi_term(params, inv_dt2, p_i, w_i, q2, inv_mass_rest[j2] / mass_scale, s2,
+                                 rest_length[s2] * rest_scale, jacobi_scale[s2], l2)
+        d3, g3, c3 = jacobi_term(params, inv_dt2, p_i, w_i, q3, inv_mass_rest[j3] / mass_scale, s3,
+                                 rest_length[s3] * rest_scale, jacobi_scale[s3], l3)
+        dp += g0
+        worst = wp.max(worst, c0)
+        if i < j0:
+            lambda_out[s0] = l0 + d0  # one writer per spring: the lower-numbered end
+        if e + 1 < end:
+            dp += g1
+            worst = wp.max(worst, c1)
+            if i < j1:
+                lambda_out[s1] = l1 + d1
+        if e + 2 < end:
+            dp += g2
+            worst = wp.max(worst, c2)
+            if i < j2:
+                lambda_out[s2] = l2 + d2
+        if e + 3 < end:
+            dp += g3
+            worst = wp.max(worst, c3)
+            if i < j3:
+                lambda_out[s3] = l3 + d3
+        e += 4
+    return p_i + dp, worst
+
+
 @wp.kernel
 def project_springs_fused(
     # Model:
@@ -309,77 +384,16 @@ def project_springs_fused(
     lambda_out: wp.array(dtype=float),
     residual: wp.array(dtype=float),
 ):
-    """Volume correction pending from the last iteration, then one Jacobi pass over the springs.
-
-    The springs are taken four at a time, all four's loads issued before any is used: a GPU
-    thread stalls at the first use of a load, so a one-spring loop waits out two dependent
-    memory latencies per spring (index, then the other end), which made the pass latency-bound
-    below ~100k vertices. Past the vertex's last spring the slots repeat it and are dropped;
-    the kept terms are added in the loop's order, so the result is the one-at-a-time result."""
+    """Volume correction pending from the last iteration, then one Jacobi pass over the springs."""
     blk, lane = wp.tid()
     i = blk * width + lane
     b = body[0]
     dlam_v = take_volume_step(params, inv_dt2, b, partials, count, volume_lambda, k, i)
     if i < p_in.shape[0]:
-        shift = float(dlam_v / b.mass_scale)
-        mass_scale = float(b.mass_scale)
-        rest_scale = float(b.rest_scale)
-        w_i = inv_mass_rest[i] / mass_scale
-        p_i = corrected(p_in, grad, inv_mass_rest, i, shift, count)
-        dp = wp.vec3(0.0)
-        worst = float(0.0)
-        e = spring_offsets[i]
-        end = spring_offsets[i + 1]
-        last = end - 1
-        while e < end:
-            e1 = wp.min(e + 1, last)
-            e2 = wp.min(e + 2, last)
-            e3 = wp.min(e + 3, last)
-            j0 = spring_other[e]
-            j1 = spring_other[e1]
-            j2 = spring_other[e2]
-            j3 = spring_other[e3]
-            s0 = spring_index[e]
-            s1 = spring_index[e1]
-            s2 = spring_index[e2]
-            s3 = spring_index[e3]
-            q0 = corrected(p_in, grad, inv_mass_rest, j0, shift, count)
-            q1 = corrected(p_in, grad, inv_mass_rest, j1, shift, count)
-            q2 = corrected(p_in, grad, inv_mass_rest, j2, shift, count)
-            q3 = corrected(p_in, grad, inv_mass_rest, j3, shift, count)
-            l0 = lambda_in[s0]
-            l1 = lambda_in[s1]
-            l2 = lambda_in[s2]
-            l3 = lambda_in[s3]
-            d0, g0, c0 = jacobi_term(params, inv_dt2, p_i, w_i, q0, inv_mass_rest[j0] / mass_scale, s0,
-                                     rest_length[s0] * rest_scale, jacobi_scale[s0], l0)
-            d1, g1, c1 = jacobi_term(params, inv_dt2, p_i, w_i, q1, inv_mass_rest[j1] / mass_scale, s1,
-                                     rest_length[s1] * rest_scale, jacobi_scale[s1], l1)
-            d2, g2, c2 = jacobi_term(params, inv_dt2, p_i, w_i, q2, inv_mass_rest[j2] / mass_scale, s2,
-                                     rest_length[s2] * rest_scale, jacobi_scale[s2], l2)
-            d3, g3, c3 = jacobi_term(params, inv_dt2, p_i, w_i, q3, inv_mass_rest[j3] / mass_scale, s3,
-                                     rest_length[s3] * rest_scale, jacobi_scale[s3], l3)
-            dp += g0
-            worst = wp.max(worst, c0)
-            if i < j0:
-                lambda_out[s0] = l0 + d0  # one writer per spring: the lower-numbered end
-            if e + 1 < end:
-                dp += g1
-                worst = wp.max(worst, c1)
-                if i < j1:
-                    lambda_out[s1] = l1 + d1
-            if e + 2 < end:
-                dp += g2
-                worst = wp.max(worst, c2)
-                if i < j2:
-                    lambda_out[s2] = l2 + d2
-            if e + 3 < end:
-                dp += g3
-                worst = wp.max(worst, c3)
-                if i < j3:
-                    lambda_out[s3] = l3 + d3
-            e += 4
-        p_out[i] = p_i + dp
+        p_new, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                                     rest_length, jacobi_scale, float(b.mass_scale), float(b.rest_scale), p_in, grad,
+                                     float(dlam_v / b.mass_scale), count, lambda_in, lambda_out, i)
+        p_out[i] = p_new
         if report != 0:
             wp.atomic_max(residual, 0, worst)  # max is order-independent: still deterministic
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from . import constraints, forces, gas, guards, membrane, reduce, rotation
+from . import block_loop, constraints, forces, gas, guards, membrane, reduce, rotation
 from .config import GASES, R_GAS, SimConfig
 from .guards import DivergenceError
 from .geodesic import equivalent_radius, geodesic_distances, geodesic_factor
@@ -169,6 +169,14 @@ class BalloonSim(Commands):
         # before the reduction fix, so opt-in until re-verified there); on the CPU launches are
         # cheap and the fused kernels' extra gathers are not. The tests run both paths.
         self.fused = bool(cfg.solver.fused_iterations) and not wp.get_device(dev).is_cpu
+        # The whole constraint loop in one launch of one block (block_loop.py): on the CPU always
+        # (bitwise the multi-launch sequence, ~50 launches fewer a substep); on a GPU while one
+        # multiprocessor outruns ~50 launches. The tests set it False to run the multi-launch path.
+        is_cpu = wp.get_device(dev).is_cpu
+        self.block_loop = not self.rubber and (is_cpu or n <= cfg.solver.block_loop_max_vertices)
+        self.block_loop_width = block_width(dev) if is_cpu else block_loop.WIDTH
+        self.d_colour_offsets = arr(topo.colour_offsets.astype(np.int32), int)
+        self.block_sums = wp.zeros(2, dtype=wp.float64, device=dev)
         self.outlet_frame = wp.zeros(2, dtype=wp.vec3d, device=dev)
         self.residual = wp.zeros(1, dtype=float, device=dev)
         self.shift = wp.zeros(1, dtype=wp.vec3, device=dev)
@@ -310,7 +318,7 @@ class BalloonSim(Commands):
             self._maybe_refresh_geodesics(float(self.body.numpy()[0]["volume"]))
 
     def _launch_frame(self, dt: float, substeps: int):
-        key = (dt, substeps, self.fused)  # a graph / recording replays the path it captured
+        key = (dt, substeps, self.fused, self.block_loop)  # a graph / recording replays the path it captured
         with wp.ScopedDevice(self.device):
             if self.cfg.solver.cuda_graph and wp.get_device(self.device).is_cuda:
                 if key not in self._graphs:
@@ -415,7 +423,8 @@ class BalloonSim(Commands):
         self._launch(rotation.predict, n, device=dev,
                   inputs=[prm, h, self.cfg.solver.damping, self.d_rest_offset, self.body, self.x, self.v_forced],
                   outputs=[self.v, p_a, self.p_pred])
-        self._call(l_a.zero_)
+        if not (self.block_loop and not self.rubber):  # (the block loop zeroes them itself)
+            self._call(l_a.zero_)
         p_a = self._iterate(inv_h2, p_a, p_b, l_a, l_b)
         if self.cfg.shell.min_area_fraction > 0 and not self.rubber:
             p_b = self.p[1] if p_a is self.p[0] else self.p[0]
@@ -487,10 +496,19 @@ class BalloonSim(Commands):
         sequence springs -> volume gradient / sum / multiplier / apply."""
         fused, jacobi = self.fused, self.cfg.solver.method == "jacobi"
         volume = not self.rubber  # rubber: the gas is a pressure force, not a volume target
+        iterations = self.cfg.solver.iterations
+        if self.block_loop and volume:
+            w = self.block_loop_width
+            self._launch(block_loop.constraint_loop, (1, w), block_dim=w, device=self.device,
+                         inputs=[self.params, inv_h2, inv_h2, self.d_inv_mass, self.d_spring_offsets,
+                                 self.d_spring_other, self.d_spring_index, self.d_rest_length, self.d_jacobi_scale,
+                                 self.d_springs, self.d_colour_offsets, self.d_face_offsets, self.d_face_pair,
+                                 iterations, int(jacobi), w, self.body, p_a, p_b, l_a, l_b, self.grad,
+                                 self.block_sums, self.residual])
+            return p_b if jacobi and iterations % 2 == 1 else p_a
         if fused:
             self._call(self.volume_lambda.zero_)
         k, partials, count = 0, self.volume_partials, 0  # volume steps taken; none pending
-        iterations = self.cfg.solver.iterations
         for it in range(iterations):
             last = it == iterations - 1
             if last:

@@ -19,6 +19,7 @@ def run(fused: bool, method: str, mesh: str):
     sim = make_sim(mesh={"path": mesh, "size": 0.2},
                    solver={"method": method, "iterations": 6, "substeps": 2, "guards": False})
     sim.fused = fused
+    sim.block_loop = False  # the multi-launch paths (a small mesh takes the one-launch loop by default)
     inflate_then_release(sim, 0.2, 20, 20)
     return sim
 

@@ -1,0 +1,163 @@
+"""A substep's whole constraint loop in one launch of one block (METHOD.md §1-2).
+
+A small mesh's iteration is a handful of tiny launches (a Jacobi pass, or one per spring colour
+for Gauss-Seidel, then the volume gradient, its sum and the correction), each of which costs a
+launch's fixed time on a GPU and does microseconds of work. Here one block of `width` threads
+runs them all: each phase is a strided loop over the vertices (or one colour's springs), block
+barriers stand where the kernel boundaries were, and the volume sums are block sums. The
+arithmetic is the multi-launch sequence's (the same wp.funcs, in the same order per element);
+only the summation order of V and sum w |grad V|^2 differs on a GPU. On the CPU (one thread, width
+1) it reproduces the multi-launch CPU sequence bit for bit (test_solver_block_loop.py).
+
+One block lives on one multiprocessor, so this pays only while the mesh is small; the sim uses it
+up to solver.block_loop_max_vertices on CUDA and always on the CPU.
+"""
+import warp as wp
+
+from .constraints import jacobi_vertex, project_spring, volume_dlambda, volume_terms
+from .types import Body, Params
+
+WIDTH = 1024  # threads of the block on a GPU
+
+
+@wp.func_native("WP_TILE_SYNC();")
+def block_barrier(unused: int):
+    """__syncthreads on a GPU (global writes before it are seen by the block after it); on the
+    CPU the fibers' barrier of a cooperative block, nothing for a one-thread block."""
+    ...
+
+
+@wp.func
+def jacobi_phase(params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=float),
+                 spring_offsets: wp.array(dtype=int), spring_other: wp.array(dtype=int),
+                 spring_index: wp.array(dtype=int), rest_length: wp.array(dtype=float),
+                 jacobi_scale: wp.array(dtype=float), mass_scale: float, rest_scale: float,
+                 p_in: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3), lambda_in: wp.array(dtype=float),
+                 p_out: wp.array(dtype=wp.vec3), lambda_out: wp.array(dtype=float), lane: int, width: int):
+    worst = float(0.0)
+    i = lane
+    while i < p_in.shape[0]:
+        p_new, w = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                                 rest_length, jacobi_scale, mass_scale, rest_scale, p_in, grad, 0.0, 0,
+                                 lambda_in, lambda_out, i)
+        p_out[i] = p_new
+        worst = wp.max(worst, w)
+        i += width
+    return worst
+
+
+@wp.func
+def volume_phase(params: Params, inv_dt2_64: wp.float64, inv_mass_rest: wp.array(dtype=float),
+                 face_offsets: wp.array(dtype=int), face_pair: wp.array(dtype=wp.vec2i), body: Body,
+                 lam_v: wp.float64, p: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3),
+                 sums: wp.array(dtype=wp.float64), lane: int, width: int):
+    """grad V at p, V and sum w |grad V|^2 summed over the block, then the XPBD volume step
+    applied to p in place; returns the step (constraints.volume_gradient / volume_multiplier /
+    project_volume in one)."""
+    share = wp.float64(0.0)
+    weight = wp.float64(0.0)
+    i = lane
+    while i < p.shape[0]:
+        g, sh, wt = volume_terms(p, face_offsets, face_pair, inv_mass_rest, body.mass_scale, i)
+        grad[i] = g
+        share += sh
+        weight += wt
+        i += width
+    # one tile op per value, its total written out by lane 0 and read back after the barrier
+    # by every thread (reduce.py: no shared result is read after a later tile op)
+    total = wp.tile_sum(wp.tile(share))[0]
+    if lane == 0:
+        sums[0] = total
+    total_w = wp.tile_sum(wp.tile(weight))[0]
+    if lane == 0:
+        sums[1] = total_w
+    block_barrier(0)
+    dlam = volume_dlambda(params, inv_dt2_64, sums[0], sums[1], body.rest_volume, lam_v)
+    shift = float(dlam / body.mass_scale)
+    i = lane
+    while i < p.shape[0]:
+        p[i] = p[i] + shift * inv_mass_rest[i] * grad[i]
+        i += width
+    block_barrier(0)
+    return dlam
+
+
+@wp.kernel(launch_bounds=WIDTH)
+def constraint_loop(
+    # Model:
+    params: Params,
+    inv_dt2: float,
+    inv_dt2_64: wp.float64,
+    inv_mass_rest: wp.array(dtype=float),
+    spring_offsets: wp.array(dtype=int),
+    spring_other: wp.array(dtype=int),
+    spring_index: wp.array(dtype=int),
+    rest_length: wp.array(dtype=float),
+    jacobi_scale: wp.array(dtype=float),
+    springs: wp.array(dtype=wp.vec2i),  # sorted by colour (Gauss-Seidel)
+    colour_offsets: wp.array(dtype=int),
+    face_offsets: wp.array(dtype=int),
+    face_pair: wp.array(dtype=wp.vec2i),
+    iterations: int,
+    jacobi: int,  # 1: Jacobi passes p_a -> p_b -> p_a ...; 0: coloured Gauss-Seidel in p_a
+    width: int,
+    # State in / out:
+    body: wp.array(dtype=Body),
+    p_a: wp.array(dtype=wp.vec3),
+    p_b: wp.array(dtype=wp.vec3),
+    lambda_a: wp.array(dtype=float),  # zeroed here first (the multipliers restart every substep)
+    lambda_b: wp.array(dtype=float),
+    grad: wp.array(dtype=wp.vec3),
+    sums: wp.array(dtype=wp.float64),  # (2,) scratch
+    residual: wp.array(dtype=float),
+):
+    """`iterations` passes of springs then volume; the result is in p_a (Gauss-Seidel, or Jacobi
+    with an even count) or p_b. Launched as one block: dim (1, width), block_dim width."""
+    blk, lane = wp.tid()
+    b = body[0]
+    mass_scale = float(b.mass_scale)
+    rest_scale = float(b.rest_scale)
+    lam_v = b.volume_lambda
+    dlam = wp.float64(0.0)
+    if lane == 0:
+        residual[0] = 0.0
+    s = lane
+    while s < lambda_a.shape[0]:
+        lambda_a[s] = 0.0
+        s += width
+    block_barrier(0)
+    for it in range(iterations):
+        worst = float(0.0)
+        odd = it % 2
+        if jacobi != 0:
+            if odd == 0:
+                worst = jacobi_phase(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                                     rest_length, jacobi_scale, mass_scale, rest_scale, p_a, grad, lambda_a,
+                                     p_b, lambda_b, lane, width)
+            else:
+                worst = jacobi_phase(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                                     rest_length, jacobi_scale, mass_scale, rest_scale, p_b, grad, lambda_b,
+                                     p_a, lambda_a, lane, width)
+            block_barrier(0)
+        else:
+            for c in range(colour_offsets.shape[0] - 1):
+                s = colour_offsets[c] + lane
+                while s < colour_offsets[c + 1]:
+                    strain = project_spring(params, inv_dt2, inv_mass_rest, springs, rest_length, s, mass_scale,
+                                            rest_scale, p_a, lambda_a)
+                    worst = wp.max(worst, strain)
+                    s += width
+                block_barrier(0)
+        if jacobi != 0 and odd == 0:
+            dlam = volume_phase(params, inv_dt2_64, inv_mass_rest, face_offsets, face_pair, b, lam_v, p_b, grad,
+                                sums, lane, width)
+        else:
+            dlam = volume_phase(params, inv_dt2_64, inv_mass_rest, face_offsets, face_pair, b, lam_v, p_a, grad,
+                                sums, lane, width)
+        lam_v = lam_v + dlam
+        if it == iterations - 1:
+            wp.atomic_max(residual, 0, worst)
+    if lane == 0:  # the body's multiplier as the multi-launch sequence leaves it
+        b.volume_dlambda = dlam
+        b.volume_lambda = lam_v
+        body[0] = b
