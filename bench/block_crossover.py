@@ -1,0 +1,63 @@
+"""Where the one-block constraint loop (solver/block_loop.py) stops paying: ms per frame of the
+timed scene (bench/scenes.py) with the block loop and with the multi-launch sequence, same sim,
+CUDA graph on, for growing meshes. solver.block_loop_max_vertices is set from this.
+
+    python -m bench.block_crossover --device cuda [--meshes icosphere:3,icosphere:4,...]
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from .common import REPO, log, make_sim, metadata, print_table, write_csv, write_json
+from .scaling import steady_scene
+from .scenes import timing_cfg
+
+MESHES = "icosphere:3,icosphere:4,sphere:5000,sphere:8000,icosphere:5,sphere:20000,icosphere:6"
+
+
+def measure(mesh: str, method: str, device: str, frames: int) -> dict:
+    from . import perf
+
+    cfg = timing_cfg(mesh, method, "geodesic", device)
+    cfg["solver"]["block_loop_max_vertices"] = 10**9
+    sim = make_sim(cfg)
+    steady_scene(sim)
+    out = {"mesh": mesh, "n_vertices": sim.n_vertices, "method": method}
+    for block in (True, False):
+        sim.block_loop = block
+        t = perf.time_frames(sim, device, frames, warmup=10, per_frame=False)
+        out["ms_block" if block else "ms_multi"] = t["ms_mean"]
+    out["multi_over_block"] = out["ms_multi"] / out["ms_block"]
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bench.block_crossover", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", default="cuda")
+    ap.add_argument("--meshes", default=MESHES)
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--out", default=str(REPO / "bench" / "results"))
+    args = ap.parse_args(argv)
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.init()
+    rows = []
+    for mesh in args.meshes.split(","):
+        for method in ("jacobi", "gauss_seidel"):
+            r = measure(mesh, method, args.device, args.frames)
+            rows.append(r)
+            log(f"{mesh} N={r['n_vertices']} {method}: block {r['ms_block']:.3f} ms, multi-launch "
+                f"{r['ms_multi']:.3f} ms -> x{r['multi_over_block']:.2f}")
+    print_table(rows, ["mesh", "n_vertices", "method", "ms_block", "ms_multi", "multi_over_block"], "block loop:")
+    meta = metadata(args.device, False)
+    tag = args.device.split(":")[0]
+    write_csv(Path(args.out), f"block_crossover_{tag}", meta, rows)
+    write_json(Path(args.out), f"block_crossover_{tag}", meta, {"rows": rows})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
