@@ -14,7 +14,9 @@ up to solver.block_loop_max_vertices on CUDA and always on the CPU.
 """
 import warp as wp
 
-from .constraints import jacobi_vertex, project_spring, volume_dlambda, volume_terms
+from .constraints import area_floor_vertex, jacobi_vertex, project_spring, volume_dlambda, volume_terms
+from .gas import finish_gas
+from .rotation import finish_vertex, predict_vertex
 from .types import Body, Params
 
 WIDTH = 1024  # threads of the block on a GPU
@@ -47,18 +49,15 @@ def jacobi_phase(params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=f
 
 
 @wp.func
-def volume_phase(params: Params, inv_dt2_64: wp.float64, inv_mass_rest: wp.array(dtype=float),
-                 face_offsets: wp.array(dtype=int), face_pair: wp.array(dtype=wp.vec2i), body: Body,
-                 lam_v: wp.float64, p: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3),
-                 sums: wp.array(dtype=wp.float64), lane: int, width: int):
-    """grad V at p, V and sum w |grad V|^2 summed over the block, then the XPBD volume step
-    applied to p in place; returns the step (constraints.volume_gradient / volume_multiplier /
-    project_volume in one)."""
+def volume_sums(inv_mass_rest: wp.array(dtype=float), face_offsets: wp.array(dtype=int),
+                face_pair: wp.array(dtype=wp.vec2i), mass_scale: wp.float64, p: wp.array(dtype=wp.vec3),
+                grad: wp.array(dtype=wp.vec3), sums: wp.array(dtype=wp.float64), lane: int, width: int):
+    """grad V at p, and V and sum w |grad V|^2 into sums (read them after a block_barrier)."""
     share = wp.float64(0.0)
     weight = wp.float64(0.0)
     i = lane
     while i < p.shape[0]:
-        g, sh, wt = volume_terms(p, face_offsets, face_pair, inv_mass_rest, body.mass_scale, i)
+        g, sh, wt = volume_terms(p, face_offsets, face_pair, inv_mass_rest, mass_scale, i)
         grad[i] = g
         share += sh
         weight += wt
@@ -71,6 +70,16 @@ def volume_phase(params: Params, inv_dt2_64: wp.float64, inv_mass_rest: wp.array
     total_w = wp.tile_sum(wp.tile(weight))[0]
     if lane == 0:
         sums[1] = total_w
+
+
+@wp.func
+def volume_phase(params: Params, inv_dt2_64: wp.float64, inv_mass_rest: wp.array(dtype=float),
+                 face_offsets: wp.array(dtype=int), face_pair: wp.array(dtype=wp.vec2i), body: Body,
+                 lam_v: wp.float64, p: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3),
+                 sums: wp.array(dtype=wp.float64), lane: int, width: int):
+    """The XPBD volume step, applied to p in place; returns it (constraints.volume_gradient /
+    volume_multiplier / project_volume in one)."""
+    volume_sums(inv_mass_rest, face_offsets, face_pair, body.mass_scale, p, grad, sums, lane, width)
     block_barrier(0)
     dlam = volume_dlambda(params, inv_dt2_64, sums[0], sums[1], body.rest_volume, lam_v)
     shift = float(dlam / body.mass_scale)
@@ -82,12 +91,42 @@ def volume_phase(params: Params, inv_dt2_64: wp.float64, inv_mass_rest: wp.array
     return dlam
 
 
+@wp.func
+def finish_phase(inv_mass_rest: wp.array(dtype=float), face_offsets: wp.array(dtype=int),
+                 face_pair: wp.array(dtype=wp.vec2i), area_rest: wp.array(dtype=float), min_fraction: float,
+                 h: float, b: Body, p: wp.array(dtype=wp.vec3), p_other: wp.array(dtype=wp.vec3),
+                 p_pred: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                 lane: int, width: int):
+    """The triangle-area floor (p -> p_other, when min_fraction > 0), then v and x from the
+    result (rotation.finish)."""
+    if min_fraction > 0.0:
+        i = lane
+        while i < p.shape[0]:
+            area_floor_vertex(inv_mass_rest, face_offsets, face_pair, area_rest, min_fraction,
+                              float(b.rest_scale), p, p_other, i)
+            i += width
+        block_barrier(0)
+        i = lane
+        while i < p.shape[0]:
+            finish_vertex(h, b, p_other, p_pred, x, v, i)
+            i += width
+    else:
+        i = lane
+        while i < p.shape[0]:
+            finish_vertex(h, b, p, p_pred, x, v, i)
+            i += width
+
+
 @wp.kernel(launch_bounds=WIDTH)
-def constraint_loop(
+def solve_substep(
     # Model:
     params: Params,
+    h: float,  # s, the substep
+    h_64: wp.float64,
     inv_dt2: float,
     inv_dt2_64: wp.float64,
+    damping: float,
+    rest_offset: wp.array(dtype=wp.vec3),
     inv_mass_rest: wp.array(dtype=float),
     spring_offsets: wp.array(dtype=int),
     spring_other: wp.array(dtype=int),
@@ -98,21 +137,30 @@ def constraint_loop(
     colour_offsets: wp.array(dtype=int),
     face_offsets: wp.array(dtype=int),
     face_pair: wp.array(dtype=wp.vec2i),
+    area_rest: wp.array(dtype=float),
+    min_area_fraction: float,  # 0: no area floor
     iterations: int,
     jacobi: int,  # 1: Jacobi passes p_a -> p_b -> p_a ...; 0: coloured Gauss-Seidel in p_a
     width: int,
+    # State in:
+    v_forced: wp.array(dtype=wp.vec3),  # after the force impulse
     # State in / out:
     body: wp.array(dtype=Body),
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    # Scratch:
     p_a: wp.array(dtype=wp.vec3),
     p_b: wp.array(dtype=wp.vec3),
-    lambda_a: wp.array(dtype=float),  # zeroed here first (the multipliers restart every substep)
+    p_pred: wp.array(dtype=wp.vec3),
+    lambda_a: wp.array(dtype=float),
     lambda_b: wp.array(dtype=float),
-    grad: wp.array(dtype=wp.vec3),
-    sums: wp.array(dtype=wp.float64),  # (2,) scratch
+    grad: wp.array(dtype=wp.vec3),  # out: grad V at the new x
+    sums: wp.array(dtype=wp.float64),  # (2,)
     residual: wp.array(dtype=float),
 ):
-    """`iterations` passes of springs then volume; the result is in p_a (Gauss-Seidel, or Jacobi
-    with an even count) or p_b. Launched as one block: dim (1, width), block_dim width."""
+    """A substep after its forces: rotation.predict, `iterations` passes of springs then volume,
+    the area floor, rotation.finish, then the new volume and pressure (gas.gas_finish), in the
+    multi-launch sequence's order. Launched as one block: dim (1, width), block_dim width."""
     blk, lane = wp.tid()
     b = body[0]
     mass_scale = float(b.mass_scale)
@@ -122,9 +170,13 @@ def constraint_loop(
     if lane == 0:
         residual[0] = 0.0
     s = lane
-    while s < lambda_a.shape[0]:
+    while s < lambda_a.shape[0]:  # the multipliers restart every substep
         lambda_a[s] = 0.0
         s += width
+    i = lane
+    while i < x.shape[0]:
+        predict_vertex(params, h, damping, rest_offset, b, x, v_forced, v, p_a, p_pred, i)
+        i += width
     block_barrier(0)
     for it in range(iterations):
         worst = float(0.0)
@@ -157,7 +209,16 @@ def constraint_loop(
         lam_v = lam_v + dlam
         if it == iterations - 1:
             wp.atomic_max(residual, 0, worst)
-    if lane == 0:  # the body's multiplier as the multi-launch sequence leaves it
+    if jacobi != 0 and iterations % 2 == 1:  # the result is in p_b
+        finish_phase(inv_mass_rest, face_offsets, face_pair, area_rest, min_area_fraction, h, b, p_b, p_a, p_pred,
+                     x, v, lane, width)
+    else:
+        finish_phase(inv_mass_rest, face_offsets, face_pair, area_rest, min_area_fraction, h, b, p_a, p_b, p_pred,
+                     x, v, lane, width)
+    block_barrier(0)
+    volume_sums(inv_mass_rest, face_offsets, face_pair, b.mass_scale, x, grad, sums, lane, width)
+    block_barrier(0)
+    if lane == 0:  # the body as the multi-launch sequence leaves it
         b.volume_dlambda = dlam
         b.volume_lambda = lam_v
-        body[0] = b
+        body[0] = finish_gas(params, h_64, sums[0], b)

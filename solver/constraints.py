@@ -425,20 +425,10 @@ def apply_volume(
 
 
 # ---- triangle-area floor ----------------------------------------------------------------------
-@wp.kernel
-def area_floor(
-    # Model:
-    inv_mass_rest: wp.array(dtype=float),
-    face_offsets: wp.array(dtype=int),
-    face_pair: wp.array(dtype=wp.vec2i),
-    area_rest: wp.array(dtype=float),  # m^2, rest area of each (vertex, incident face) entry
-    min_fraction: float,
-    # State in:
-    body: wp.array(dtype=Body),
-    p_in: wp.array(dtype=wp.vec3),
-    # State out:
-    p_out: wp.array(dtype=wp.vec3),
-):
+@wp.func
+def area_floor_vertex(inv_mass_rest: wp.array(dtype=float), face_offsets: wp.array(dtype=int),
+                      face_pair: wp.array(dtype=wp.vec2i), area_rest: wp.array(dtype=float), min_fraction: float,
+                      rest_scale: float, p_in: wp.array(dtype=wp.vec3), p_out: wp.array(dtype=wp.vec3), i: int):
     """Unilateral PBD constraint A_f >= min_fraction * A_rest * rest_scale^2 on every triangle
     (issue: stability): a collapsing triangle is pushed back open in its own plane instead of
     passing through zero area and inverting. Jacobi: each vertex evaluates its incident faces
@@ -447,8 +437,7 @@ def area_floor(
     the whole pass, keeps the centre of mass and the momentum. (Averaging a vertex's shares
     would not: its corners' counts differ. A vertex between two collapsing faces may overshoot
     a little, which a one-sided floor tolerates.)"""
-    i = wp.tid()
-    rs = float(body[0].rest_scale)
+    rs = rest_scale
     p_i = p_in[i]
     w_i = inv_mass_rest[i]
     dp = wp.vec3(0.0)
@@ -469,3 +458,22 @@ def area_floor(
             if denom > 0.0:
                 dp += (-0.5 * (twice - floor) / denom * w_i) * g_i
     p_out[i] = p_i + dp
+
+
+@wp.kernel
+def area_floor(
+    # Model:
+    inv_mass_rest: wp.array(dtype=float),
+    face_offsets: wp.array(dtype=int),
+    face_pair: wp.array(dtype=wp.vec2i),
+    area_rest: wp.array(dtype=float),  # m^2, rest area of each (vertex, incident face) entry
+    min_fraction: float,
+    # State in:
+    body: wp.array(dtype=Body),
+    p_in: wp.array(dtype=wp.vec3),
+    # State out:
+    p_out: wp.array(dtype=wp.vec3),
+):
+    """area_floor_vertex over the vertices."""
+    area_floor_vertex(inv_mass_rest, face_offsets, face_pair, area_rest, min_fraction, float(body[0].rest_scale),
+                      p_in, p_out, wp.tid())

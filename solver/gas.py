@@ -104,15 +104,19 @@ def gas_step(
     body[0] = b
 
 
+@wp.func
+def finish_gas(params: Params, dt: wp.float64, volume: wp.float64, b: Body):
+    """After the shell has moved: its new volume and the ideal-gas pressure P = n R T / V.
+    (Also moves the CoM to the end of the substep: the constraint corrections conserve momentum,
+    so the new CoM is exactly c + dt v_c; done here, with the body, it costs no launch.)"""
+    b.com = b.com + dt * b.com_velocity
+    b.volume = volume
+    b.pressure = b.moles * params.gas_constant * params.temperature / b.volume
+    b.substeps = b.substeps + wp.int64(1)
+    return b
+
+
 @wp.kernel
 def gas_finish(params: Params, dt: wp.float64, volume_sums: wp.array(dtype=wp.float64),
                body: wp.array(dtype=Body)):
-    """After the shell has moved: its new volume and the ideal-gas pressure P = n R T / V.
-    (Also moves the CoM to the end of the substep: the constraint corrections conserve momentum,
-    so the new CoM is exactly c + dt v_c; one thread here saves a launch.)"""
-    b = body[0]
-    b.com = b.com + dt * b.com_velocity
-    b.volume = volume_sums[0]
-    b.pressure = b.moles * params.gas_constant * params.temperature / b.volume
-    b.substeps = b.substeps + wp.int64(1)
-    body[0] = b
+    body[0] = finish_gas(params, dt, volume_sums[0], body[0])

@@ -62,22 +62,10 @@ def rigid_step(dt: wp.float64, moment_sums: wp.array(dtype=wp.float64), body: wp
     body[0] = b
 
 
-@wp.kernel
-def predict(
-    # Model:
-    params: Params,
-    dt: float,
-    damping: float,
-    rest_offset: wp.array(dtype=wp.vec3),  # m, rest position - rest CoM (body frame)
-    # State in:
-    body: wp.array(dtype=Body),
-    x: wp.array(dtype=wp.vec3),
-    v_in: wp.array(dtype=wp.vec3),  # after the force impulse
-    # State out:
-    v: wp.array(dtype=wp.vec3),
-    p: wp.array(dtype=wp.vec3),
-    p_pred: wp.array(dtype=wp.vec3),
-):
+@wp.func
+def predict_vertex(params: Params, dt: float, damping: float, rest_offset: wp.array(dtype=wp.vec3), b: Body,
+                   x: wp.array(dtype=wp.vec3), v_in: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
+                   p: wp.array(dtype=wp.vec3), p_pred: wp.array(dtype=wp.vec3), i: int):
     """p = x + dt v (spin removed from v), then rotated about the predicted CoM; then the
     whole-body shape spring: an XPBD zero-length spring from each vertex to its goal, the rest
     shape scaled to V0 and turned by the body's orientation about the same CoM, with compliance
@@ -89,8 +77,6 @@ def predict(
     (the sum of m (goal - p) is zero; a torque it leaves is stripped with the vertices' spin, L
     is the body's) and the local springs still shape everything finer than the whole body.
     p_pred keeps the bare prediction: the correction becomes velocity like any constraint's."""
-    i = wp.tid()
-    b = body[0]
     com = wp.vec3(b.com)
     r = x[i] - com
     vi = v_in[i] - wp.cross(wp.vec3(b.omega_strip), r)
@@ -110,6 +96,38 @@ def predict(
 
 
 @wp.kernel
+def predict(
+    # Model:
+    params: Params,
+    dt: float,
+    damping: float,
+    rest_offset: wp.array(dtype=wp.vec3),  # m, rest position - rest CoM (body frame)
+    # State in:
+    body: wp.array(dtype=Body),
+    x: wp.array(dtype=wp.vec3),
+    v_in: wp.array(dtype=wp.vec3),  # after the force impulse
+    # State out:
+    v: wp.array(dtype=wp.vec3),
+    p: wp.array(dtype=wp.vec3),
+    p_pred: wp.array(dtype=wp.vec3),
+):
+    """predict_vertex over the vertices."""
+    predict_vertex(params, dt, damping, rest_offset, body[0], x, v_in, v, p, p_pred, wp.tid())
+
+
+@wp.func
+def finish_vertex(dt: float, b: Body, p: wp.array(dtype=wp.vec3), p_pred: wp.array(dtype=wp.vec3),
+                  x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), i: int):
+    """v = (p - x_rotated) / dt, written as the rotated prediction velocity plus the constraint
+    correction / dt (exactly zero when nothing was corrected: no float32 cancellation). The
+    rigid spin stays in L, not in v; then x = p."""
+    vc = wp.vec3(b.com_velocity)
+    v_pred = vc + wp.quat_rotate(wp.quat(b.rotation_step), v[i] - vc)
+    v[i] = v_pred + (p[i] - p_pred[i]) / dt
+    x[i] = p[i]
+
+
+@wp.kernel
 def finish(
     dt: float,
     # State in:
@@ -120,15 +138,8 @@ def finish(
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
 ):
-    """v = (p - x_rotated) / dt, written as the rotated prediction velocity plus the constraint
-    correction / dt (exactly zero when nothing was corrected: no float32 cancellation). The
-    rigid spin stays in L, not in v; then x = p."""
-    i = wp.tid()
-    b = body[0]
-    vc = wp.vec3(b.com_velocity)
-    v_pred = vc + wp.quat_rotate(wp.quat(b.rotation_step), v[i] - vc)
-    v[i] = v_pred + (p[i] - p_pred[i]) / dt
-    x[i] = p[i]
+    """finish_vertex over the vertices."""
+    finish_vertex(dt, body[0], p, p_pred, x, v, wp.tid())
 
 
 @wp.kernel
