@@ -15,9 +15,10 @@ up to solver.block_loop_max_vertices on CUDA and always on the CPU.
 import warp as wp
 
 from .constraints import area_floor_vertex, jacobi_vertex, project_spring, volume_dlambda, volume_terms
-from .gas import finish_gas
-from .rotation import finish_vertex, predict_vertex
-from .types import Body, Params
+from .forces import force_vertex, surface_vertex
+from .gas import finish_gas, gas_update
+from .rotation import finish_vertex, predict_vertex, rigid_update
+from .types import REACTION_GEODESIC, Body, Control, Params
 
 WIDTH = 1024  # threads of the block on a GPU
 
@@ -46,6 +47,17 @@ def jacobi_phase(params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=f
         worst = wp.max(worst, w)
         i += width
     return worst
+
+
+@wp.func
+def column_sum(columns: wp.array2d(dtype=wp.float64), k: int, lane: int, width: int):
+    """Sum of row k of a (K, N) table over the block, for lane 0 (one tile op)."""
+    acc = wp.float64(0.0)
+    i = lane
+    while i < columns.shape[1]:
+        acc += columns[k, i]
+        i += width
+    return wp.tile_sum(wp.tile(acc))[0]
 
 
 @wp.func
@@ -142,13 +154,24 @@ def solve_substep(
     iterations: int,
     jacobi: int,  # 1: Jacobi passes p_a -> p_b -> p_a ...; 0: coloured Gauss-Seidel in p_a
     width: int,
-    # State in:
-    v_forced: wp.array(dtype=wp.vec3),  # after the force impulse
+    mass_rest: wp.array(dtype=float),
+    geodesic_factor: wp.array(dtype=float),
+    corner_dm_inv: wp.array(dtype=wp.mat22),
+    corner_area0: wp.array(dtype=float),
+    # Control:
+    control: wp.array(dtype=Control),
     # State in / out:
     body: wp.array(dtype=Body),
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
-    # Scratch:
+    # Scratch (the multi-launch sequence's arrays, left as it leaves them):
+    normal: wp.array(dtype=wp.vec3),
+    weight_columns: wp.array2d(dtype=wp.float64),  # (1, N)
+    weight_sum: wp.array(dtype=wp.float64),  # (1,)
+    outlet_frame: wp.array(dtype=wp.vec3d),
+    moment_columns: wp.array2d(dtype=wp.float64),  # (MOMENT_COLUMNS, N)
+    moment_sums: wp.array(dtype=wp.float64),  # (MOMENT_COLUMNS,)
+    v_forced: wp.array(dtype=wp.vec3),
     p_a: wp.array(dtype=wp.vec3),
     p_b: wp.array(dtype=wp.vec3),
     p_pred: wp.array(dtype=wp.vec3),
@@ -158,10 +181,42 @@ def solve_substep(
     sums: wp.array(dtype=wp.float64),  # (2,)
     residual: wp.array(dtype=float),
 ):
-    """A substep after its forces: rotation.predict, `iterations` passes of springs then volume,
-    the area floor, rotation.finish, then the new volume and pressure (gas.gas_finish), in the
-    multi-launch sequence's order. Launched as one block: dim (1, width), block_dim width."""
+    """A whole substep, in the multi-launch sequence's order (BalloonSim._substep): the surface
+    pass, the gas step, the forces and the rigid step, rotation.predict, `iterations` passes of
+    springs then volume, the area floor, rotation.finish, the new volume and pressure.
+    Launched as one block: dim (1, width), block_dim width. The body is updated by lane 0 and
+    read back by every thread after a barrier."""
     blk, lane = wp.tid()
+    n = x.shape[0]
+    ctl = control[0]
+    i = lane
+    while i < n:
+        surface_vertex(face_offsets, face_pair, geodesic_factor, ctl.outlet_vertex, x, normal, weight_columns,
+                       outlet_frame, i)
+        i += width
+    block_barrier(0)
+    if params.reaction_mode == REACTION_GEODESIC:
+        total = column_sum(weight_columns, 0, lane, width)
+        if lane == 0:
+            weight_sum[0] = total
+    if lane == 0:
+        body[0] = gas_update(params, h_64, ctl, outlet_frame, body[0], weight_sum[0])
+    block_barrier(0)
+    b = body[0]
+    i = lane
+    while i < n:
+        force_vertex(params, h, mass_rest, face_offsets, face_pair, ctl, b, x, weight_columns, grad, corner_dm_inv,
+                     corner_area0, v, v_forced, moment_columns, i)
+        i += width
+    block_barrier(0)
+    for k in range(moment_columns.shape[0]):
+        total = column_sum(moment_columns, k, lane, width)
+        if lane == 0:
+            moment_sums[k] = total
+    block_barrier(0)
+    if lane == 0:
+        body[0] = rigid_update(h_64, moment_sums, b)
+    block_barrier(0)
     b = body[0]
     mass_scale = float(b.mass_scale)
     rest_scale = float(b.rest_scale)
@@ -174,7 +229,7 @@ def solve_substep(
         lambda_a[s] = 0.0
         s += width
     i = lane
-    while i < x.shape[0]:
+    while i < n:
         predict_vertex(params, h, damping, rest_offset, b, x, v_forced, v, p_a, p_pred, i)
         i += width
     block_barrier(0)

@@ -21,6 +21,22 @@ def vertex_normal(i: int, x: wp.array(dtype=wp.vec3), face_offsets: wp.array(dty
     return wp.normalize(acc)
 
 
+@wp.func
+def surface_vertex(face_offsets: wp.array(dtype=int), face_pair: wp.array(dtype=wp.vec2i),
+                   geodesic_factor: wp.array(dtype=float), o: int, x: wp.array(dtype=wp.vec3),
+                   normal: wp.array(dtype=wp.vec3), weight_columns: wp.array2d(dtype=wp.float64),
+                   outlet_frame: wp.array(dtype=wp.vec3d), i: int):
+    """Vertex i's normal and reaction weight; the outlet vertex (o) also writes the outlet frame."""
+    n_i = vertex_normal(i, x, face_offsets, face_pair)
+    n_exit = vertex_normal(o, x, face_offsets, face_pair)
+    normal[i] = n_i
+    # Geodesic weight (METHOD.md §6): near the outlet and facing the same way as it.
+    weight_columns[0, i] = wp.float64(geodesic_factor[i] * wp.max(0.0, wp.dot(n_i, n_exit)))
+    if i == o:
+        outlet_frame[0] = wp.vec3d(x[i])
+        outlet_frame[1] = wp.vec3d(n_i)
+
+
 @wp.kernel
 def surface_pass(
     # Model:
@@ -36,44 +52,19 @@ def surface_pass(
     weight_columns: wp.array2d(dtype=wp.float64),  # (1, N) reaction weight per vertex
     outlet_frame: wp.array(dtype=wp.vec3d),
 ):
-    i = wp.tid()
-    o = control[0].outlet_vertex
-    n_i = vertex_normal(i, x, face_offsets, face_pair)
-    n_exit = vertex_normal(o, x, face_offsets, face_pair)
-    normal[i] = n_i
-    # Geodesic weight (METHOD.md §6): near the outlet and facing the same way as it.
-    weight_columns[0, i] = wp.float64(geodesic_factor[i] * wp.max(0.0, wp.dot(n_i, n_exit)))
-    if i == o:
-        outlet_frame[0] = wp.vec3d(x[i])
-        outlet_frame[1] = wp.vec3d(n_i)
+    surface_vertex(face_offsets, face_pair, geodesic_factor, control[0].outlet_vertex, x, normal, weight_columns,
+                   outlet_frame, wp.tid())
 
 
-@wp.kernel
-def apply_forces(
-    # Model:
-    params: Params,
-    dt: float,
-    mass_rest: wp.array(dtype=float),  # kg, shell share per vertex
-    face_offsets: wp.array(dtype=int),
-    face_pair: wp.array(dtype=wp.vec2i),
-    # Control:
-    control: wp.array(dtype=Control),
-    # State in:
-    body: wp.array(dtype=Body),
-    x: wp.array(dtype=wp.vec3),
-    weight_columns: wp.array2d(dtype=wp.float64),
-    volume_grad: wp.array(dtype=wp.vec3),  # m^2, grad V at x (rubber: the gas pushes along it)
-    corner_dm_inv: wp.array(dtype=wp.mat22),  # rubber: rest frame of each (vertex, face) pair
-    corner_area0: wp.array(dtype=float),  # m^2
-    v: wp.array(dtype=wp.vec3),
-    # State out:
-    v_out: wp.array(dtype=wp.vec3),  # a separate array: neighbours read v for their drag
-    moments: wp.array2d(dtype=wp.float64),  # (MOMENT_COLUMNS, N)
-):
+@wp.func
+def force_vertex(params: Params, dt: float, mass_rest: wp.array(dtype=float), face_offsets: wp.array(dtype=int),
+                 face_pair: wp.array(dtype=wp.vec2i), c: Control, b: Body, x: wp.array(dtype=wp.vec3),
+                 weight_columns: wp.array2d(dtype=wp.float64), volume_grad: wp.array(dtype=wp.vec3),
+                 corner_dm_inv: wp.array(dtype=wp.mat22), corner_area0: wp.array(dtype=float),
+                 v: wp.array(dtype=wp.vec3), v_out: wp.array(dtype=wp.vec3), moments: wp.array2d(dtype=wp.float64),
+                 i: int):
     """v += dt f / m for every vertex, and the vertex's row of the moment table (its last six
     columns hold the torque and force of everything but the outlet's reaction)."""
-    i = wp.tid()
-    b = body[0]
     share = mass_rest[i] / float(params.shell_mass)  # by-mass share of whole-body forces
     m = mass_rest[i] * float(b.mass_scale)  # shell + its share of the gas
     g = wp.vec3(params.gravity)
@@ -90,7 +81,7 @@ def apply_forces(
     xi = x[i]
     com = wp.vec3(b.com)
     omega = wp.vec3(b.omega)
-    wind = wp.vec3(control[0].wind)
+    wind = wp.vec3(c.wind)
     half_rho_cd = float(wp.float64(0.5) * params.ambient_density * params.drag_coefficient)
     half_rho_cf = float(wp.float64(0.5) * params.ambient_density * params.skin_friction)
     for s in range(face_offsets[i], face_offsets[i + 1]):
@@ -145,3 +136,29 @@ def apply_forces(
         moments[13 + k, i] = ang[k]
         moments[16 + k, i] = tau[k]
         moments[19 + k, i] = fd[k]
+
+
+@wp.kernel
+def apply_forces(
+    # Model:
+    params: Params,
+    dt: float,
+    mass_rest: wp.array(dtype=float),  # kg, shell share per vertex
+    face_offsets: wp.array(dtype=int),
+    face_pair: wp.array(dtype=wp.vec2i),
+    # Control:
+    control: wp.array(dtype=Control),
+    # State in:
+    body: wp.array(dtype=Body),
+    x: wp.array(dtype=wp.vec3),
+    weight_columns: wp.array2d(dtype=wp.float64),
+    volume_grad: wp.array(dtype=wp.vec3),  # m^2, grad V at x (rubber: the gas pushes along it)
+    corner_dm_inv: wp.array(dtype=wp.mat22),  # rubber: rest frame of each (vertex, face) pair
+    corner_area0: wp.array(dtype=float),  # m^2
+    v: wp.array(dtype=wp.vec3),
+    # State out:
+    v_out: wp.array(dtype=wp.vec3),  # a separate array: neighbours read v for their drag
+    moments: wp.array2d(dtype=wp.float64),  # (MOMENT_COLUMNS, N)
+):
+    force_vertex(params, dt, mass_rest, face_offsets, face_pair, control[0], body[0], x, weight_columns, volume_grad,
+                 corner_dm_inv, corner_area0, v, v_out, moments, wp.tid())

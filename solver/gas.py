@@ -34,21 +34,10 @@ def isentropic_outflow(p: wp.float64, p_amb: wp.float64, rho: wp.float64, gamma:
     return wp.vec3d(mdot, v_e, mdot * v_e + (p_e - p_amb) * area)
 
 
-@wp.kernel
-def gas_step(
-    # Model:
-    params: Params,
-    dt: wp.float64,
-    # Control:
-    control: wp.array(dtype=Control),
-    # State in / out:
-    outlet_frame: wp.array(dtype=wp.vec3d),  # [position, surface normal] from the surface pass
-    body: wp.array(dtype=Body),
-    weight_total: wp.array(dtype=wp.float64),
-):
+@wp.func
+def gas_update(params: Params, dt: wp.float64, c: Control, outlet_frame: wp.array(dtype=wp.vec3d), b: Body,
+               weight_total: wp.float64):
     """Moles in and out over dt, the new rest volume, the thrust vector and its torque."""
-    b = body[0]
-    c = control[0]
     rt = params.gas_constant * params.temperature
     n = b.moles + c.inflow * dt
     if c.hold_pressure != 0:  # pressure-controlled inflation: the regulator sets n for P at once
@@ -99,9 +88,24 @@ def gas_step(
     b.outlet_normal = jet
     b.thrust = -flow[2] * jet
     b.torque = wp.cross(b.outlet_position - b.com, b.thrust)
-    b.weight_sum = weight_total[0]
+    b.weight_sum = weight_total
     b.volume_lambda = wp.float64(0.0)  # XPBD multipliers restart every substep
-    body[0] = b
+    return b
+
+
+@wp.kernel
+def gas_step(
+    # Model:
+    params: Params,
+    dt: wp.float64,
+    # Control:
+    control: wp.array(dtype=Control),
+    # State in / out:
+    outlet_frame: wp.array(dtype=wp.vec3d),  # [position, surface normal] from the surface pass
+    body: wp.array(dtype=Body),
+    weight_total: wp.array(dtype=wp.float64),
+):
+    body[0] = gas_update(params, dt, control[0], outlet_frame, body[0], weight_total[0])
 
 
 @wp.func

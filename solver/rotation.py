@@ -20,11 +20,10 @@ def quat_from_rotation_vector(theta: wp.vec3d):
     return wp.quat_from_axis_angle(theta / angle, angle)
 
 
-@wp.kernel
-def rigid_step(dt: wp.float64, moment_sums: wp.array(dtype=wp.float64), body: wp.array(dtype=Body)):
-    """CoM, inertia and spin from the moment table; L += spin picked up + outlet torque impulse."""
-    b = body[0]
-    s = moment_sums
+@wp.func
+def rigid_update(dt: wp.float64, s: wp.array(dtype=wp.float64), b: Body):
+    """CoM, inertia and spin from the moment table's column sums s; L += spin picked up + outlet
+    torque impulse."""
     mass = s[0]
     d = wp.vec3d(s[1], s[2], s[3]) / mass  # new CoM relative to the reference (previous CoM)
     com = b.com + d
@@ -59,7 +58,12 @@ def rigid_step(dt: wp.float64, moment_sums: wp.array(dtype=wp.float64), body: wp
     dq = quat_from_rotation_vector(omega * dt)
     b.rotation_step = dq
     b.orientation = wp.normalize(dq * b.orientation)
-    body[0] = b
+    return b
+
+
+@wp.kernel
+def rigid_step(dt: wp.float64, moment_sums: wp.array(dtype=wp.float64), body: wp.array(dtype=Body)):
+    body[0] = rigid_update(dt, moment_sums, body[0])
 
 
 @wp.func

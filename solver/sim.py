@@ -169,10 +169,10 @@ class BalloonSim(Commands):
         # before the reduction fix, so opt-in until re-verified there); on the CPU launches are
         # cheap and the fused kernels' extra gathers are not. The tests run both paths.
         self.fused = bool(cfg.solver.fused_iterations) and not wp.get_device(dev).is_cpu
-        # A substep after its forces (predict, the constraint loop, area floor, finish, volume and
-        # pressure) in one launch of one block (block_loop.py): on the CPU always (bitwise the
-        # multi-launch sequence, ~50 launches fewer a substep); on a GPU while one multiprocessor
-        # outruns those launches. The tests set it False to run the multi-launch path.
+        # A whole substep (forces, rigid step, predict, the constraint loop, area floor, finish,
+        # volume and pressure) in one launch of one block (block_loop.py): on the CPU always
+        # (bitwise the multi-launch sequence, ~60 launches fewer a substep); on a GPU while one
+        # multiprocessor outruns those launches. The tests set it False to run the multi-launch path.
         is_cpu = wp.get_device(dev).is_cpu
         self.block_loop = not self.rubber and (is_cpu or n <= cfg.solver.block_loop_max_vertices)
         self.block_loop_width = block_width(dev) if is_cpu else block_loop.WIDTH
@@ -406,6 +406,22 @@ class BalloonSim(Commands):
         dev, prm = self.device, self.params
         n = self.n_vertices
         inv_h2 = 1.0 / (h * h)
+        if self.block_loop:  # the whole substep in one launch (block_loop.py)
+            w = self.block_loop_width
+            p_a, p_b = self.p
+            l_a, l_b = self.lam
+            self._launch(block_loop.solve_substep, (1, w), block_dim=w, device=dev,
+                         inputs=[prm, h, h, inv_h2, inv_h2, self.cfg.solver.damping, self.d_rest_offset,
+                                 self.d_inv_mass, self.d_spring_offsets, self.d_spring_other, self.d_spring_index,
+                                 self.d_rest_length, self.d_jacobi_scale, self.d_springs, self.d_colour_offsets,
+                                 self.d_face_offsets, self.d_face_pair, self.d_pair_area,
+                                 self.cfg.shell.min_area_fraction, self.cfg.solver.iterations,
+                                 int(self.cfg.solver.method == "jacobi"), w, self.d_mass, self.d_geo,
+                                 self.d_corner_dm_inv, self.d_corner_area0, self.control, self.body, self.x, self.v,
+                                 self.normal, self.weight_cols, self.weight_sum, self.outlet_frame, self.moment_cols,
+                                 self.moment_sums, self.v_forced, p_a, p_b, self.p_pred, l_a, l_b, self.grad,
+                                 self.block_sums, self.residual])
+            return
         self._launch(forces.surface_pass, n, device=dev,
                   inputs=[self.d_face_offsets, self.d_face_pair, self.d_geo, self.control, self.x],
                   outputs=[self.normal, self.weight_cols, self.outlet_frame])
@@ -421,18 +437,6 @@ class BalloonSim(Commands):
         self._launch(rotation.rigid_step, 1, device=dev, inputs=[h, self.moment_sums, self.body])
         p_a, p_b = self.p
         l_a, l_b = self.lam
-        if self.block_loop:  # the rest of the substep in one launch (block_loop.py)
-            w = self.block_loop_width
-            self._launch(block_loop.solve_substep, (1, w), block_dim=w, device=dev,
-                         inputs=[prm, h, h, inv_h2, inv_h2, self.cfg.solver.damping, self.d_rest_offset,
-                                 self.d_inv_mass, self.d_spring_offsets, self.d_spring_other, self.d_spring_index,
-                                 self.d_rest_length, self.d_jacobi_scale, self.d_springs, self.d_colour_offsets,
-                                 self.d_face_offsets, self.d_face_pair, self.d_pair_area,
-                                 self.cfg.shell.min_area_fraction, self.cfg.solver.iterations,
-                                 int(self.cfg.solver.method == "jacobi"), w, self.v_forced, self.body, self.x,
-                                 self.v, p_a, p_b, self.p_pred, l_a, l_b, self.grad, self.block_sums,
-                                 self.residual])
-            return
         self._launch(rotation.predict, n, device=dev,
                   inputs=[prm, h, self.cfg.solver.damping, self.d_rest_offset, self.body, self.x, self.v_forced],
                   outputs=[self.v, p_a, self.p_pred])

@@ -17,32 +17,40 @@ from solver import ConfigError, SimConfig
 from solver_scenes import TEST_DEVICE, inflate_then_release, make_sim, mesh_volume
 
 
-def run(block_loop: bool, method: str, iterations: int, mesh: str = "icosphere:3"):
-    sim = make_sim(mesh={"path": mesh, "size": 0.2},
+def run(block_loop: bool, method: str, iterations: int, mesh: str = "icosphere:3", spin: bool = False):
+    forces = {"reaction_distribution": "uniform"} if spin else {}
+    sim = make_sim(mesh={"path": mesh, "size": 0.2}, forces=forces,
                    solver={"method": method, "iterations": iterations, "substeps": 2, "guards": False})
     assert sim.block_loop  # small mesh: the default takes the block loop on every device
     sim.block_loop = block_loop
+    if spin:  # the rigid step's spin, drag and friction in a side wind, the uniform reaction
+        sim.set_motion(linear=(0.3, 0.0, 0.0), angular=(0.0, 2.0, 5.0))
+        sim.set_wind((2.0, -1.0, 0.0))
     inflate_then_release(sim, 0.2, 20, 20)
     return sim
 
 
-# odd and even iteration counts: Jacobi ends in the other buffer after an odd count
-CASES = [(m, it) for m in ("jacobi", "gauss_seidel") for it in (5, 6)]
+# odd and even iteration counts: Jacobi ends in the other buffer after an odd count; with and
+# without spin, wind and the uniform reaction
+CASES = [(m, it, False) for m in ("jacobi", "gauss_seidel") for it in (5, 6)]
+CASES += [("gauss_seidel", 5, True), ("jacobi", 6, True)]
 
 
-@pytest.mark.parametrize("method, iterations", CASES)
-def test_block_loop_matches_the_multi_launch_sequence(method, iterations):
-    ref, blk = run(False, method, iterations), run(True, method, iterations)
+@pytest.mark.parametrize("method, iterations, spin", CASES)
+def test_block_loop_matches_the_multi_launch_sequence(method, iterations, spin):
+    ref, blk = run(False, method, iterations, spin=spin), run(True, method, iterations, spin=spin)
     a, b = ref.state(), blk.state()
     x_ref, x = ref.vertices(), blk.vertices()
     if TEST_DEVICE == "cpu":  # one thread, the same operations in the same order
         assert np.array_equal(x, x_ref)
         assert (b.volume, b.pressure, b.spring_residual) == (a.volume, a.pressure, a.spring_residual)
+        assert np.array_equal(b.angular_momentum, a.angular_momentum) and np.array_equal(b.thrust, a.thrust)
         return
     size = np.ptp(x_ref, axis=0).max()
     assert np.abs(x - x_ref).max() < 1e-5 * size
     assert abs(b.volume - a.volume) < 1e-5 * a.volume
     assert b.spring_residual == pytest.approx(a.spring_residual, rel=1e-3, abs=1e-6)
+    np.testing.assert_allclose(b.angular_momentum, a.angular_momentum, rtol=1e-4, atol=1e-9)
 
 
 @pytest.mark.skipif(TEST_DEVICE != "cpu", reason="the CPU's cooperative blocks; a GPU runs 1024 wide")
