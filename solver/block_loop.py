@@ -22,6 +22,9 @@ from .types import REACTION_GEODESIC, Body, Control, Params
 
 WIDTH = 1024  # threads of the block on a GPU
 
+# no adjoint: nothing differentiates through a substep, and the kernel is large to compile
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.func_native("WP_TILE_SYNC();")
 def block_barrier(unused: int):
