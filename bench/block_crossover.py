@@ -32,6 +32,17 @@ def measure(mesh: str, method: str, device: str, frames: int) -> dict:
     return out
 
 
+def measure_default(mesh: str, method: str, device: str, frames: int) -> dict:
+    """ms per frame on the default path for the mesh (block loop or not, as configured)."""
+    from . import perf
+
+    sim = make_sim(timing_cfg(mesh, method, "geodesic", device))
+    steady_scene(sim)
+    t = perf.time_frames(sim, device, frames, warmup=10, per_frame=False)
+    return {"mesh": mesh, "n_vertices": sim.n_vertices, "method": method, "block_loop": sim.block_loop,
+            "ms_default": t["ms_mean"], "spring_residual_end": sim.state().spring_residual}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.block_crossover", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -39,6 +50,8 @@ def main(argv=None) -> int:
     ap.add_argument("--meshes", default=MESHES)
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--out", default=str(REPO / "bench" / "results"))
+    ap.add_argument("--default-path", action="store_true",
+                    help="time only the default path of each mesh (a short scaling table)")
     args = ap.parse_args(argv)
     import warp as wp
 
@@ -47,13 +60,20 @@ def main(argv=None) -> int:
     rows = []
     for mesh in args.meshes.split(","):
         for method in ("jacobi", "gauss_seidel"):
-            r = measure(mesh, method, args.device, args.frames)
+            if args.default_path:
+                r = measure_default(mesh, method, args.device, args.frames)
+                log(f"{mesh} N={r['n_vertices']} {method}: {r['ms_default']:.3f} ms/frame "
+                    f"(block loop {'on' if r['block_loop'] else 'off'}, strain {r['spring_residual_end']:.3g})")
+            else:
+                r = measure(mesh, method, args.device, args.frames)
+                log(f"{mesh} N={r['n_vertices']} {method}: block {r['ms_block']:.3f} ms, multi-launch "
+                    f"{r['ms_multi']:.3f} ms -> x{r['multi_over_block']:.2f}")
             rows.append(r)
-            log(f"{mesh} N={r['n_vertices']} {method}: block {r['ms_block']:.3f} ms, multi-launch "
-                f"{r['ms_multi']:.3f} ms -> x{r['multi_over_block']:.2f}")
-    print_table(rows, ["mesh", "n_vertices", "method", "ms_block", "ms_multi", "multi_over_block"], "block loop:")
+    cols = (["ms_default", "block_loop", "spring_residual_end"] if args.default_path
+            else ["ms_block", "ms_multi", "multi_over_block"])
+    print_table(rows, ["mesh", "n_vertices", "method"] + cols, "block loop:")
     meta = metadata(args.device, False)
-    tag = args.device.split(":")[0]
+    tag = args.device.split(":")[0] + ("_default" if args.default_path else "")
     write_csv(Path(args.out), f"block_crossover_{tag}", meta, rows)
     write_json(Path(args.out), f"block_crossover_{tag}", meta, {"rows": rows})
     return 0

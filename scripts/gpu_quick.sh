@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# One short device call (when little device time is left): the CUDA solver tests, our default
+# path at each size, Newton's XPBD and the plain-PBD probe on the same icospheres (ratios from one
+# run), then the block-loop crossover. After the wheels are installed in /tmp/site
+# (../shared/device/README.md); results under $OUT, most important first.
+set -uo pipefail
+export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT/r"
+[ -d ../shared/meshes ] || { mkdir -p ../shared && ln -sfn "$PWD/.baselines/meshes" ../shared/meshes; }
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/gpu.txt" 2>&1
+BALLOON_TEST_DEVICE=cuda timeout 120 python3 -m pytest -q -rfEs test/test_solver_*.py > "$OUT/cuda_tests.log" 2>&1
+tail -4 "$OUT/cuda_tests.log"
+timeout 100 python3 -m bench.block_crossover --default-path --frames 300 --out "$OUT/r" \
+  --meshes icosphere:4,icosphere:5,icosphere:6,sphere:100000,icosphere:7,icosphere:8,sphere:1000000 > "$OUT/sizes.log" 2>&1
+grep "ms/frame" "$OUT/sizes.log"
+(cd .baselines && timeout 70 python3 newton_probe.py cuda 4 5 6 7; timeout 40 python3 pbd_probe.py cuda 4 5 6 7 8) \
+  > "$OUT/probes.log" 2>&1
+grep "ms/frame" "$OUT/probes.log"
+timeout 90 python3 -m bench.block_crossover --frames 200 --out "$OUT/r" \
+  --meshes icosphere:3,icosphere:4,sphere:5000,icosphere:5,sphere:20000 > "$OUT/crossover.log" 2>&1
+grep "multi-launch" "$OUT/crossover.log"
+tar -C "$OUT" -czf "$OUT/results.tgz" r && rm -rf "$OUT/r"
