@@ -32,11 +32,15 @@ def measure(mesh: str, method: str, device: str, frames: int) -> dict:
     return out
 
 
-def measure_default(mesh: str, method: str, device: str, frames: int) -> dict:
-    """ms per frame on the default path for the mesh (block loop or not, as configured)."""
+def measure_default(mesh: str, method: str, device: str, frames: int, block_max: int | None = None) -> dict:
+    """ms per frame on the default path for the mesh (block loop or not, as configured; block_max
+    sets solver.block_loop_max_vertices)."""
     from . import perf
 
-    sim = make_sim(timing_cfg(mesh, method, "geodesic", device))
+    cfg = timing_cfg(mesh, method, "geodesic", device)
+    if block_max is not None:
+        cfg["solver"]["block_loop_max_vertices"] = block_max
+    sim = make_sim(cfg)
     steady_scene(sim)
     t = perf.time_frames(sim, device, frames, warmup=10, per_frame=False)
     return {"mesh": mesh, "n_vertices": sim.n_vertices, "method": method, "block_loop": sim.block_loop,
@@ -52,6 +56,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(REPO / "bench" / "results"))
     ap.add_argument("--default-path", action="store_true",
                     help="time only the default path of each mesh (a short scaling table)")
+    ap.add_argument("--block-max", type=int, default=None, help="solver.block_loop_max_vertices for --default-path")
     args = ap.parse_args(argv)
     import warp as wp
 
@@ -61,7 +66,7 @@ def main(argv=None) -> int:
     for mesh in args.meshes.split(","):
         for method in ("jacobi", "gauss_seidel"):
             if args.default_path:
-                r = measure_default(mesh, method, args.device, args.frames)
+                r = measure_default(mesh, method, args.device, args.frames, args.block_max)
                 log(f"{mesh} N={r['n_vertices']} {method}: {r['ms_default']:.3f} ms/frame "
                     f"(block loop {'on' if r['block_loop'] else 'off'}, strain {r['spring_residual_end']:.3g})")
             else:

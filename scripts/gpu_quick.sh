@@ -8,12 +8,12 @@ export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 ROS_AUTOMATIC_DISCOVERY_RANG
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT/r"
 [ -d ../shared/meshes ] || { mkdir -p ../shared && ln -sfn "$PWD/.baselines/meshes" ../shared/meshes; }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/gpu.txt" 2>&1
-BALLOON_TEST_DEVICE=cuda timeout 120 python3 -m pytest -q -rfEs test/test_solver_*.py > "$OUT/cuda_tests.log" 2>&1
+BALLOON_TEST_DEVICE=cuda timeout ${TEST_S:-120} python3 -m pytest -q -rfEs test/test_solver_*.py > "$OUT/cuda_tests.log" 2>&1
 tail -4 "$OUT/cuda_tests.log"
-timeout 100 python3 -m bench.block_crossover --default-path --frames 300 --out "$OUT/r" \
-  --meshes icosphere:4,icosphere:5,icosphere:6,sphere:100000,icosphere:7,icosphere:8,sphere:1000000 > "$OUT/sizes.log" 2>&1
+timeout 100 python3 -m bench.block_crossover --default-path --block-max ${BLOCK_MAX:-8192} --frames 300 --out "$OUT/r" \
+  --meshes ${SIZES:-icosphere:4,icosphere:5,icosphere:6,sphere:100000,icosphere:7,icosphere:8,sphere:1000000} > "$OUT/sizes.log" 2>&1
 grep "ms/frame" "$OUT/sizes.log"
-(cd .baselines && timeout 70 python3 newton_probe.py cuda 4 5 6 7; timeout 40 python3 pbd_probe.py cuda 4 5 6 7 8) \
+(cd .baselines && timeout 70 python3 newton_probe.py cuda ${PROBE_SUBS:-4 5 6 7}; timeout 40 python3 pbd_probe.py cuda 4 5 6 7 8) \
   > "$OUT/probes.log" 2>&1
 grep "ms/frame" "$OUT/probes.log"
 timeout 90 python3 -m bench.block_crossover --frames 200 --out "$OUT/r" \

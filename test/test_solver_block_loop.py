@@ -20,8 +20,9 @@ from solver_scenes import TEST_DEVICE, inflate_then_release, make_sim, mesh_volu
 def run(block_loop: bool, method: str, iterations: int, mesh: str = "icosphere:3", spin: bool = False):
     forces = {"reaction_distribution": "uniform"} if spin else {}
     sim = make_sim(mesh={"path": mesh, "size": 0.2}, forces=forces,
-                   solver={"method": method, "iterations": iterations, "substeps": 2, "guards": False})
-    assert sim.block_loop  # small mesh: the default takes the block loop on every device
+                   solver={"method": method, "iterations": iterations, "substeps": 2, "guards": False,
+                           "block_loop_max_vertices": 100_000})
+    assert sim.block_loop  # small mesh under the limit: the block loop on every device
     sim.block_loop = block_loop
     if spin:  # the rigid step's spin, drag and friction in a side wind, the uniform reaction
         sim.set_motion(linear=(0.3, 0.0, 0.0), angular=(0.0, 2.0, 5.0))
