@@ -116,8 +116,10 @@ class SolverConfig:
     cuda_graph: bool = True  # capture a frame as a CUDA graph on cuda devices
     fused_iterations: bool = False  # GPU: volume step fused into the spring pass (fewer launches;
     #                                matches the default sequence on an H200, 1.06-1.11x faster)
-    block_loop_max_vertices: int = 8192  # CUDA: up to this many vertices a substep's constraint loop
-    #                                     runs as one launch of one block (block_loop.py; the CPU always)
+    block_loop_max_vertices: int = 1024  # CUDA: up to this many vertices a substep runs as one launch
+    #                                     of one block (block_loop.py; the CPU always). Measured on an
+    #                                     H200: 1.8x (GS) / 1.07x (Jacobi) faster at 642 vertices,
+    #                                     slower from 2.6k on (one multiprocessor does all the work)
     guards: bool = True  # check every frame; roll back and retry with more substeps
     max_substeps: int = 64  # the guards' retry limit
     max_edge_fraction: float = 1.0  # a vertex may deform at most this share of an edge per substep

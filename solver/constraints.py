@@ -29,27 +29,9 @@ def volume_terms(p: wp.array(dtype=wp.vec3), face_offsets: wp.array(dtype=int), 
     """grad_i V (a gather over vertex i's triangles) and vertex i's shares of V (p.grad/3) and of
     sum w |grad V|^2."""
     g = wp.vec3(0.0)
-    # three triangles at a time, their loads issued before any is used (see project_springs_fused);
-    # the kept terms are added in order, as a one-at-a-time loop would
-    s = face_offsets[i]
-    end = face_offsets[i + 1]
-    last = end - 1
-    while s < end:
-        jk0 = face_pair[s]
-        jk1 = face_pair[wp.min(s + 1, last)]
-        jk2 = face_pair[wp.min(s + 2, last)]
-        a0 = p[jk0[0]]
-        b0 = p[jk0[1]]
-        a1 = p[jk1[0]]
-        b1 = p[jk1[1]]
-        a2 = p[jk2[0]]
-        b2 = p[jk2[1]]
-        g += wp.cross(a0, b0)
-        if s + 1 < end:
-            g += wp.cross(a1, b1)
-        if s + 2 < end:
-            g += wp.cross(a2, b2)
-        s += 3
+    for s in range(face_offsets[i], face_offsets[i + 1]):
+        jk = face_pair[s]
+        g += wp.cross(p[jk[0]], p[jk[1]])
     g = g / 6.0
     share = wp.float64(wp.dot(p[i], g)) / wp.float64(3.0)
     weight = wp.float64(inv_mass_rest[i] * wp.dot(g, g)) / mass_scale
@@ -292,68 +274,23 @@ def jacobi_vertex(
 ):
     """Vertex i's Jacobi spring pass (after the pending volume correction `shift`, pending 0: none):
     its new position and the largest |C| / L0 of its springs; writes the multipliers of the springs
-    it owns (the lower-numbered end).
-
-    The springs are taken four at a time, all four's loads issued before any is used: a GPU
-    thread stalls at the first use of a load, so a one-spring loop waits out two dependent
-    memory latencies per spring (index, then the other end), which made the pass latency-bound
-    below ~100k vertices. Past the vertex's last spring the slots repeat it and are dropped;
-    the kept terms are added in the loop's order, so the result is the one-at-a-time result."""
+    it owns (the lower-numbered end). (Taking four springs at a time, loads first, made the pass
+    slower on an H200: 0.63 against 0.50 ms a frame at 100k, 4.4 against 3.0 at 1M; session 4.)"""
     w_i = inv_mass_rest[i] / mass_scale
     p_i = corrected(p_in, grad, inv_mass_rest, i, shift, pending)
     dp = wp.vec3(0.0)
     worst = float(0.0)
-    e = spring_offsets[i]
-    end = spring_offsets[i + 1]
-    last = end - 1
-    while e < end:
-        e1 = wp.min(e + 1, last)
-        e2 = wp.min(e + 2, last)
-        e3 = wp.min(e + 3, last)
-        j0 = spring_other[e]
-        j1 = spring_other[e1]
-        j2 = spring_other[e2]
-        j3 = spring_other[e3]
-        s0 = spring_index[e]
-        s1 = spring_index[e1]
-        s2 = spring_index[e2]
-        s3 = spring_index[e3]
-        q0 = corrected(p_in, grad, inv_mass_rest, j0, shift, pending)
-        q1 = corrected(p_in, grad, inv_mass_rest, j1, shift, pending)
-        q2 = corrected(p_in, grad, inv_mass_rest, j2, shift, pending)
-        q3 = corrected(p_in, grad, inv_mass_rest, j3, shift, pending)
-        l0 = lambda_in[s0]
-        l1 = lambda_in[s1]
-        l2 = lambda_in[s2]
-        l3 = lambda_in[s3]
-        d0, g0, c0 = jacobi_term(params, inv_dt2, p_i, w_i, q0, inv_mass_rest[j0] / mass_scale, s0,
-                                 rest_length[s0] * rest_scale, jacobi_scale[s0], l0)
-        d1, g1, c1 = jacobi_term(params, inv_dt2, p_i, w_i, q1, inv_mass_rest[j1] / mass_scale, s1,
-                                 rest_length[s1] * rest_scale, jacobi_scale[s1], l1)
-        d2, g2, c2 = jacobi_term(params, inv_dt2, p_i, w_i, q2, inv_mass_rest[j2] / mass_scale, s2,
-                                 rest_length[s2] * rest_scale, jacobi_scale[s2], l2)
-        d3, g3, c3 = jacobi_term(params, inv_dt2, p_i, w_i, q3, inv_mass_rest[j3] / mass_scale, s3,
-                                 rest_length[s3] * rest_scale, jacobi_scale[s3], l3)
-        dp += g0
-        worst = wp.max(worst, c0)
-        if i < j0:
-            lambda_out[s0] = l0 + d0  # one writer per spring: the lower-numbered end
-        if e + 1 < end:
-            dp += g1
-            worst = wp.max(worst, c1)
-            if i < j1:
-                lambda_out[s1] = l1 + d1
-        if e + 2 < end:
-            dp += g2
-            worst = wp.max(worst, c2)
-            if i < j2:
-                lambda_out[s2] = l2 + d2
-        if e + 3 < end:
-            dp += g3
-            worst = wp.max(worst, c3)
-            if i < j3:
-                lambda_out[s3] = l3 + d3
-        e += 4
+    for e in range(spring_offsets[i], spring_offsets[i + 1]):
+        j = spring_other[e]
+        s = spring_index[e]
+        lam = lambda_in[s]
+        dlam, g, strain = jacobi_term(params, inv_dt2, p_i, w_i, corrected(p_in, grad, inv_mass_rest, j, shift, pending),
+                                      inv_mass_rest[j] / mass_scale, s, rest_length[s] * rest_scale, jacobi_scale[s],
+                                      lam)
+        dp += g
+        worst = wp.max(worst, strain)
+        if i < j:
+            lambda_out[s] = lam + dlam  # one writer per spring: the lower-numbered end
     return p_i + dp, worst
 
 
