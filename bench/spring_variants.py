@@ -7,8 +7,14 @@ CUDA graph of back-to-back launches (so launch gaps are what a frame's graph see
   plain           the same arithmetic in a bare 1-D kernel (no Body / tile / multiplier prologue)
   packed          plain, with each CSR entry's (other, spring, rest, scale) in one 16-byte record
                   and each position with its inverse mass in one vec4 (2 dependent loads a spring)
+  unroll4         packed, four springs at a time with every load issued before its first use
   packed+sums     packed, each block first folding 2 rows of per-block partials (a volume
                   step's sums formed without a separate condense launch)
+
+Measured on an H100 (session 4, bench/results/gpu/h100_run4b; unroll4 not yet then): copy 1.4 us,
+real 16.7 / 21.5 / 169 us at 2.6k / 100k / 1M, plain 14.6 / 19.9 / 160, packed 13.3 / 20.7 / 215,
+condense 2.1 us: the pass is latency-bound below 100k. Four-at-a-time in the real kernel was
+slower on an H200 (a frame at 100k: 0.63 against 0.50 ms) and was taken out.
 
     python -m bench.spring_variants --device cuda [--meshes icosphere:4,sphere:100000,sphere:1000000]
 """

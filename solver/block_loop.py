@@ -1,16 +1,19 @@
-"""A substep's whole constraint loop in one launch of one block (METHOD.md §1-2).
+"""A whole substep in one launch of one block (METHOD.md §1-6; BalloonSim._substep's sequence).
 
-A small mesh's iteration is a handful of tiny launches (a Jacobi pass, or one per spring colour
-for Gauss-Seidel, then the volume gradient, its sum and the correction), each of which costs a
-launch's fixed time on a GPU and does microseconds of work. Here one block of `width` threads
-runs them all: each phase is a strided loop over the vertices (or one colour's springs), block
-barriers stand where the kernel boundaries were, and the volume sums are block sums. The
-arithmetic is the multi-launch sequence's (the same wp.funcs, in the same order per element);
-only the summation order of V and sum w |grad V|^2 differs on a GPU. On the CPU (one thread, width
-1) it reproduces the multi-launch CPU sequence bit for bit (test_solver_block_loop.py).
+A small mesh's substep is ~60 tiny launches (surface pass, sums, gas step, forces, rigid step,
+predict, then per iteration a Jacobi pass or one launch per spring colour, the volume gradient,
+its sum and the correction, then the area floor, finish and the closing volume), each costing a
+launch's fixed time and doing microseconds of work. Here one block of `width` threads runs them
+all: each phase is a strided loop over the vertices (or one colour's springs) calling the same
+per-element wp.func as the kernel, block barriers stand where the kernel boundaries were, the
+sums are block sums, and lane 0 updates the body, which every thread reads back after a barrier.
+On the CPU (one thread, width 1) the result is bitwise the multi-launch sequence's
+(test_solver_block_loop.py); on a GPU only the summation order differs.
 
-One block lives on one multiprocessor, so this pays only while the mesh is small; the sim uses it
-up to solver.block_loop_max_vertices on CUDA and always on the CPU.
+One block lives on one multiprocessor, so this pays only while the mesh is tiny: on an H200 1.81x
+(Gauss-Seidel) / 1.07x (Jacobi) faster at 642 vertices, 1.4-14x slower from 2.6k to 20k
+(bench/block_crossover.py). The sim uses it up to solver.block_loop_max_vertices on CUDA and
+always on the CPU (6-11% less frame time there: ~60 launch replays fewer a substep).
 """
 import warp as wp
 
