@@ -5,6 +5,7 @@ CUDA graph of back-to-back launches (so launch gaps are what a frame's graph see
   real            constraints.project_springs_fused, no volume step pending (what a frame runs)
   real+volume     the same with a volume step pending (reads grad V of each neighbour)
   plain           the same arithmetic in a bare 1-D kernel (no Body / tile / multiplier prologue)
+  plain_block64   plain in blocks of 64 threads (spread over more multiprocessors)
   packed          plain, with each CSR entry's (other, spring, rest, scale) in one 16-byte record
                   and each position with its inverse mass in one vec4 (2 dependent loads a spring)
   unroll4         packed, four springs at a time with every load issued before its first use
@@ -227,6 +228,12 @@ def measure(mesh: str, device: str) -> dict:
         plain_pass, n, inputs=[sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index,
                                sim.d_rest_length, sim.d_jacobi_scale, alpha_t, p_in, l_in],
         outputs=[p_out, l_out], device=device))
+    # the same kernel in blocks of 64 (2.6k vertices: 41 multiprocessors instead of 11, if the
+    # pass is bound by each multiprocessor's uncoalesced gathers rather than by latency)
+    rows["plain_block64"] = graph_time(device, lambda: wp.launch(
+        plain_pass, n, inputs=[sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index,
+                               sim.d_rest_length, sim.d_jacobi_scale, alpha_t, p_in, l_in],
+        outputs=[p_out, l_out], device=device, block_dim=64))
     rows["packed"] = graph_time(device, lambda: wp.launch(
         packed_pass, n, inputs=[sim.d_spring_offsets, entries, alpha_t, p4, l_in], outputs=[p4_out, l_out],
         device=device))
