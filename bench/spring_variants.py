@@ -6,6 +6,8 @@ CUDA graph of back-to-back launches (so launch gaps are what a frame's graph see
   real+volume     the same with a volume step pending (reads grad V of each neighbour)
   plain           the same arithmetic in a bare 1-D kernel (no Body / tile / multiplier prologue)
   plain_block64   plain in blocks of 64 threads (spread over more multiprocessors)
+  per_spring+gather  one thread per spring writing each end's correction to its CSR slot, then
+                  each vertex adding its contiguous slots (2 launches a pass, deterministic)
   packed          plain, with each CSR entry's (other, spring, rest, scale) in one 16-byte record
                   and each position with its inverse mass in one vec4 (2 dependent loads a spring)
   unroll4         packed, four springs at a time with every load issued before its first use
@@ -69,6 +71,39 @@ def plain_pass(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), ot
         if i < j:
             lam_out[s] = lam + dlam
     p_out[i] = p_i + dp
+
+
+@wp.kernel
+def per_spring_pass(inv_mass: wp.array(dtype=float), springs: wp.array(dtype=wp.vec2i),
+                    rest_length: wp.array(dtype=float), scale: wp.array(dtype=float),
+                    slot: wp.array(dtype=wp.vec2i),  # each end's CSR entry
+                    alpha_t: float, p_in: wp.array(dtype=wp.vec3), lam_in: wp.array(dtype=float),
+                    corr: wp.array(dtype=wp.vec3), lam_out: wp.array(dtype=float)):
+    """Newton's structure without its atomics: one thread per spring writes each end's correction
+    into that end's CSR slot (the same numbers as plain_pass: the operands are symmetric)."""
+    s = wp.tid()
+    ab = springs[s]
+    w_a = inv_mass[ab[0]]
+    w_b = inv_mass[ab[1]]
+    d = p_in[ab[0]] - p_in[ab[1]]
+    length = wp.length(d)
+    lam = lam_in[s]
+    dlam = (-(length - rest_length[s]) - alpha_t * lam) / (wp.min(w_a, w_b) + wp.max(w_a, w_b) + alpha_t) * scale[s]
+    sl = slot[s]
+    corr[sl[0]] = (w_a * dlam / length) * d
+    corr[sl[1]] = (w_b * dlam / length) * (-d)
+    lam_out[s] = lam + dlam
+
+
+@wp.kernel
+def gather_pass(offsets: wp.array(dtype=int), corr: wp.array(dtype=wp.vec3), p_in: wp.array(dtype=wp.vec3),
+                p_out: wp.array(dtype=wp.vec3)):
+    """Each vertex adds its contiguous CSR slots in order (deterministic)."""
+    i = wp.tid()
+    dp = wp.vec3(0.0)
+    for e in range(offsets[i], offsets[i + 1]):
+        dp += corr[e]
+    p_out[i] = p_in[i] + dp
 
 
 @wp.func
@@ -228,6 +263,29 @@ def measure(mesh: str, device: str) -> dict:
         plain_pass, n, inputs=[sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index,
                                sim.d_rest_length, sim.d_jacobi_scale, alpha_t, p_in, l_in],
         outputs=[p_out, l_out], device=device))
+    # per spring, then a contiguous gather: two launches a pass, no dependent index loads
+    e_of = np.empty((len(topo.springs), 2), dtype=np.int32)
+    ends = topo.springs[topo.spring_index]  # (2S, 2) the spring of each CSR entry
+    owner = np.repeat(np.arange(n), np.diff(topo.spring_offsets))
+    is_a = ends[:, 0] == owner
+    e_of[topo.spring_index[is_a], 0] = np.nonzero(is_a)[0]
+    e_of[topo.spring_index[~is_a], 1] = np.nonzero(~is_a)[0]
+    slot = wp.array(e_of, dtype=wp.vec2i, device=device)
+    corr = wp.zeros(len(topo.spring_other), dtype=wp.vec3, device=device)
+
+    def two_pass(out):
+        wp.launch(per_spring_pass, len(topo.springs), inputs=[sim.d_inv_mass, sim.d_springs, sim.d_rest_length,
+                                                            sim.d_jacobi_scale, slot, alpha_t, p_in, l_in],
+                  outputs=[corr, l_out], device=device)
+        wp.launch(gather_pass, n, inputs=[sim.d_spring_offsets, corr, p_in], outputs=[out], device=device)
+
+    rows["per_spring+gather"] = graph_time(device, lambda: two_pass(p_out))  # us per pass (both launches)
+    ref3 = wp.zeros_like(p_out)
+    wp.launch(plain_pass, n, inputs=[sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index,
+                                     sim.d_rest_length, sim.d_jacobi_scale, alpha_t, p_in, l_in],
+              outputs=[ref3, l_out], device=device)
+    two_pass(p_out)
+    rows["per_spring_max_abs_diff_vs_plain"] = float(np.abs(ref3.numpy() - p_out.numpy()).max())
     # the same kernel in blocks of 64 (2.6k vertices: 41 multiprocessors instead of 11, if the
     # pass is bound by each multiprocessor's uncoalesced gathers rather than by latency)
     rows["plain_block64"] = graph_time(device, lambda: wp.launch(
