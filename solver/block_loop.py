@@ -170,7 +170,8 @@ def solve_substep(
     body: wp.array(dtype=Body),
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
-    # Scratch (the multi-launch sequence's arrays, left as it leaves them):
+    # Scratch (the multi-launch sequence's arrays, left as it leaves them; its per-vertex volume
+    # columns are not written: the block sums V directly):
     normal: wp.array(dtype=wp.vec3),
     weight_columns: wp.array2d(dtype=wp.float64),  # (1, N)
     weight_sum: wp.array(dtype=wp.float64),  # (1,)
@@ -184,7 +185,7 @@ def solve_substep(
     lambda_a: wp.array(dtype=float),
     lambda_b: wp.array(dtype=float),
     grad: wp.array(dtype=wp.vec3),  # out: grad V at the new x
-    sums: wp.array(dtype=wp.float64),  # (2,)
+    sums: wp.array(dtype=wp.float64),  # (2,) V and sum w |grad V|^2, the sim's volume_sums
     residual: wp.array(dtype=float),
 ):
     """A whole substep, in the multi-launch sequence's order (BalloonSim._substep): the surface

@@ -230,7 +230,8 @@ class SimConfig:
         if not self.solver.substeps <= self.solver.max_substeps <= 4096:
             raise ConfigError("solver.max_substeps must be in substeps..4096, "
                               f"got {self.solver.max_substeps!r}")
-        if not isinstance(self.solver.block_loop_max_vertices, int) or self.solver.block_loop_max_vertices < 0:
+        value = self.solver.block_loop_max_vertices
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             raise ConfigError("solver.block_loop_max_vertices must be an integer >= 0, "
                               f"got {self.solver.block_loop_max_vertices!r}")
         positive("solver", "max_edge_fraction", self.solver.max_edge_fraction)

@@ -70,7 +70,7 @@ class BalloonSim(Commands):
         self.mesh = mesh or load_mesh(cfg.mesh.path, cfg.mesh.size, cfg.mesh.fill_holes)
         self._build_model()
         self._graphs = {}
-        self._recorded = {}  # CPU: (dt, substeps, fused) -> the frame's recorded launches
+        self._recorded = {}  # CPU: (dt, substeps, fused, block_loop) -> the frame's recorded launches
         self._recording = None
         self.replay = True  # CPU: replay recorded frames (False: launch each one afresh; tests)
         self.rejections = 0  # frames the guards rolled back
@@ -177,7 +177,6 @@ class BalloonSim(Commands):
         self.block_loop = not self.rubber and (is_cpu or n <= cfg.solver.block_loop_max_vertices)
         self.block_loop_width = block_width(dev) if is_cpu else block_loop.WIDTH
         self.d_colour_offsets = arr(topo.colour_offsets.astype(np.int32), int)
-        self.block_sums = wp.zeros(2, dtype=wp.float64, device=dev)
         self.outlet_frame = wp.zeros(2, dtype=wp.vec3d, device=dev)
         self.residual = wp.zeros(1, dtype=float, device=dev)
         self.shift = wp.zeros(1, dtype=wp.vec3, device=dev)
@@ -420,7 +419,7 @@ class BalloonSim(Commands):
                                  self.d_corner_dm_inv, self.d_corner_area0, self.control, self.body, self.x, self.v,
                                  self.normal, self.weight_cols, self.weight_sum, self.outlet_frame, self.moment_cols,
                                  self.moment_sums, self.v_forced, p_a, p_b, self.p_pred, l_a, l_b, self.grad,
-                                 self.block_sums, self.residual])
+                                 self.volume_sums, self.residual])
             return
         self._launch(forces.surface_pass, n, device=dev,
                   inputs=[self.d_face_offsets, self.d_face_pair, self.d_geo, self.control, self.x],
@@ -599,6 +598,7 @@ class BalloonSim(Commands):
         if outlet >= 0:  # the configured outlet (used at reset): the same point of the rest shape
             outlet = int(np.argmin(np.linalg.norm(mesh.vertices - self.mesh.vertices[outlet], axis=1)))
         new = BalloonSim(self.cfg.replace(mesh={"path": path}, outlet={"vertex": outlet}), mesh)
+        new.fused, new.block_loop = new.fused and self.fused, new.block_loop and self.block_loop  # (tests turn them off)
         remesh.transfer(self, new)
         return new
 

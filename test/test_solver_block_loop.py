@@ -17,35 +17,54 @@ from solver import ConfigError, SimConfig
 from solver_scenes import TEST_DEVICE, inflate_then_release, make_sim, mesh_volume
 
 
-def run(block_loop: bool, method: str, iterations: int, mesh: str = "icosphere:3", spin: bool = False):
+def run(block_loop: bool, method: str, iterations: int, mesh: str = "icosphere:3", spin: bool = False,
+        scene: str = "", **sections):
     forces = {"reaction_distribution": "uniform"} if spin else {}
-    sim = make_sim(mesh={"path": mesh, "size": 0.2}, forces=forces,
-                   solver={"method": method, "iterations": iterations, "substeps": 2, "guards": False,
-                           "block_loop_max_vertices": 100_000})
+    forces.update(sections.pop("forces", {}))
+    solver = {"method": method, "iterations": iterations, "substeps": 2, "guards": False,
+              "block_loop_max_vertices": 100_000}
+    solver.update(sections.pop("solver", {}))
+    sim = make_sim(mesh={"path": mesh, "size": 0.2}, forces=forces, solver=solver, **sections)
     assert sim.block_loop  # small mesh under the limit: the block loop on every device
     sim.block_loop = block_loop
     if spin:  # the rigid step's spin, drag and friction in a side wind, the uniform reaction
         sim.set_motion(linear=(0.3, 0.0, 0.0), angular=(0.0, 2.0, 5.0))
         sim.set_wind((2.0, -1.0, 0.0))
+    if scene == "hold":  # the regulator, then a tilted jet from a moved outlet
+        sim.hold_pressure(2000.0)
+        for _ in range(15):
+            sim.step()
+        sim.hold_pressure(None)
+        sim.set_outlet_vertex(5)
+        sim.set_jet_direction((0.3, 0.0, -1.0))
     inflate_then_release(sim, 0.2, 20, 20)
     return sim
 
 
 # odd and even iteration counts: Jacobi ends in the other buffer after an odd count; with and
-# without spin, wind and the uniform reaction
-CASES = [(m, it, False) for m in ("jacobi", "gauss_seidel") for it in (5, 6)]
-CASES += [("gauss_seidel", 5, True), ("jacobi", 6, True)]
+# without spin, wind and the uniform reaction; and the options each phase branches on
+CASES = [(m, it, False, "", {}) for m in ("jacobi", "gauss_seidel") for it in (5, 6)]
+CASES += [("gauss_seidel", 5, True, "", {}), ("jacobi", 6, True, "", {})]
+CASES += [(m, 3, False, "hold", {}) for m in ("jacobi", "gauss_seidel")]
+CASES += [("gauss_seidel", 3, False, "", {"shell": {"min_area_fraction": 0.0}, "solver": {"substeps": 1}}),
+          ("jacobi", 4, False, "", {"solver": {"damping": 3.0, "substeps": 3}}),
+          ("gauss_seidel", 4, False, "", {"outlet": {"flow_model": "bernoulli"}, "shell": {"shape_frequency": 0.0}}),
+          ("gauss_seidel", 2, False, "", {"solver": {"guards": True, "substeps": 1, "max_substeps": 8}})]
 
 
-@pytest.mark.parametrize("method, iterations, spin", CASES)
-def test_block_loop_matches_the_multi_launch_sequence(method, iterations, spin):
-    ref, blk = run(False, method, iterations, spin=spin), run(True, method, iterations, spin=spin)
+@pytest.mark.parametrize("method, iterations, spin, scene, sections", CASES)
+def test_block_loop_matches_the_multi_launch_sequence(method, iterations, spin, scene, sections):
+    import copy
+
+    ref = run(False, method, iterations, spin=spin, scene=scene, **copy.deepcopy(sections))
+    blk = run(True, method, iterations, spin=spin, scene=scene, **copy.deepcopy(sections))
     a, b = ref.state(), blk.state()
     x_ref, x = ref.vertices(), blk.vertices()
+    assert blk.rejections == ref.rejections
     if TEST_DEVICE == "cpu":  # one thread, the same operations in the same order
-        assert np.array_equal(x, x_ref)
-        assert (b.volume, b.pressure, b.spring_residual) == (a.volume, a.pressure, a.spring_residual)
-        assert np.array_equal(b.angular_momentum, a.angular_momentum) and np.array_equal(b.thrust, a.thrust)
+        assert np.array_equal(x, x_ref) and np.array_equal(blk.v.numpy(), ref.v.numpy())
+        assert np.array_equal(blk.body.numpy(), ref.body.numpy())  # every field of the body, bit for bit
+        assert b.spring_residual == a.spring_residual
         return
     size = np.ptp(x_ref, axis=0).max()
     assert np.abs(x - x_ref).max() < 1e-5 * size
@@ -55,25 +74,32 @@ def test_block_loop_matches_the_multi_launch_sequence(method, iterations, spin):
 
 
 @pytest.mark.skipif(TEST_DEVICE != "cpu", reason="the CPU's cooperative blocks; a GPU runs 1024 wide")
-@pytest.mark.parametrize("method", ["jacobi", "gauss_seidel"])
-def test_block_loop_in_blocks_of_256_threads(method, monkeypatch):
-    """The block code path (barriers between phases, block sums) on Warp's CPU fibers; a
-    missing barrier shows as a race, i.e. as a difference far above rounding."""
+@pytest.mark.parametrize("method, spin, min_area", [("jacobi", False, 0.05), ("gauss_seidel", False, 0.05),
+                                                     ("gauss_seidel", True, 0.0)])
+def test_block_loop_in_blocks_of_256_threads(method, spin, min_area, monkeypatch):
+    """The block code path (barriers between phases, block sums) on Warp's CPU fibers against the
+    one-thread sequence: only the sums' order differs, which moves the float32 positions by an
+    ulp or so of their coordinates (the balloon rises ~1.3 m: 1.6e-7 m measured), so positions
+    may differ by 8 ulp; a missing barrier, i.e. a race, shows above that (each barrier removed in
+    turn failed) or in the thrust (the spin case runs the uniform reaction, whose gas step reads
+    the outlet frame: a race there moved the thrust 100x)."""
+    ref = run(False, method, 5, "icosphere:3", spin=spin, shell={"min_area_fraction": min_area})
     monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)
-    ref = run(False, method, 5, "icosphere:3")
-    blk = make_sim(mesh={"path": "icosphere:3", "size": 0.2},
-                   solver={"method": method, "iterations": 5, "substeps": 2, "guards": False})
+    blk = run(True, method, 5, "icosphere:3", spin=spin, shell={"min_area_fraction": min_area})
     assert blk.block_loop_width == 256
-    inflate_then_release(blk, 0.2, 20, 20)
     x_ref, x = ref.vertices(), blk.vertices()
-    size = np.ptp(x_ref, axis=0).max()
-    assert np.abs(x - x_ref).max() < 1e-5 * size
-    st = blk.state()
+    assert np.abs(x - x_ref).max() < 8 * np.finfo(np.float32).eps * np.abs(x_ref).max()
+    a, st = ref.state(), blk.state()
+    # uniform reaction: nothing rounds in float32 on the way (measured 3e-15 N); geodesic: the
+    # weight sum's order moves the float32 reaction shares by an ulp (8e-8 N of 0.12 N measured)
+    tol = 1e-12 if spin else 1e-6 * np.linalg.norm(a.thrust)
+    np.testing.assert_allclose(st.thrust, a.thrust, rtol=0, atol=tol)
     assert abs(mesh_volume(x - st.com, blk.mesh.faces) - st.volume) < 1e-4 * st.volume
 
 
 def test_block_loop_limit_is_validated():
-    with pytest.raises(ConfigError, match="block_loop_max_vertices"):
-        SimConfig.from_dict({"solver": {"block_loop_max_vertices": -1}})
+    for bad in (-1, True, 2.5):
+        with pytest.raises(ConfigError, match="block_loop_max_vertices"):
+            SimConfig.from_dict({"solver": {"block_loop_max_vertices": bad}})
     sim = make_sim(solver={"block_loop_max_vertices": 0})
     assert sim.block_loop == (TEST_DEVICE == "cpu")  # 0 turns it off on a GPU only
