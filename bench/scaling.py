@@ -74,9 +74,10 @@ def measure(ctx, mesh: dict, method: str, reaction: str, graph_modes=None, guard
     rows = []
     block_default = getattr(sim, "block_loop", False)
     for k, (graph, fused, block) in enumerate(graph_modes):
+        reference = block is False and not fused  # the explicit multi-launch mode
+        if reference and not block_default:
+            continue  # the default row is the multi-launch sequence already
         block = block_default if block is None else block
-        if block is False and not fused and not block_default and k > 0:
-            continue  # the multi-launch row is the default row already
         sim.cfg.solver.cuda_graph = graph  # read by step() each frame; no other state depends on it
         if hasattr(sim, "fused"):
             sim.fused = fused
@@ -115,7 +116,7 @@ def measure(ctx, mesh: dict, method: str, reaction: str, graph_modes=None, guard
             "fused": "on" if fused else "off",
             "block_loop": "on" if block else "off",
             # the multi-launch sequence timed beside a default that is the block loop
-            "reference": "multi-launch" if (block_default and not block and not fused) else "",
+            "reference": "multi-launch" if reference else "",
             "guards": "on" if guards else "off",
             "iterations": TIMING_ITERATIONS, "substeps": TIMING_SUBSTEPS,
             "frames": t["frames"], "ms_mean": ms, "ms_sync_mean": t["ms_sync_mean"],
