@@ -20,6 +20,7 @@ import warp as wp
 from .constraints import area_floor_vertex, jacobi_vertex, project_spring, volume_dlambda, volume_terms
 from .forces import force_vertex, surface_vertex
 from .gas import finish_gas, gas_update
+from .reduce import sum_partials
 from .rotation import finish_vertex, predict_vertex, rigid_update
 from .types import REACTION_GEODESIC, Body, Control, Params
 
@@ -53,17 +54,6 @@ def jacobi_phase(params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=f
         worst = wp.max(worst, w)
         i += width
     return worst
-
-
-@wp.func
-def column_sum(columns: wp.array2d(dtype=wp.float64), k: int, lane: int, width: int):
-    """Sum of row k of a (K, N) table over the block, for lane 0 (one tile op)."""
-    acc = wp.float64(0.0)
-    i = lane
-    while i < columns.shape[1]:
-        acc += columns[k, i]
-        i += width
-    return wp.tile_sum(wp.tile(acc))[0]
 
 
 @wp.func
@@ -110,6 +100,15 @@ def volume_phase(params: Params, inv_dt2_64: wp.float64, inv_mass_rest: wp.array
 
 
 @wp.func
+def finish_all(h: float, b: Body, p: wp.array(dtype=wp.vec3), p_pred: wp.array(dtype=wp.vec3),
+               x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), lane: int, width: int):
+    i = lane
+    while i < p.shape[0]:
+        finish_vertex(h, b, p, p_pred, x, v, i)
+        i += width
+
+
+@wp.func
 def finish_phase(inv_mass_rest: wp.array(dtype=float), face_offsets: wp.array(dtype=int),
                  face_pair: wp.array(dtype=wp.vec2i), area_rest: wp.array(dtype=float), min_fraction: float,
                  h: float, b: Body, p: wp.array(dtype=wp.vec3), p_other: wp.array(dtype=wp.vec3),
@@ -124,15 +123,9 @@ def finish_phase(inv_mass_rest: wp.array(dtype=float), face_offsets: wp.array(dt
                               float(b.rest_scale), p, p_other, i)
             i += width
         block_barrier(0)
-        i = lane
-        while i < p.shape[0]:
-            finish_vertex(h, b, p_other, p_pred, x, v, i)
-            i += width
+        finish_all(h, b, p_other, p_pred, x, v, lane, width)
     else:
-        i = lane
-        while i < p.shape[0]:
-            finish_vertex(h, b, p, p_pred, x, v, i)
-            i += width
+        finish_all(h, b, p, p_pred, x, v, lane, width)
 
 
 @wp.kernel(launch_bounds=WIDTH)
@@ -203,7 +196,7 @@ def solve_substep(
         i += width
     block_barrier(0)
     if params.reaction_mode == REACTION_GEODESIC:
-        total = column_sum(weight_columns, 0, lane, width)
+        total = sum_partials(weight_columns, 0, weight_columns.shape[1], lane, width)
         if lane == 0:
             weight_sum[0] = total
     if lane == 0:
@@ -217,7 +210,7 @@ def solve_substep(
         i += width
     block_barrier(0)
     for k in range(moment_columns.shape[0]):
-        total = column_sum(moment_columns, k, lane, width)
+        total = sum_partials(moment_columns, k, moment_columns.shape[1], lane, width)
         if lane == 0:
             moment_sums[k] = total
     block_barrier(0)

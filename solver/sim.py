@@ -168,12 +168,12 @@ class BalloonSim(Commands):
         # Fused iterations (constraints.py) save launches on a GPU (1.03-1.13x measured on an H100,
         # before the reduction fix, so opt-in until re-verified there); on the CPU launches are
         # cheap and the fused kernels' extra gathers are not. The tests run both paths.
-        self.fused = bool(cfg.solver.fused_iterations) and not wp.get_device(dev).is_cpu
+        is_cpu = wp.get_device(dev).is_cpu
+        self.fused = bool(cfg.solver.fused_iterations) and not is_cpu
         # A whole substep (forces, rigid step, predict, the constraint loop, area floor, finish,
         # volume and pressure) in one launch of one block (block_loop.py): on the CPU always
         # (bitwise the multi-launch sequence, ~60 launches fewer a substep); on a GPU while one
         # multiprocessor outruns those launches. The tests set it False to run the multi-launch path.
-        is_cpu = wp.get_device(dev).is_cpu
         self.block_loop = not self.rubber and (is_cpu or n <= cfg.solver.block_loop_max_vertices)
         self.block_loop_width = block_width(dev) if is_cpu else block_loop.WIDTH
         self.d_colour_offsets = arr(topo.colour_offsets.astype(np.int32), int)
