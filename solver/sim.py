@@ -405,10 +405,10 @@ class BalloonSim(Commands):
         dev, prm = self.device, self.params
         n = self.n_vertices
         inv_h2 = 1.0 / (h * h)
+        p_a, p_b = self.p
+        l_a, l_b = self.lam
         if self.block_loop:  # the whole substep in one launch (block_loop.py)
             w = self.block_loop_width
-            p_a, p_b = self.p
-            l_a, l_b = self.lam
             self._launch(block_loop.solve_substep, (1, w), block_dim=w, device=dev,
                          inputs=[prm, h, h, inv_h2, inv_h2, self.cfg.solver.damping, self.d_rest_offset,
                                  self.d_inv_mass, self.d_spring_offsets, self.d_spring_other, self.d_spring_index,
@@ -434,8 +434,6 @@ class BalloonSim(Commands):
                           self.d_corner_area0, self.v], outputs=[self.v_forced, self.moment_cols])
         self._sum_moments(self.moment_cols, self.moment_sums2, self._launch)
         self._launch(rotation.rigid_step, 1, device=dev, inputs=[h, self.moment_sums, self.body])
-        p_a, p_b = self.p
-        l_a, l_b = self.lam
         self._launch(rotation.predict, n, device=dev,
                   inputs=[prm, h, self.cfg.solver.damping, self.d_rest_offset, self.body, self.x, self.v_forced],
                   outputs=[self.v, p_a, self.p_pred])
