@@ -242,15 +242,13 @@ def corrected(p: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3), inv_mas
 
 
 @wp.func
-def jacobi_term(params: Params, inv_dt2: float, p_i: wp.vec3, w_i: float, p_j: wp.vec3, w_j: float, s: int,
+def jacobi_term(params: Params, inv_dt2: float, p_i: wp.vec3, w_i: float, p_j: wp.vec3, w_j: float, alpha: float,
                 rest: float, scale: float, lam: float):
-    """Vertex i's end of spring s in a Jacobi pass: (dlambda, dp_i, |C| / L0). Both ends evaluate
-    the same operands in the same order, so they agree on dlambda without atomics."""
+    """Vertex i's end of a spring of compliance `alpha` in a Jacobi pass: (dlambda, dp_i, |C| / L0).
+    Both ends evaluate the same operands in the same order, so they agree on dlambda without
+    atomics, bitwise."""
     d = p_i - p_j
     length = wp.length(d)
-    alpha = params.bending_compliance
-    if s < params.n_structural:
-        alpha = params.structural_compliance
     alpha_t = alpha * inv_dt2
     denom = wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t  # same sum at both ends
     dlam = float(0.0)
@@ -267,30 +265,35 @@ def jacobi_term(params: Params, inv_dt2: float, p_i: wp.vec3, w_i: float, p_j: w
 @wp.func
 def jacobi_vertex(
     params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=float), spring_offsets: wp.array(dtype=int),
-    spring_other: wp.array(dtype=int), spring_index: wp.array(dtype=int), rest_length: wp.array(dtype=float),
-    jacobi_scale: wp.array(dtype=float), mass_scale: float, rest_scale: float, p_in: wp.array(dtype=wp.vec3),
-    grad: wp.array(dtype=wp.vec3), shift: float, pending: int, lambda_in: wp.array(dtype=float),
-    lambda_out: wp.array(dtype=float), i: int,
+    end_split: wp.array(dtype=int), spring_other: wp.array(dtype=int), end_rest: wp.array(dtype=wp.vec2),
+    mass_scale: float, rest_scale: float, p_in: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3),
+    shift: float, pending: int, lambda_in: wp.array(dtype=float), lambda_out: wp.array(dtype=float), i: int,
 ):
     """Vertex i's Jacobi spring pass (after the pending volume correction `shift`, pending 0: none):
-    its new position and the largest |C| / L0 of its springs; writes the multipliers of the springs
-    it owns (the lower-numbered end). (Taking four springs at a time, loads first, made the pass
-    slower on an H200: 0.63 against 0.50 ms a frame at 100k, 4.4 against 3.0 at 1M; session 4.)"""
+    its new position and the largest |C| / L0 of its springs.
+    Everything it reads per spring lies in its own CSR row, contiguous: the other end, (L0, Jacobi
+    scale) in end_rest, and the multiplier, which each end keeps its own copy of (lambda_in/out
+    have one entry per row entry, 2S; both copies take the same bitwise updates, so they stay
+    equal). Indexing per-spring arrays by spring id instead scattered those reads over memory.
+    (Taking four springs at a time, loads first, made the pass slower on an H200: 0.63 against
+    0.50 ms a frame at 100k, 4.4 against 3.0 at 1M; session 4.)"""
     w_i = inv_mass_rest[i] / mass_scale
     p_i = corrected(p_in, grad, inv_mass_rest, i, shift, pending)
     dp = wp.vec3(0.0)
     worst = float(0.0)
+    split = end_split[i]  # entries before it are structural springs, from it on bending ones
     for e in range(spring_offsets[i], spring_offsets[i + 1]):
         j = spring_other[e]
-        s = spring_index[e]
-        lam = lambda_in[s]
+        rs = end_rest[e]
+        alpha = params.bending_compliance
+        if e < split:
+            alpha = params.structural_compliance
+        lam = lambda_in[e]
         dlam, g, strain = jacobi_term(params, inv_dt2, p_i, w_i, corrected(p_in, grad, inv_mass_rest, j, shift, pending),
-                                      inv_mass_rest[j] / mass_scale, s, rest_length[s] * rest_scale, jacobi_scale[s],
-                                      lam)
+                                      inv_mass_rest[j] / mass_scale, alpha, rs[0] * rest_scale, rs[1], lam)
         dp += g
         worst = wp.max(worst, strain)
-        if i < j:
-            lambda_out[s] = lam + dlam  # one writer per spring: the lower-numbered end
+        lambda_out[e] = lam + dlam
     return p_i + dp, worst
 
 
@@ -301,10 +304,9 @@ def project_springs_fused(
     inv_dt2: float,
     inv_mass_rest: wp.array(dtype=float),
     spring_offsets: wp.array(dtype=int),
+    end_split: wp.array(dtype=int),
     spring_other: wp.array(dtype=int),
-    spring_index: wp.array(dtype=int),
-    rest_length: wp.array(dtype=float),
-    jacobi_scale: wp.array(dtype=float),
+    end_rest: wp.array(dtype=wp.vec2),  # per row entry: (L0, Jacobi scale)
     width: int,
     report: int,
     # State in:
@@ -327,8 +329,8 @@ def project_springs_fused(
     b = body[0]
     dlam_v = take_volume_step(params, inv_dt2, b, partials, count, volume_lambda, k, i)
     if i < p_in.shape[0]:
-        p_new, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
-                                     rest_length, jacobi_scale, float(b.mass_scale), float(b.rest_scale), p_in, grad,
+        p_new, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, end_split, spring_other,
+                                     end_rest, float(b.mass_scale), float(b.rest_scale), p_in, grad,
                                      float(dlam_v / b.mass_scale), count, lambda_in, lambda_out, i)
         p_out[i] = p_new
         if report != 0:

@@ -119,6 +119,9 @@ class BalloonSim(Commands):
         self.d_spring_offsets = arr(topo.spring_offsets, int)
         self.d_spring_other = arr(topo.spring_other, int)
         self.d_spring_index = arr(topo.spring_index, int)
+        # the Jacobi gather's per-entry copies (constraints.jacobi_vertex): contiguous in its row
+        self.d_end_split = arr(topo.end_split, int)
+        self.d_end_rest = arr(np.stack([rest, topo.jacobi_scale], axis=1)[topo.spring_index].astype(np.float32), wp.vec2)
         self.d_face_offsets = arr(topo.face_offsets, int)
         self.d_face_pair = arr(topo.face_pair, wp.vec2i)
         self.d_springs = arr(topo.springs, wp.vec2i)
@@ -147,7 +150,8 @@ class BalloonSim(Commands):
         self.p = [wp.zeros(n, dtype=wp.vec3, device=dev) for _ in range(2)]
         self.p_pred = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.v_forced = wp.zeros(n, dtype=wp.vec3, device=dev)
-        self.lam = [wp.zeros(s, dtype=float, device=dev) for _ in range(2)]
+        # multipliers: Gauss-Seidel one per spring (the first S), Jacobi one per CSR entry (2S)
+        self.lam = [wp.zeros(2 * s, dtype=float, device=dev) for _ in range(2)]
         self.normal = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.grad = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.weight_cols = wp.zeros((1, n), dtype=wp.float64, device=dev)
@@ -411,8 +415,8 @@ class BalloonSim(Commands):
             w = self.block_loop_width
             self._launch(block_loop.solve_substep, (1, w), block_dim=w, device=dev,
                          inputs=[prm, h, h, inv_h2, inv_h2, self.cfg.solver.damping, self.d_rest_offset,
-                                 self.d_inv_mass, self.d_spring_offsets, self.d_spring_other, self.d_spring_index,
-                                 self.d_rest_length, self.d_jacobi_scale, self.d_springs, self.d_colour_offsets,
+                                 self.d_inv_mass, self.d_spring_offsets, self.d_end_split, self.d_spring_other,
+                                 self.d_end_rest, self.d_rest_length, self.d_springs, self.d_colour_offsets,
                                  self.d_face_offsets, self.d_face_pair, self.d_pair_area,
                                  self.cfg.shell.min_area_fraction, self.cfg.solver.iterations,
                                  int(self.cfg.solver.method == "jacobi"), w, self.d_mass, self.d_geo,
@@ -491,8 +495,8 @@ class BalloonSim(Commands):
         """One Jacobi spring pass, applying first the volume step pending in `partials` (count 0: none)."""
         w = self.width
         self._launch(constraints.project_springs_fused, (self.blocks, w), block_dim=w, device=self.device,
-                     inputs=[self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
-                             self.d_spring_index, self.d_rest_length, self.d_jacobi_scale, w, int(last),
+                     inputs=[self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_end_split,
+                             self.d_spring_other, self.d_end_rest, w, int(last),
                              self.body, p_in, self.grad, partials, count, self.volume_lambda, k, lam_in],
                      outputs=[p_out, lam_out, self.residual])
 

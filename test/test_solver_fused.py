@@ -51,3 +51,24 @@ def test_fused_matches_unfused(method, mesh, blocks_of_256, monkeypatch):
     np.testing.assert_allclose(b.com, a.com, atol=1e-5 * size)
     # and the fused path's volume is the mesh's (host float64 divergence theorem)
     assert abs(mesh_volume(x - b.com, fused.mesh.faces) - b.volume) < 1e-4 * b.volume
+
+
+@pytest.mark.parametrize("block_loop", [False, True])
+def test_jacobi_multiplier_copies_stay_equal(block_loop):
+    """Jacobi keeps one multiplier per CSR row entry (each end its own copy, read contiguously):
+    the two copies of every spring must take the same updates, bitwise, or the ends would pull
+    with different forces and momentum would drift."""
+    sim = make_sim(mesh={"path": "icosphere:3", "size": 0.2},
+                   solver={"method": "jacobi", "iterations": 5, "substeps": 2, "guards": False})
+    sim.block_loop = block_loop and sim.block_loop
+    inflate_then_release(sim, 0.2, 10, 5)
+    topo = sim.topology
+    owner = np.repeat(np.arange(sim.n_vertices), np.diff(topo.spring_offsets))
+    first = topo.springs[topo.spring_index, 0] == owner  # the entry in the spring's first end's row
+    entry = np.empty((len(topo.springs), 2), dtype=np.int64)
+    entry[topo.spring_index[first], 0] = np.nonzero(first)[0]
+    entry[topo.spring_index[~first], 1] = np.nonzero(~first)[0]
+    for lam in sim.lam:
+        lam = lam.numpy()
+        assert np.count_nonzero(lam) > 0.9 * len(lam)  # the springs did work
+        np.testing.assert_array_equal(lam[entry[:, 0]], lam[entry[:, 1]])
