@@ -338,6 +338,92 @@ def project_springs_fused(
 
 
 @wp.kernel
+def project_springs_split(
+    # Model:
+    params: Params,
+    inv_dt2: float,
+    inv_mass_rest: wp.array(dtype=float),
+    springs: wp.array(dtype=wp.vec2i),
+    rest_length: wp.array(dtype=float),
+    jacobi_scale: wp.array(dtype=float),
+    end_slot: wp.array(dtype=wp.vec2i),  # the row entry of each end (mesh.Topology.end_slot)
+    report: int,
+    # State in:
+    body: wp.array(dtype=Body),
+    p_in: wp.array(dtype=wp.vec3),
+    grad: wp.array(dtype=wp.vec3),
+    partials: wp.array2d(dtype=wp.float64),  # count 0: no pending volume step
+    count: int,
+    volume_lambda: wp.array(dtype=wp.float64),  # [k] before this step; [k + 1] written here
+    k: int,
+    lambda_in: wp.array(dtype=float),  # one per spring
+    # State out:
+    corr: wp.array(dtype=wp.vec3),  # m, each end's correction in its row entry
+    lambda_out: wp.array(dtype=float),
+    residual: wp.array(dtype=float),
+):
+    """The Jacobi spring pass split in two (the first half; gather_corrections the second): one
+    thread per spring evaluates jacobi_term for both ends, exactly as each end's gather would,
+    and writes each end's correction to its row entry. Many short threads instead of one walking
+    ~12 springs with dependent loads: for small meshes, where the gather is latency-bound."""
+    s = wp.tid()
+    b = body[0]
+    dlam_v = take_volume_step(params, inv_dt2, b, partials, count, volume_lambda, k, s)
+    shift = float(dlam_v / b.mass_scale)
+    mass_scale = float(b.mass_scale)
+    ab = springs[s]
+    p_a = corrected(p_in, grad, inv_mass_rest, ab[0], shift, count)
+    p_b = corrected(p_in, grad, inv_mass_rest, ab[1], shift, count)
+    w_a = inv_mass_rest[ab[0]] / mass_scale
+    w_b = inv_mass_rest[ab[1]] / mass_scale
+    alpha = params.bending_compliance
+    if s < params.n_structural:
+        alpha = params.structural_compliance
+    rest = rest_length[s] * float(b.rest_scale)
+    scale = jacobi_scale[s]
+    lam = lambda_in[s]
+    dlam, g_a, strain = jacobi_term(params, inv_dt2, p_a, w_a, p_b, w_b, alpha, rest, scale, lam)
+    dlam_b, g_b, strain_b = jacobi_term(params, inv_dt2, p_b, w_b, p_a, w_a, alpha, rest, scale, lam)
+    slot = end_slot[s]
+    corr[slot[0]] = g_a
+    corr[slot[1]] = g_b
+    lambda_out[s] = lam + dlam
+    if report != 0:
+        wp.atomic_max(residual, 0, strain)
+
+
+@wp.kernel
+def gather_corrections(
+    # Model:
+    params: Params,
+    inv_dt2: float,
+    inv_mass_rest: wp.array(dtype=float),
+    spring_offsets: wp.array(dtype=int),
+    # State in:
+    body: wp.array(dtype=Body),
+    p_in: wp.array(dtype=wp.vec3),
+    grad: wp.array(dtype=wp.vec3),
+    partials: wp.array2d(dtype=wp.float64),
+    count: int,
+    volume_lambda: wp.array(dtype=wp.float64),  # [k]: read only (project_springs_split wrote [k + 1])
+    k: int,
+    corr: wp.array(dtype=wp.vec3),
+    # State out:
+    p_out: wp.array(dtype=wp.vec3),
+):
+    """Second half of the split pass: each vertex adds its row's corrections, in row order, to
+    its (volume-corrected) position: bitwise what jacobi_vertex returns."""
+    i = wp.tid()
+    b = body[0]
+    dlam_v = volume_step(params, wp.float64(inv_dt2), b, partials, count, volume_lambda[k])
+    p_i = corrected(p_in, grad, inv_mass_rest, i, float(dlam_v / b.mass_scale), count)
+    dp = wp.vec3(0.0)
+    for e in range(spring_offsets[i], spring_offsets[i + 1]):
+        dp += corr[e]
+    p_out[i] = p_i + dp
+
+
+@wp.kernel
 def apply_volume(
     # Model:
     params: Params,

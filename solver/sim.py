@@ -122,6 +122,7 @@ class BalloonSim(Commands):
         # the Jacobi gather's per-entry copies (constraints.jacobi_vertex): contiguous in its row
         self.d_end_split = arr(topo.end_split, int)
         self.d_end_rest = arr(np.stack([rest, topo.jacobi_scale], axis=1)[topo.spring_index].astype(np.float32), wp.vec2)
+        self.d_end_slot = arr(topo.end_slot, wp.vec2i)  # the split pass's row entry of each end
         self.d_face_offsets = arr(topo.face_offsets, int)
         self.d_face_pair = arr(topo.face_pair, wp.vec2i)
         self.d_springs = arr(topo.springs, wp.vec2i)
@@ -180,6 +181,10 @@ class BalloonSim(Commands):
         # multiprocessor outruns those launches. The tests set it False to run the multi-launch path.
         self.block_loop = not self.rubber and (is_cpu or n <= cfg.solver.block_loop_max_vertices)
         self.block_loop_width = block_width(dev) if is_cpu else block_loop.WIDTH
+        # Jacobi spring pass as a per-spring kernel + a gather (2 launches, many short threads)
+        # instead of one gather walking ~12 springs a thread; the tests turn it on on the CPU.
+        self.jacobi_split = not is_cpu and n <= cfg.solver.jacobi_split_max_vertices
+        self.d_corr = wp.zeros(len(topo.spring_other), dtype=wp.vec3, device=dev)  # its per-entry corrections
         self.d_colour_offsets = arr(topo.colour_offsets.astype(np.int32), int)
         self.outlet_frame = wp.zeros(2, dtype=wp.vec3d, device=dev)
         self.residual = wp.zeros(1, dtype=float, device=dev)
@@ -322,7 +327,7 @@ class BalloonSim(Commands):
             self._maybe_refresh_geodesics(float(self.body.numpy()[0]["volume"]))
 
     def _launch_frame(self, dt: float, substeps: int):
-        key = (dt, substeps, self.fused, self.block_loop)  # a graph / recording replays the path it captured
+        key = (dt, substeps, self.fused, self.block_loop, self.jacobi_split)  # a graph / recording replays its path
         with wp.ScopedDevice(self.device):
             if self.cfg.solver.cuda_graph and wp.get_device(self.device).is_cuda:
                 if key not in self._graphs:
@@ -494,6 +499,18 @@ class BalloonSim(Commands):
     def _jacobi_pass(self, inv_h2, p_in, p_out, lam_in, lam_out, last, partials, count, k):
         """One Jacobi spring pass, applying first the volume step pending in `partials` (count 0: none)."""
         w = self.width
+        if self.jacobi_split:  # the same pass as a per-spring kernel + a gather (bitwise the same)
+            n_springs = len(self.topology.springs)
+            self._launch(constraints.project_springs_split, n_springs, device=self.device,
+                         inputs=[self.params, inv_h2, self.d_inv_mass, self.d_springs, self.d_rest_length,
+                                 self.d_jacobi_scale, self.d_end_slot, int(last), self.body, p_in, self.grad,
+                                 partials, count, self.volume_lambda, k, lam_in],
+                         outputs=[self.d_corr, lam_out, self.residual])
+            self._launch(constraints.gather_corrections, self.n_vertices, device=self.device,
+                         inputs=[self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.body, p_in,
+                                 self.grad, partials, count, self.volume_lambda, k, self.d_corr],
+                         outputs=[p_out])
+            return
         self._launch(constraints.project_springs_fused, (self.blocks, w), block_dim=w, device=self.device,
                      inputs=[self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_end_split,
                              self.d_spring_other, self.d_end_rest, w, int(last),

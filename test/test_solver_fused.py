@@ -72,3 +72,23 @@ def test_jacobi_multiplier_copies_stay_equal(block_loop):
         lam = lam.numpy()
         assert np.count_nonzero(lam) > 0.9 * len(lam)  # the springs did work
         np.testing.assert_array_equal(lam[entry[:, 0]], lam[entry[:, 1]])
+
+
+@pytest.mark.parametrize("fused", [False, True])
+def test_split_jacobi_pass_is_the_gather(fused):
+    """The Jacobi pass as a per-spring kernel + a gather (constraints.project_springs_split) must
+    give the one-kernel gather's trajectory bitwise: each end's correction is the same
+    jacobi_term, summed in the same row order, and both use the same pending volume step."""
+    runs = []
+    for split in (False, True):
+        sim = make_sim(mesh={"path": "icosphere:3", "size": 0.2},
+                       solver={"method": "jacobi", "iterations": 5, "substeps": 2, "guards": False})
+        sim.fused, sim.block_loop, sim.jacobi_split = fused, False, split
+        inflate_then_release(sim, 0.2, 10, 10)
+        runs.append(sim)
+    a, b = runs
+    assert b.jacobi_split and not a.jacobi_split
+    np.testing.assert_array_equal(a.vertices(), b.vertices())
+    np.testing.assert_array_equal(a.v.numpy(), b.v.numpy())
+    assert a.state().pressure == b.state().pressure
+    assert a.state().spring_residual == b.state().spring_residual > 0
