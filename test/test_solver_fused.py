@@ -92,3 +92,13 @@ def test_split_jacobi_pass_is_the_gather(fused):
     np.testing.assert_array_equal(a.v.numpy(), b.v.numpy())
     assert a.state().pressure == b.state().pressure
     assert a.state().spring_residual == b.state().spring_residual > 0
+
+
+def test_split_limit_is_validated():
+    from solver import ConfigError, SimConfig
+
+    for bad in (-1, True, 2.5, "all"):
+        with pytest.raises(ConfigError, match="jacobi_split_max_vertices"):
+            SimConfig.from_dict({"solver": {"jacobi_split_max_vertices": bad}})
+    sim = make_sim(solver={"jacobi_split_max_vertices": 10**6})
+    assert sim.jacobi_split == (TEST_DEVICE != "cpu")  # the CPU runs the one-block substep instead
