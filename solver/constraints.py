@@ -118,15 +118,31 @@ def project_spring(
     return strain
 
 
+@wp.func
+def colour_count(colour_offsets: wp.array(dtype=wp.vec2i), c: int):
+    """How many springs colour c has (its structural run plus its bending run)."""
+    return (colour_offsets[c + 1][0] - colour_offsets[c][0]) + (colour_offsets[c + 1][1] - colour_offsets[c][1])
+
+
+@wp.func
+def colour_spring(colour_offsets: wp.array(dtype=wp.vec2i), c: int, t: int):
+    """The t-th spring of colour c: its structural run first, then its bending run."""
+    n_s = colour_offsets[c + 1][0] - colour_offsets[c][0]
+    if t < n_s:
+        return colour_offsets[c][0] + t
+    return colour_offsets[c][1] + (t - n_s)
+
+
 @wp.kernel
 def project_springs_colour(
     # Model:
     params: Params,
     inv_dt2: float,
     inv_mass_rest: wp.array(dtype=float),
-    springs: wp.array(dtype=wp.vec2i),  # sorted by colour: no two springs of a colour share a vertex
+    springs: wp.array(dtype=wp.vec2i),  # each kind sorted by colour: no two springs of a colour share a vertex
     rest_length: wp.array(dtype=float),
-    first: int,  # first spring of this colour
+    colour_offsets: wp.array(dtype=wp.vec2i),  # (C+1,) the structural and bending runs of each colour
+    c: int,  # the colour swept
     report: int,
     # State in / out:
     body: wp.array(dtype=Body),
@@ -136,7 +152,8 @@ def project_springs_colour(
 ):
     """Gauss-Seidel over colours on the GPU: the springs of one colour in parallel."""
     b = body[0]
-    strain = project_spring(params, inv_dt2, inv_mass_rest, springs, rest_length, first + wp.tid(),
+    s = colour_spring(colour_offsets, c, wp.tid())
+    strain = project_spring(params, inv_dt2, inv_mass_rest, springs, rest_length, s,
                             float(b.mass_scale), float(b.rest_scale), p, lam)
     if report != 0:
         wp.atomic_max(residual, 0, strain)
@@ -150,8 +167,7 @@ def project_springs_serial(
     inv_mass_rest: wp.array(dtype=float),
     springs: wp.array(dtype=wp.vec2i),
     rest_length: wp.array(dtype=float),
-    first: int,
-    count: int,
+    colour_offsets: wp.array(dtype=wp.vec2i),
     report: int,
     # State in / out:
     body: wp.array(dtype=Body),
@@ -163,10 +179,12 @@ def project_springs_serial(
     colour are independent, so the serial order gives the coloured sweep's result."""
     b = body[0]
     worst = float(0.0)
-    for s in range(first, count):
-        strain = project_spring(params, inv_dt2, inv_mass_rest, springs, rest_length, s,
-                                float(b.mass_scale), float(b.rest_scale), p, lam)
-        worst = wp.max(worst, strain)
+    for c in range(colour_offsets.shape[0] - 1):
+        for t in range(colour_count(colour_offsets, c)):
+            strain = project_spring(params, inv_dt2, inv_mass_rest, springs, rest_length,
+                                    colour_spring(colour_offsets, c, t), float(b.mass_scale),
+                                    float(b.rest_scale), p, lam)
+            worst = wp.max(worst, strain)
     if report != 0:
         residual[0] = wp.max(residual[0], worst)
 

@@ -4,6 +4,7 @@ Everything here is NumPy on the host and runs once per mesh.
 """
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -145,7 +146,8 @@ class Topology:
     face_pair: np.ndarray  # (3F,2) int32 the other two vertices of an incident face, cyclic order
     face_index: np.ndarray  # (3F,) int32 which face
     jacobi_scale: np.ndarray  # (S,) float32 1 / max(degree of the two ends): keeps Jacobi stable
-    colour_offsets: np.ndarray  # (C+1,) springs[colour_offsets[c]:colour_offsets[c+1]] share no vertex
+    colour_offsets: np.ndarray  # (C+1, 2): colour c = springs[o[c,0]:o[c+1,0]] (structural) and
+    #                             springs[o[c,1]:o[c+1,1]] (bending); no two springs of a colour share a vertex
 
 
 def build_topology(faces: np.ndarray, n_vertices: int) -> Topology:
@@ -161,15 +163,19 @@ def build_topology(faces: np.ndarray, n_vertices: int) -> Topology:
     bending = np.stack([os_[:-1][same], os_[1:][same]], axis=1)
     bending = bending[bending[:, 0] != bending[:, 1]]
     springs = np.concatenate([structural, bending]).astype(np.int64)
-    # Order springs by colour for Gauss-Seidel; each kind is coloured on its own so structural
-    # springs stay the first n_structural (the kernels pick the compliance by index).
+    # Colour all springs together for Gauss-Seidel (one launch a colour on a GPU: 14 colours on an
+    # icosphere, where colouring each kind on its own took 9 + 10 = 19), then sort each kind by colour:
+    # the structural springs stay the first n_struct (the kernels pick the compliance by index)
+    # and colour c is two contiguous runs, colour_offsets[c, 0]: and colour_offsets[c, 1]:.
     n_struct = len(structural)
-    c_struct = colour_springs(structural, n_vertices)
-    c_bend = colour_springs(bending, n_vertices)
-    o_s, o_b = np.argsort(c_struct, kind="stable"), np.argsort(c_bend, kind="stable")
-    springs = np.concatenate([structural[o_s], bending[o_b]]).astype(np.int64)
-    colours = np.concatenate([c_struct[o_s], c_bend[o_b] + c_struct.max() + 1])
-    colour_offsets = np.concatenate([[0], np.cumsum(np.bincount(colours))])
+    colours = colour_springs_iterated(springs, n_vertices)
+    o_s = np.argsort(colours[:n_struct], kind="stable")
+    o_b = n_struct + np.argsort(colours[n_struct:], kind="stable")
+    springs = springs[np.concatenate([o_s, o_b])].astype(np.int64)
+    n_colours = int(colours.max()) + 1 if len(colours) else 0
+    colour_offsets = np.stack([
+        np.concatenate([[0], np.cumsum(np.bincount(colours[o_s], minlength=n_colours))]),
+        n_struct + np.concatenate([[0], np.cumsum(np.bincount(colours[o_b], minlength=n_colours))])], axis=1)
     s_ids = np.arange(len(springs))
 
     ends = np.concatenate([springs[:, 0], springs[:, 1]])
@@ -214,6 +220,39 @@ def colour_springs(pairs: np.ndarray, n_vertices: int) -> np.ndarray:
         used[a] |= 1 << c
         used[b] |= 1 << c
     return out
+
+
+def colour_springs_iterated(pairs: np.ndarray, n_vertices: int, work: int = 300_000) -> np.ndarray:
+    """Greedy edge colouring, then Culberson's iterated greedy: recolour greedily taking the
+    springs colour class by colour class (classes in reverse order, or largest first), which never
+    needs more colours than the last pass; deterministic. Passes while their total work (springs x
+    passes) stays under `work` (~0.2 s here). Colours (before: each kind coloured alone, 9 + 10):
+    icospheres of 642 / 2.6k / 10k vertices and a 20k Fibonacci sphere 14; from ~150k springs on
+    there is no time for a pass at start-up and the greedy colours stay (41k / 164k icospheres
+    17, a 100k Fibonacci sphere 16)."""
+    key = (hashlib.sha1(np.ascontiguousarray(pairs, dtype=np.int64).tobytes()).hexdigest(), n_vertices, work)
+    if key in _COLOURS:  # sims on one mesh (tests, remeshing back and forth) colour it once
+        return _COLOURS[key].copy()
+    best = colour_springs(pairs, n_vertices)
+    c = best
+    for k in range(max(0, work // max(len(pairs), 1) - 1)):
+        m = int(c.max()) + 1
+        sizes = np.bincount(c, minlength=m)
+        classes = np.argsort(-sizes, kind="stable") if k % 2 else np.arange(m)[::-1]
+        rank = np.empty(m, dtype=np.int64)
+        rank[classes] = np.arange(m)
+        order = np.argsort(rank[c], kind="stable")
+        c = np.empty_like(c)
+        c[order] = colour_springs(pairs[order], n_vertices)
+        if c.max() < best.max():
+            best = c
+    if len(_COLOURS) >= 16:
+        _COLOURS.pop(next(iter(_COLOURS)))
+    _COLOURS[key] = best
+    return best.copy()
+
+
+_COLOURS: dict = {}
 
 
 def lumped_masses(vertices: np.ndarray, faces: np.ndarray, total_mass: float) -> np.ndarray:

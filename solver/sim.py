@@ -126,7 +126,7 @@ class BalloonSim(Commands):
         self.d_face_offsets = arr(topo.face_offsets, int)
         self.d_face_pair = arr(topo.face_pair, wp.vec2i)
         self.d_springs = arr(topo.springs, wp.vec2i)
-        self.colour_offsets = topo.colour_offsets.tolist()
+        self.colour_offsets = topo.colour_offsets.tolist()  # (C+1) x [structural, bending] run starts
         # Rubber: each vertex's incident triangles with that vertex as corner 0 (the CSR order of
         # face_pair), so the membrane force is a gather. One dummy entry when unused.
         if self.rubber:
@@ -185,7 +185,7 @@ class BalloonSim(Commands):
         # instead of one gather walking ~12 springs a thread; the tests turn it on on the CPU.
         self.jacobi_split = not is_cpu and n <= cfg.solver.jacobi_split_max_vertices
         self.d_corr = wp.zeros(len(topo.spring_other), dtype=wp.vec3, device=dev)  # its per-entry corrections
-        self.d_colour_offsets = arr(topo.colour_offsets.astype(np.int32), int)
+        self.d_colour_offsets = arr(topo.colour_offsets.astype(np.int32), wp.vec2i)
         self.outlet_frame = wp.zeros(2, dtype=wp.vec3d, device=dev)
         self.residual = wp.zeros(1, dtype=float, device=dev)
         self.shift = wp.zeros(1, dtype=wp.vec3, device=dev)
@@ -461,20 +461,19 @@ class BalloonSim(Commands):
     def _gauss_seidel_sweep(self, inv_h2, p, lam, last):
         """One coloured sweep over the springs, in place (rubber: no springs to sweep)."""
         dev, prm = self.device, self.params
-        first_spring = len(self.topology.springs) if self.rubber else 0
+        if self.rubber:
+            return
         if wp.get_device(dev).is_cpu:
             self._launch(constraints.project_springs_serial, 1, device=dev,
                       inputs=[prm, inv_h2, self.d_inv_mass, self.d_springs, self.d_rest_length,
-                              first_spring, len(self.topology.springs), int(last), self.body, p, lam,
-                              self.residual])
+                              self.d_colour_offsets, int(last), self.body, p, lam, self.residual])
             return
-        for c in range(len(self.colour_offsets) - 1):
-            first, end = self.colour_offsets[c], self.colour_offsets[c + 1]
-            if first < first_spring:
-                continue
-            self._launch(constraints.project_springs_colour, end - first, device=dev,
+        co = self.colour_offsets
+        for c in range(len(co) - 1):
+            count = (co[c + 1][0] - co[c][0]) + (co[c + 1][1] - co[c][1])
+            self._launch(constraints.project_springs_colour, count, device=dev,
                       inputs=[prm, inv_h2, self.d_inv_mass, self.d_springs, self.d_rest_length,
-                              first, int(last), self.body, p, lam, self.residual])
+                              self.d_colour_offsets, c, int(last), self.body, p, lam, self.residual])
 
     def _volume_partials(self, p):
         """grad V at p and the sums the volume step needs: (partials, how many)."""

@@ -105,6 +105,27 @@ def test_rows_list_structural_springs_before_bending():
     assert 0 < structural.sum() < len(entries)
 
 
+@pytest.mark.parametrize("mesh", ["icosphere:3", "sphere:5000"])
+def test_spring_colours_share_no_vertex_and_cover_every_spring(mesh):
+    """Gauss-Seidel projects a colour's springs in parallel: no two may share a vertex. Colour c is
+    a structural run and a bending run (the structural springs stay the first n_structural)."""
+    from solver.mesh import build_topology
+    m = load_mesh(mesh, 1.0)
+    topo = build_topology(m.faces, len(m.vertices))
+    co = topo.colour_offsets
+    seen = np.zeros(len(topo.springs), dtype=int)
+    for c in range(len(co) - 1):
+        assert 0 <= co[c, 0] <= co[c + 1, 0] <= topo.n_structural <= co[c, 1] <= co[c + 1, 1]
+        ids = np.r_[co[c, 0]:co[c + 1, 0], co[c, 1]:co[c + 1, 1]]
+        seen[ids] += 1
+        ends = topo.springs[ids].ravel()
+        assert len(np.unique(ends)) == len(ends), f"colour {c} has two springs on one vertex"
+    assert (seen == 1).all()
+    # joint colouring with iterated greedy: 14-15 colours here (9 + 10 = 19 colouring each kind alone;
+    # every vertex has ~12 springs, so at least 12-13 are needed)
+    assert len(co) - 1 <= 15
+
+
 def test_geodesics_match_great_circles():
     """Default method (exact MMP) on the default-resolution sphere: within 3% of R * angle
     everywhere (measured 0.06%). The heat method is within 3% on average (measured ~1%), worse
