@@ -17,8 +17,7 @@ always on the CPU (6-11% less frame time there: ~60 launch replays fewer a subst
 """
 import warp as wp
 
-from .constraints import (area_floor_vertex, colour_count, colour_spring, jacobi_vertex, project_spring,
-                          volume_dlambda, volume_terms)
+from .constraints import area_floor_vertex, jacobi_vertex, project_spring, volume_dlambda, volume_terms
 from .forces import force_vertex, surface_vertex
 from .gas import finish_gas, gas_update
 from .reduce import sum_partials
@@ -249,13 +248,13 @@ def solve_substep(
             block_barrier(0)
         else:
             for c in range(colour_offsets.shape[0] - 1):
-                t = lane
-                while t < colour_count(colour_offsets, c):
-                    strain = project_spring(params, inv_dt2, inv_mass_rest, springs, rest_length,
-                                            colour_spring(colour_offsets, c, t), mass_scale, rest_scale, p_a,
-                                            lambda_a)
-                    worst = wp.max(worst, strain)
-                    t += width
+                for kind in range(2):  # the colour's structural run, then its bending run (no barrier
+                    s = colour_offsets[c][kind] + lane  # between them: one colour shares no vertex)
+                    while s < colour_offsets[c + 1][kind]:
+                        strain = project_spring(params, inv_dt2, inv_mass_rest, springs, rest_length, s,
+                                                mass_scale, rest_scale, p_a, lambda_a)
+                        worst = wp.max(worst, strain)
+                        s += width
                 block_barrier(0)
         if jacobi != 0 and odd == 0:
             dlam = volume_phase(params, inv_dt2_64, inv_mass_rest, face_offsets, face_pair, b, lam_v, p_b, grad,

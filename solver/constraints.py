@@ -119,12 +119,6 @@ def project_spring(
 
 
 @wp.func
-def colour_count(colour_offsets: wp.array(dtype=wp.vec2i), c: int):
-    """How many springs colour c has (its structural run plus its bending run)."""
-    return (colour_offsets[c + 1][0] - colour_offsets[c][0]) + (colour_offsets[c + 1][1] - colour_offsets[c][1])
-
-
-@wp.func
 def colour_spring(colour_offsets: wp.array(dtype=wp.vec2i), c: int, t: int):
     """The t-th spring of colour c: its structural run first, then its bending run."""
     n_s = colour_offsets[c + 1][0] - colour_offsets[c][0]
@@ -180,11 +174,11 @@ def project_springs_serial(
     b = body[0]
     worst = float(0.0)
     for c in range(colour_offsets.shape[0] - 1):
-        for t in range(colour_count(colour_offsets, c)):
-            strain = project_spring(params, inv_dt2, inv_mass_rest, springs, rest_length,
-                                    colour_spring(colour_offsets, c, t), float(b.mass_scale),
-                                    float(b.rest_scale), p, lam)
-            worst = wp.max(worst, strain)
+        for kind in range(2):  # the colour's structural run, then its bending run
+            for s in range(colour_offsets[c][kind], colour_offsets[c + 1][kind]):
+                strain = project_spring(params, inv_dt2, inv_mass_rest, springs, rest_length, s,
+                                        float(b.mass_scale), float(b.rest_scale), p, lam)
+                worst = wp.max(worst, strain)
     if report != 0:
         residual[0] = wp.max(residual[0], worst)
 
