@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One short device call (when little device time is left): the CUDA solver tests, our default
 # path at each size, Newton's XPBD and the plain-PBD probe on the same icospheres (ratios from one
-# run), then the spring-pass variants, the block loop by width, and the block-loop crossover. After the wheels are installed in /tmp/site
+# run), then the spring-pass variants, the block loop by width (and with CROSSOVER=1 the block-loop crossover). After the wheels are installed in /tmp/site
 # (../shared/device/README.md); results under $OUT, most important first.
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
@@ -21,7 +21,9 @@ timeout 90 python3 -m bench.spring_variants --meshes icosphere:4,sphere:100000,s
 grep "us/launch" "$OUT/variants.log"
 timeout 80 python3 -m bench.block_width --frames 200 --out "$OUT/r" > "$OUT/block_width.log" 2>&1
 grep "ms/frame" "$OUT/block_width.log"
-timeout 60 python3 -m bench.block_crossover --frames 200 --out "$OUT/r" \
-  --meshes icosphere:3,icosphere:4,sphere:5000 > "$OUT/crossover.log" 2>&1
-grep "multi-launch" "$OUT/crossover.log"
+if [ -n "${CROSSOVER:-}" ]; then
+  timeout 60 python3 -m bench.block_crossover --frames 200 --out "$OUT/r" \
+    --meshes icosphere:3,icosphere:4,sphere:5000 > "$OUT/crossover.log" 2>&1
+  grep "multi-launch" "$OUT/crossover.log"
+fi
 tar -C "$OUT" -czf "$OUT/results.tgz" r && rm -rf "$OUT/r"
