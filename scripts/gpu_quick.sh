@@ -10,7 +10,7 @@ OUT=${OUT:-/tmp/out}; mkdir -p "$OUT/r"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/gpu.txt" 2>&1
 BALLOON_TEST_DEVICE=cuda timeout ${TEST_S:-120} python3 -m pytest -q -rfEs test/test_solver_*.py > "$OUT/cuda_tests.log" 2>&1
 tail -4 "$OUT/cuda_tests.log"
-timeout 100 python3 -m bench.block_crossover --default-path --block-max ${BLOCK_MAX:-8192} --frames 300 --out "$OUT/r" \
+timeout ${SIZES_S:-150} python3 -m bench.block_crossover --default-path --block-max ${BLOCK_MAX:-1024} --frames 200 --out "$OUT/r" \
   --meshes ${SIZES:-icosphere:4,icosphere:5,icosphere:6,sphere:100000,icosphere:7,icosphere:8,sphere:1000000} > "$OUT/sizes.log" 2>&1
 grep "ms/frame" "$OUT/sizes.log"
 (cd .baselines && timeout 70 python3 newton_probe.py cuda ${PROBE_SUBS:-4 5 6 7}; timeout 40 python3 pbd_probe.py cuda 4 5 6 7 8) \
@@ -19,7 +19,7 @@ grep "ms/frame" "$OUT/probes.log"
 timeout 90 python3 -m bench.spring_variants --meshes icosphere:4,sphere:100000,sphere:1000000 --out "$OUT/r" \
   > "$OUT/variants.log" 2>&1
 grep "us/launch" "$OUT/variants.log"
-timeout 80 python3 -m bench.block_width --frames 200 --out "$OUT/r" > "$OUT/block_width.log" 2>&1
+timeout 70 python3 -m bench.block_width --frames 200 --out "$OUT/r" > "$OUT/block_width.log" 2>&1
 grep "ms/frame" "$OUT/block_width.log"
 if [ -n "${CROSSOVER:-}" ]; then
   timeout 60 python3 -m bench.block_crossover --frames 200 --out "$OUT/r" \
