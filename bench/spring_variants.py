@@ -259,6 +259,7 @@ def measure(mesh: str, device: str) -> dict:
     rows["real"] = graph_time(device, lambda: sim._jacobi_pass(inv_h2, p_in, p_out, l_in, l_out, False,
                                                                 sim.volume_partials, 0, 0))
     sim.jacobi_split = True  # the solver's split pass (per-spring kernel + gather), both launches
+    sim._size_split_buffer()
     rows["real_split"] = graph_time(device, lambda: sim._jacobi_pass(inv_h2, p_in, p_out, l_in, l_out, False,
                                                                       sim.volume_partials, 0, 0))
     sim.jacobi_split = False

@@ -184,7 +184,7 @@ class BalloonSim(Commands):
         # Jacobi spring pass as a per-spring kernel + a gather (2 launches, many short threads)
         # instead of one gather walking ~12 springs a thread; the tests turn it on on the CPU.
         self.jacobi_split = not is_cpu and n <= cfg.solver.jacobi_split_max_vertices
-        self.d_corr = wp.zeros(len(topo.spring_other), dtype=wp.vec3, device=dev)  # its per-entry corrections
+        self.d_corr = wp.zeros(1, dtype=wp.vec3, device=dev)  # its per-entry corrections (_launch_frame sizes it)
         self.d_colour_offsets = arr(topo.colour_offsets.astype(np.int32), wp.vec2i)
         self.outlet_frame = wp.zeros(2, dtype=wp.vec3d, device=dev)
         self.residual = wp.zeros(1, dtype=float, device=dev)
@@ -326,8 +326,15 @@ class BalloonSim(Commands):
         if self.frames % 30 == 0 and self.cfg.forces.reaction_distribution == "geodesic":
             self._maybe_refresh_geodesics(float(self.body.numpy()[0]["volume"]))
 
+    def _size_split_buffer(self):
+        """The split Jacobi pass's per-entry corrections: 12 B a row entry (~150 B a vertex), so
+        allocated only while that pass is on, and outside any capture."""
+        if self.jacobi_split and self.d_corr.shape[0] < len(self.topology.spring_other):
+            self.d_corr = wp.zeros(len(self.topology.spring_other), dtype=wp.vec3, device=self.device)
+
     def _launch_frame(self, dt: float, substeps: int):
         key = (dt, substeps, self.fused, self.block_loop, self.jacobi_split)  # a graph / recording replays its path
+        self._size_split_buffer()
         with wp.ScopedDevice(self.device):
             if self.cfg.solver.cuda_graph and wp.get_device(self.device).is_cuda:
                 if key not in self._graphs:
