@@ -122,7 +122,6 @@ class BalloonSim(Commands):
         # the Jacobi gather's per-entry copies (constraints.jacobi_vertex): contiguous in its row
         self.d_end_split = arr(topo.end_split, int)
         self.d_end_rest = arr(np.stack([rest, topo.jacobi_scale], axis=1)[topo.spring_index].astype(np.float32), wp.vec2)
-        self.d_end_slot = arr(topo.end_slot, wp.vec2i)  # the split pass's row entry of each end
         self.d_face_offsets = arr(topo.face_offsets, int)
         self.d_face_pair = arr(topo.face_pair, wp.vec2i)
         self.d_springs = arr(topo.springs, wp.vec2i)
@@ -184,7 +183,8 @@ class BalloonSim(Commands):
         # Jacobi spring pass as a per-spring kernel + a gather (2 launches, many short threads)
         # instead of one gather walking ~12 springs a thread; the tests turn it on on the CPU.
         self.jacobi_split = not is_cpu and n <= cfg.solver.jacobi_split_max_vertices
-        self.d_corr = wp.zeros(1, dtype=wp.vec3, device=dev)  # its per-entry corrections (_launch_frame sizes it)
+        self.d_corr = wp.zeros(1, dtype=wp.vec3, device=dev)  # its per-entry corrections and
+        self.d_end_slot = wp.zeros(1, dtype=wp.vec2i, device=dev)  # each end's entry (sized when on)
         self.d_colour_offsets = arr(topo.colour_offsets.astype(np.int32), wp.vec2i)
         self.outlet_frame = wp.zeros(2, dtype=wp.vec3d, device=dev)
         self.residual = wp.zeros(1, dtype=float, device=dev)
@@ -327,10 +327,11 @@ class BalloonSim(Commands):
             self._maybe_refresh_geodesics(float(self.body.numpy()[0]["volume"]))
 
     def _size_split_buffer(self):
-        """The split Jacobi pass's per-entry corrections: 12 B a row entry (~150 B a vertex), so
-        allocated only while that pass is on, and outside any capture."""
+        """The split Jacobi pass's buffers, ~200 B a vertex (per row entry its correction, per
+        spring its ends' entries): allocated only while that pass is on, and outside any capture."""
         if self.jacobi_split and self.d_corr.shape[0] < len(self.topology.spring_other):
             self.d_corr = wp.zeros(len(self.topology.spring_other), dtype=wp.vec3, device=self.device)
+            self.d_end_slot = wp.array(self.topology.end_slot, dtype=wp.vec2i, device=self.device)
 
     def _launch_frame(self, dt: float, substeps: int):
         key = (dt, substeps, self.fused, self.block_loop, self.jacobi_split)  # a graph / recording replays its path
