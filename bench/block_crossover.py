@@ -44,20 +44,11 @@ def measure_default(mesh: str, method: str, device: str, frames: int, block_max:
     steady_scene(sim)
     t = perf.time_frames(sim, device, frames, warmup=10, per_frame=False)
     out = {"mesh": mesh, "n_vertices": sim.n_vertices, "method": method, "block_loop": sim.block_loop,
-           "ms_default": t["ms_mean"], "spring_residual_end": sim.state().spring_residual}
-    # beside the default multi-launch path (CUDA): the fused iteration, and for Jacobi the split
-    # spring pass (per-spring kernel + gather), alone and with the fused iteration
-    variants = {"fused": (True, False)}
-    if method == "jacobi":
-        variants.update(split=(False, True), split_fused=(True, True))
-    for name, (fused, split) in variants.items():
-        out["ms_" + name] = None
-        if sim.block_loop or not wp_is_cuda(device):
-            continue
-        default = (sim.fused, sim.jacobi_split)
-        sim.fused, sim.jacobi_split = fused, split
-        out["ms_" + name] = perf.time_frames(sim, device, frames, warmup=10, per_frame=False)["ms_mean"]
-        sim.fused, sim.jacobi_split = default
+           "ms_default": t["ms_mean"], "spring_residual_end": sim.state().spring_residual, "ms_fused": None}
+    if not sim.block_loop and not sim.fused and wp_is_cuda(device):  # the fused iteration beside it
+        sim.fused = True
+        out["ms_fused"] = perf.time_frames(sim, device, frames, warmup=10, per_frame=False)["ms_mean"]
+        sim.fused = False
     return out
 
 
@@ -87,8 +78,7 @@ def main(argv=None) -> int:
         for method in ("jacobi", "gauss_seidel"):
             if args.default_path:
                 r = measure_default(mesh, method, args.device, args.frames, args.block_max)
-                fused = "".join(f", {k[3:]} {v:.3f} ms/frame" for k, v in r.items()
-                                if k in ("ms_fused", "ms_split", "ms_split_fused") and v is not None)
+                fused = f", fused {r['ms_fused']:.3f} ms/frame" if r["ms_fused"] is not None else ""
                 log(f"{mesh} N={r['n_vertices']} {method}: {r['ms_default']:.3f} ms/frame "
                     f"(block loop {'on' if r['block_loop'] else 'off'}, strain {r['spring_residual_end']:.3g}){fused}")
             else:
@@ -96,8 +86,7 @@ def main(argv=None) -> int:
                 log(f"{mesh} N={r['n_vertices']} {method}: block {r['ms_block']:.3f} ms, multi-launch "
                     f"{r['ms_multi']:.3f} ms -> x{r['multi_over_block']:.2f}")
             rows.append(r)
-    cols = (["ms_default", "ms_fused", "ms_split", "ms_split_fused", "block_loop", "spring_residual_end"]
-            if args.default_path
+    cols = (["ms_default", "ms_fused", "block_loop", "spring_residual_end"] if args.default_path
             else ["ms_block", "ms_multi", "multi_over_block"])
     print_table(rows, ["mesh", "n_vertices", "method"] + cols, "block loop:")
     meta = metadata(args.device, False)

@@ -16,12 +16,9 @@ Roofline: `traffic` counts the bytes the kernels of one frame move, from the sim
 Per constraint iteration:
   Gauss-Seidel springs (per spring): vec2i ends 8 + 2 inverse masses 8 + 2 positions read 24 +
       written 24 + rest length 4 + lambda read/write 8 = 76 B  (compulsory: 20 S + 28 N)
-  Jacobi springs: per vertex CSR offsets 8 + structural/bending split 4 + own position 12 +
-      inverse mass 4 + new position 12, per row entry (2S of them) other 4 + (rest, scale) 8 +
-      the other's inverse mass 4 and position 12 + its own multiplier copy read 4 and written 4
-      ->  40 N + 72 S  (compulsory: 40 N + 40 S; before session 5 the rest, scale and multiplier
-      were per spring, read through a spring index: 36 N + 76 S, compulsory 32 N + 32 S, but
-      scattered over memory)
+  Jacobi springs: per vertex CSR offsets 8 + own position 12 + inverse mass 4 + new position 12,
+      per incident spring (2S entries) other/index/inverse mass/position/rest/scale/lambda
+      4+4+4+12+4+4+4, + lambda out 4 S  ->  36 N + 76 S  (compulsory: 32 N + 32 S)
   volume (both): gradient gather (per vertex 52 B, per face entry 2 positions + pair 32 B),
       column sum 16 N, projection 40 N  ->  108 N + 32 (3F)  (compulsory: 104 N + 8 (3F))
 Per substep outside the iterations: surface pass, force pass (with its 22-column moment table),
@@ -120,12 +117,12 @@ def traffic(sim, method: str | None = None) -> dict:
     if method == "gauss_seidel":
         spr_a, spr_c = 76 * s, 20 * s + 28 * n
     else:
-        spr_a, spr_c = 40 * n + 72 * s, 40 * n + 40 * s
+        spr_a, spr_c = 36 * n + 76 * s, 32 * n + 32 * s
     vol_a, vol_c = 108 * n + 32 * fe, 104 * n + 8 * fe
     # per substep, outside the iterations
     surface_a, surface_c = 44 * n + 32 * fe + 8 * n, 40 * n + 8 * fe + 8 * n  # + weight column sum
     forces_a, forces_c = 232 * n + 56 * fe + 176 * n, 228 * n + 8 * fe + 176 * n  # + moment sums
-    predict, finish, zero_lam = 60 * n, 60 * n, 8 * s  # the multipliers: 2S entries
+    predict, finish, zero_lam = 60 * n, 60 * n, 4 * s
     closing_a, closing_c = 52 * n + 32 * fe + 16 * n, 48 * n + 8 * fe + 16 * n
     sub_a = surface_a + forces_a + predict + finish + zero_lam + closing_a
     sub_c = surface_c + forces_c + predict + finish + zero_lam + closing_c

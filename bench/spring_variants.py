@@ -3,8 +3,6 @@ CUDA graph of back-to-back launches (so launch gaps are what a frame's graph see
 
   copy            p_out[i] = p_in[i]: the floor of one launch over N vertices
   real            constraints.project_springs_fused, no volume step pending (what a frame runs)
-  real_split      the solver's split pass (solver.jacobi_split_max_vertices): per-spring kernel +
-                  gather, both launches
   real+volume     the same with a volume step pending (reads grad V of each neighbour)
   plain           the same arithmetic in a bare 1-D kernel (no Body / tile / multiplier prologue)
   plain_block64   plain in blocks of 64 threads (spread over more multiprocessors)
@@ -258,11 +256,6 @@ def measure(mesh: str, device: str) -> dict:
     rows["copy"] = graph_time(device, lambda: wp.launch(copy_pass, n, inputs=[p_in], outputs=[p_out], device=device))
     rows["real"] = graph_time(device, lambda: sim._jacobi_pass(inv_h2, p_in, p_out, l_in, l_out, False,
                                                                 sim.volume_partials, 0, 0))
-    sim.jacobi_split = True  # the solver's split pass (per-spring kernel + gather), both launches
-    sim._size_split_buffer()
-    rows["real_split"] = graph_time(device, lambda: sim._jacobi_pass(inv_h2, p_in, p_out, l_in, l_out, False,
-                                                                      sim.volume_partials, 0, 0))
-    sim.jacobi_split = False
     sim._volume_partials(p_in)
     rows["real+volume"] = graph_time(device, lambda: sim._jacobi_pass(inv_h2, p_in, p_out, l_in, l_out, False,
                                                                        sim.volume_sums2, 1, 0))

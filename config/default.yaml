@@ -81,7 +81,6 @@ balloon_sim:
       cuda_graph: true  # capture a frame as a CUDA graph on cuda devices [read-only: set at start-up]
       fused_iterations: false  # GPU: volume step fused into the spring pass (fewer launches; matches the default sequence on an H200, 1.06-1.11x faster) [applied at the next reset]
       block_loop_max_vertices: 1024  # CUDA: up to this many vertices a substep runs as one launch of one block (block_loop.py; the CPU always). Measured on an H200: 1.8x (GS) / 1.07x (Jacobi) faster at 642 vertices, slower from 2.6k on (one multiprocessor does all the work) [applied at the next reset]
-      jacobi_split_max_vertices: 0  # CUDA, Jacobi: up to this many vertices a spring pass runs as a per-spring kernel plus a gather (constraints.project_springs_split; bitwise the one-kernel gather's result). 0: never, until measured [applied at the next reset]
       guards: true  # check every frame; roll back and retry with more substeps [applied at the next reset]
       max_substeps: 64  # the guards' retry limit [applied at the next reset]
       max_edge_fraction: 1.0  # a vertex may deform at most this share of an edge per substep [applied at the next reset]

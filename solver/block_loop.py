@@ -39,16 +39,16 @@ def block_barrier(unused: int):
 
 @wp.func
 def jacobi_phase(params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=float),
-                 spring_offsets: wp.array(dtype=int), end_split: wp.array(dtype=int),
-                 spring_other: wp.array(dtype=int), end_rest: wp.array(dtype=wp.vec2),
-                 mass_scale: float, rest_scale: float,
+                 spring_offsets: wp.array(dtype=int), spring_other: wp.array(dtype=int),
+                 spring_index: wp.array(dtype=int), rest_length: wp.array(dtype=float),
+                 jacobi_scale: wp.array(dtype=float), mass_scale: float, rest_scale: float,
                  p_in: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3), lambda_in: wp.array(dtype=float),
                  p_out: wp.array(dtype=wp.vec3), lambda_out: wp.array(dtype=float), lane: int, width: int):
     worst = float(0.0)
     i = lane
     while i < p_in.shape[0]:
-        p_new, w = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, end_split, spring_other,
-                                 end_rest, mass_scale, rest_scale, p_in, grad, 0.0, 0,
+        p_new, w = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                                 rest_length, jacobi_scale, mass_scale, rest_scale, p_in, grad, 0.0, 0,
                                  lambda_in, lambda_out, i)
         p_out[i] = p_new
         worst = wp.max(worst, w)
@@ -140,10 +140,10 @@ def solve_substep(
     rest_offset: wp.array(dtype=wp.vec3),
     inv_mass_rest: wp.array(dtype=float),
     spring_offsets: wp.array(dtype=int),
-    end_split: wp.array(dtype=int),
     spring_other: wp.array(dtype=int),
-    end_rest: wp.array(dtype=wp.vec2),  # Jacobi: (L0, scale) per CSR row entry
-    rest_length: wp.array(dtype=float),  # Gauss-Seidel: L0 per spring
+    spring_index: wp.array(dtype=int),
+    rest_length: wp.array(dtype=float),
+    jacobi_scale: wp.array(dtype=float),
     springs: wp.array(dtype=wp.vec2i),  # sorted by colour (Gauss-Seidel)
     colour_offsets: wp.array(dtype=wp.vec2i),  # (C+1,) each colour's structural and bending runs
     face_offsets: wp.array(dtype=int),
@@ -175,7 +175,7 @@ def solve_substep(
     p_a: wp.array(dtype=wp.vec3),
     p_b: wp.array(dtype=wp.vec3),
     p_pred: wp.array(dtype=wp.vec3),
-    lambda_a: wp.array(dtype=float),  # (2S,): Jacobi one per CSR row entry, Gauss-Seidel the first S
+    lambda_a: wp.array(dtype=float),
     lambda_b: wp.array(dtype=float),
     grad: wp.array(dtype=wp.vec3),  # out: grad V at the new x
     sums: wp.array(dtype=wp.float64),  # (2,) V and sum w |grad V|^2, the sim's volume_sums
@@ -238,12 +238,12 @@ def solve_substep(
         odd = it % 2
         if jacobi != 0:
             if odd == 0:
-                worst = jacobi_phase(params, inv_dt2, inv_mass_rest, spring_offsets, end_split, spring_other,
-                                     end_rest, mass_scale, rest_scale, p_a, grad, lambda_a,
+                worst = jacobi_phase(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                                     rest_length, jacobi_scale, mass_scale, rest_scale, p_a, grad, lambda_a,
                                      p_b, lambda_b, lane, width)
             else:
-                worst = jacobi_phase(params, inv_dt2, inv_mass_rest, spring_offsets, end_split, spring_other,
-                                     end_rest, mass_scale, rest_scale, p_b, grad, lambda_b,
+                worst = jacobi_phase(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                                     rest_length, jacobi_scale, mass_scale, rest_scale, p_b, grad, lambda_b,
                                      p_a, lambda_a, lane, width)
             block_barrier(0)
         else:

@@ -120,9 +120,6 @@ class SolverConfig:
     #                                     of one block (block_loop.py; the CPU always). Measured on an
     #                                     H200: 1.8x (GS) / 1.07x (Jacobi) faster at 642 vertices,
     #                                     slower from 2.6k on (one multiprocessor does all the work)
-    jacobi_split_max_vertices: int = 0  # CUDA, Jacobi: up to this many vertices a spring pass runs as
-    #                                  a per-spring kernel plus a gather (constraints.project_springs_split;
-    #                                  bitwise the one-kernel gather's result). 0: never, until measured
     guards: bool = True  # check every frame; roll back and retry with more substeps
     max_substeps: int = 64  # the guards' retry limit
     max_edge_fraction: float = 1.0  # a vertex may deform at most this share of an edge per substep
@@ -233,10 +230,10 @@ class SimConfig:
         if not self.solver.substeps <= self.solver.max_substeps <= 4096:
             raise ConfigError("solver.max_substeps must be in substeps..4096, "
                               f"got {self.solver.max_substeps!r}")
-        for name in ("block_loop_max_vertices", "jacobi_split_max_vertices"):
-            value = getattr(self.solver, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise ConfigError(f"solver.{name} must be an integer >= 0, got {value!r}")
+        value = self.solver.block_loop_max_vertices
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ConfigError("solver.block_loop_max_vertices must be an integer >= 0, "
+                              f"got {self.solver.block_loop_max_vertices!r}")
         positive("solver", "max_edge_fraction", self.solver.max_edge_fraction)
         positive("solver", "max_spring_residual", self.solver.max_spring_residual)
         positive("solver", "max_folded_fraction", self.solver.max_folded_fraction, allow_zero=True)

@@ -254,13 +254,15 @@ def corrected(p: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3), inv_mas
 
 
 @wp.func
-def jacobi_term(params: Params, inv_dt2: float, p_i: wp.vec3, w_i: float, p_j: wp.vec3, w_j: float, alpha: float,
+def jacobi_term(params: Params, inv_dt2: float, p_i: wp.vec3, w_i: float, p_j: wp.vec3, w_j: float, s: int,
                 rest: float, scale: float, lam: float):
-    """Vertex i's end of a spring of compliance `alpha` in a Jacobi pass: (dlambda, dp_i, |C| / L0).
-    Both ends evaluate the same operands in the same order, so they agree on dlambda without
-    atomics, bitwise."""
+    """Vertex i's end of spring s in a Jacobi pass: (dlambda, dp_i, |C| / L0). Both ends evaluate
+    the same operands in the same order, so they agree on dlambda without atomics."""
     d = p_i - p_j
     length = wp.length(d)
+    alpha = params.bending_compliance
+    if s < params.n_structural:
+        alpha = params.structural_compliance
     alpha_t = alpha * inv_dt2
     denom = wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t  # same sum at both ends
     dlam = float(0.0)
@@ -277,35 +279,30 @@ def jacobi_term(params: Params, inv_dt2: float, p_i: wp.vec3, w_i: float, p_j: w
 @wp.func
 def jacobi_vertex(
     params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=float), spring_offsets: wp.array(dtype=int),
-    end_split: wp.array(dtype=int), spring_other: wp.array(dtype=int), end_rest: wp.array(dtype=wp.vec2),
-    mass_scale: float, rest_scale: float, p_in: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3),
-    shift: float, pending: int, lambda_in: wp.array(dtype=float), lambda_out: wp.array(dtype=float), i: int,
+    spring_other: wp.array(dtype=int), spring_index: wp.array(dtype=int), rest_length: wp.array(dtype=float),
+    jacobi_scale: wp.array(dtype=float), mass_scale: float, rest_scale: float, p_in: wp.array(dtype=wp.vec3),
+    grad: wp.array(dtype=wp.vec3), shift: float, pending: int, lambda_in: wp.array(dtype=float),
+    lambda_out: wp.array(dtype=float), i: int,
 ):
     """Vertex i's Jacobi spring pass (after the pending volume correction `shift`, pending 0: none):
-    its new position and the largest |C| / L0 of its springs.
-    Everything it reads per spring lies in its own CSR row, contiguous: the other end, (L0, Jacobi
-    scale) in end_rest, and the multiplier, which each end keeps its own copy of (lambda_in/out
-    have one entry per row entry, 2S; both copies take the same bitwise updates, so they stay
-    equal). Indexing per-spring arrays by spring id instead scattered those reads over memory.
-    (Taking four springs at a time, loads first, made the pass slower on an H200: 0.63 against
-    0.50 ms a frame at 100k, 4.4 against 3.0 at 1M; session 4.)"""
+    its new position and the largest |C| / L0 of its springs; writes the multipliers of the springs
+    it owns (the lower-numbered end). (Taking four springs at a time, loads first, made the pass
+    slower on an H200: 0.63 against 0.50 ms a frame at 100k, 4.4 against 3.0 at 1M; session 4.)"""
     w_i = inv_mass_rest[i] / mass_scale
     p_i = corrected(p_in, grad, inv_mass_rest, i, shift, pending)
     dp = wp.vec3(0.0)
     worst = float(0.0)
-    split = end_split[i]  # entries before it are structural springs, from it on bending ones
     for e in range(spring_offsets[i], spring_offsets[i + 1]):
         j = spring_other[e]
-        rs = end_rest[e]
-        alpha = params.bending_compliance
-        if e < split:
-            alpha = params.structural_compliance
-        lam = lambda_in[e]
+        s = spring_index[e]
+        lam = lambda_in[s]
         dlam, g, strain = jacobi_term(params, inv_dt2, p_i, w_i, corrected(p_in, grad, inv_mass_rest, j, shift, pending),
-                                      inv_mass_rest[j] / mass_scale, alpha, rs[0] * rest_scale, rs[1], lam)
+                                      inv_mass_rest[j] / mass_scale, s, rest_length[s] * rest_scale, jacobi_scale[s],
+                                      lam)
         dp += g
         worst = wp.max(worst, strain)
-        lambda_out[e] = lam + dlam
+        if i < j:
+            lambda_out[s] = lam + dlam  # one writer per spring: the lower-numbered end
     return p_i + dp, worst
 
 
@@ -316,9 +313,10 @@ def project_springs_fused(
     inv_dt2: float,
     inv_mass_rest: wp.array(dtype=float),
     spring_offsets: wp.array(dtype=int),
-    end_split: wp.array(dtype=int),
     spring_other: wp.array(dtype=int),
-    end_rest: wp.array(dtype=wp.vec2),  # per row entry: (L0, Jacobi scale)
+    spring_index: wp.array(dtype=int),
+    rest_length: wp.array(dtype=float),
+    jacobi_scale: wp.array(dtype=float),
     width: int,
     report: int,
     # State in:
@@ -341,98 +339,12 @@ def project_springs_fused(
     b = body[0]
     dlam_v = take_volume_step(params, inv_dt2, b, partials, count, volume_lambda, k, i)
     if i < p_in.shape[0]:
-        p_new, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, end_split, spring_other,
-                                     end_rest, float(b.mass_scale), float(b.rest_scale), p_in, grad,
+        p_new, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                                     rest_length, jacobi_scale, float(b.mass_scale), float(b.rest_scale), p_in, grad,
                                      float(dlam_v / b.mass_scale), count, lambda_in, lambda_out, i)
         p_out[i] = p_new
         if report != 0:
             wp.atomic_max(residual, 0, worst)  # max is order-independent: still deterministic
-
-
-@wp.kernel
-def project_springs_split(
-    # Model:
-    params: Params,
-    inv_dt2: float,
-    inv_mass_rest: wp.array(dtype=float),
-    springs: wp.array(dtype=wp.vec2i),
-    rest_length: wp.array(dtype=float),
-    jacobi_scale: wp.array(dtype=float),
-    end_slot: wp.array(dtype=wp.vec2i),  # the row entry of each end (mesh.Topology.end_slot)
-    report: int,
-    # State in:
-    body: wp.array(dtype=Body),
-    p_in: wp.array(dtype=wp.vec3),
-    grad: wp.array(dtype=wp.vec3),
-    partials: wp.array2d(dtype=wp.float64),  # count 0: no pending volume step
-    count: int,
-    volume_lambda: wp.array(dtype=wp.float64),  # [k] before this step; [k + 1] written here
-    k: int,
-    lambda_in: wp.array(dtype=float),  # one per spring
-    # State out:
-    corr: wp.array(dtype=wp.vec3),  # m, each end's correction in its row entry
-    lambda_out: wp.array(dtype=float),
-    residual: wp.array(dtype=float),
-):
-    """The Jacobi spring pass split in two (the first half; gather_corrections the second): one
-    thread per spring evaluates jacobi_term for both ends, exactly as each end's gather would,
-    and writes each end's correction to its row entry. Many short threads instead of one walking
-    ~12 springs with dependent loads: for small meshes, where the gather is latency-bound."""
-    s = wp.tid()
-    b = body[0]
-    dlam_v = take_volume_step(params, inv_dt2, b, partials, count, volume_lambda, k, s)
-    shift = float(dlam_v / b.mass_scale)
-    mass_scale = float(b.mass_scale)
-    ab = springs[s]
-    p_a = corrected(p_in, grad, inv_mass_rest, ab[0], shift, count)
-    p_b = corrected(p_in, grad, inv_mass_rest, ab[1], shift, count)
-    w_a = inv_mass_rest[ab[0]] / mass_scale
-    w_b = inv_mass_rest[ab[1]] / mass_scale
-    alpha = params.bending_compliance
-    if s < params.n_structural:
-        alpha = params.structural_compliance
-    rest = rest_length[s] * float(b.rest_scale)
-    scale = jacobi_scale[s]
-    lam = lambda_in[s]
-    dlam, g_a, strain = jacobi_term(params, inv_dt2, p_a, w_a, p_b, w_b, alpha, rest, scale, lam)
-    dlam_b, g_b, strain_b = jacobi_term(params, inv_dt2, p_b, w_b, p_a, w_a, alpha, rest, scale, lam)
-    slot = end_slot[s]
-    corr[slot[0]] = g_a
-    corr[slot[1]] = g_b
-    lambda_out[s] = lam + dlam
-    if report != 0:
-        wp.atomic_max(residual, 0, strain)
-
-
-@wp.kernel
-def gather_corrections(
-    # Model:
-    params: Params,
-    inv_dt2: float,
-    inv_mass_rest: wp.array(dtype=float),
-    spring_offsets: wp.array(dtype=int),
-    # State in:
-    body: wp.array(dtype=Body),
-    p_in: wp.array(dtype=wp.vec3),
-    grad: wp.array(dtype=wp.vec3),
-    partials: wp.array2d(dtype=wp.float64),
-    count: int,
-    volume_lambda: wp.array(dtype=wp.float64),  # [k]: read only (project_springs_split wrote [k + 1])
-    k: int,
-    corr: wp.array(dtype=wp.vec3),
-    # State out:
-    p_out: wp.array(dtype=wp.vec3),
-):
-    """Second half of the split pass: each vertex adds its row's corrections, in row order, to
-    its (volume-corrected) position: bitwise what jacobi_vertex returns."""
-    i = wp.tid()
-    b = body[0]
-    dlam_v = volume_step(params, wp.float64(inv_dt2), b, partials, count, volume_lambda[k])
-    p_i = corrected(p_in, grad, inv_mass_rest, i, float(dlam_v / b.mass_scale), count)
-    dp = wp.vec3(0.0)
-    for e in range(spring_offsets[i], spring_offsets[i + 1]):
-        dp += corr[e]
-    p_out[i] = p_i + dp
 
 
 @wp.kernel

@@ -140,8 +140,6 @@ class Topology:
     spring_offsets: np.ndarray  # (N+1,) int32 CSR over vertices
     spring_other: np.ndarray  # (2S,) int32 the other vertex of each incident spring
     spring_index: np.ndarray  # (2S,) int32 which spring
-    end_split: np.ndarray  # (N,) int32 row i's first bending entry (rows list structural springs first)
-    end_slot: np.ndarray  # (S,2) int32 the row entry of each spring's first and second end
     face_offsets: np.ndarray  # (N+1,) int32 CSR over vertices
     face_pair: np.ndarray  # (3F,2) int32 the other two vertices of an incident face, cyclic order
     face_index: np.ndarray  # (3F,) int32 which face
@@ -194,16 +192,10 @@ def build_topology(faces: np.ndarray, n_vertices: int) -> Topology:
     face_offsets = np.concatenate([[0], np.cumsum(fcounts)])
 
     scale = 1.0 / np.maximum(counts[springs[:, 0]], counts[springs[:, 1]])
-    # rows are sorted by spring id and the structural springs are the first n_struct ids
-    end_split = spring_offsets[:-1] + np.bincount(ends[sids < n_struct], minlength=n_vertices)
-    entry = np.empty(len(order), dtype=np.int64)
-    entry[order] = np.arange(len(order))  # where each (end, spring) pair landed in the CSR
-    end_slot = np.stack([entry[:len(springs)], entry[len(springs):]], axis=1)
     return Topology(
         springs=springs.astype(np.int32), n_structural=n_struct,
         spring_offsets=spring_offsets.astype(np.int32), spring_other=others[order].astype(np.int32),
-        spring_index=sids[order].astype(np.int32), end_split=end_split.astype(np.int32),
-        end_slot=end_slot.astype(np.int32),
+        spring_index=sids[order].astype(np.int32),
         face_offsets=face_offsets.astype(np.int32), face_pair=pair[forder].astype(np.int32),
         face_index=fids[forder].astype(np.int32), jacobi_scale=scale.astype(np.float32),
         colour_offsets=colour_offsets.astype(np.int64))

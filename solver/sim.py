@@ -119,9 +119,6 @@ class BalloonSim(Commands):
         self.d_spring_offsets = arr(topo.spring_offsets, int)
         self.d_spring_other = arr(topo.spring_other, int)
         self.d_spring_index = arr(topo.spring_index, int)
-        # the Jacobi gather's per-entry copies (constraints.jacobi_vertex): contiguous in its row
-        self.d_end_split = arr(topo.end_split, int)
-        self.d_end_rest = arr(np.stack([rest, topo.jacobi_scale], axis=1)[topo.spring_index].astype(np.float32), wp.vec2)
         self.d_face_offsets = arr(topo.face_offsets, int)
         self.d_face_pair = arr(topo.face_pair, wp.vec2i)
         self.d_springs = arr(topo.springs, wp.vec2i)
@@ -150,8 +147,7 @@ class BalloonSim(Commands):
         self.p = [wp.zeros(n, dtype=wp.vec3, device=dev) for _ in range(2)]
         self.p_pred = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.v_forced = wp.zeros(n, dtype=wp.vec3, device=dev)
-        # multipliers: Gauss-Seidel one per spring (the first S), Jacobi one per CSR entry (2S)
-        self.lam = [wp.zeros(2 * s, dtype=float, device=dev) for _ in range(2)]
+        self.lam = [wp.zeros(s, dtype=float, device=dev) for _ in range(2)]
         self.normal = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.grad = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.weight_cols = wp.zeros((1, n), dtype=wp.float64, device=dev)
@@ -180,11 +176,6 @@ class BalloonSim(Commands):
         # multiprocessor outruns those launches. The tests set it False to run the multi-launch path.
         self.block_loop = not self.rubber and (is_cpu or n <= cfg.solver.block_loop_max_vertices)
         self.block_loop_width = block_width(dev) if is_cpu else block_loop.WIDTH
-        # Jacobi spring pass as a per-spring kernel + a gather (2 launches, many short threads)
-        # instead of one gather walking ~12 springs a thread; the tests turn it on on the CPU.
-        self.jacobi_split = not is_cpu and n <= cfg.solver.jacobi_split_max_vertices
-        self.d_corr = wp.zeros(1, dtype=wp.vec3, device=dev)  # its per-entry corrections and
-        self.d_end_slot = wp.zeros(1, dtype=wp.vec2i, device=dev)  # each end's entry (sized when on)
         self.d_colour_offsets = arr(topo.colour_offsets.astype(np.int32), wp.vec2i)
         self.outlet_frame = wp.zeros(2, dtype=wp.vec3d, device=dev)
         self.residual = wp.zeros(1, dtype=float, device=dev)
@@ -326,16 +317,8 @@ class BalloonSim(Commands):
         if self.frames % 30 == 0 and self.cfg.forces.reaction_distribution == "geodesic":
             self._maybe_refresh_geodesics(float(self.body.numpy()[0]["volume"]))
 
-    def _size_split_buffer(self):
-        """The split Jacobi pass's buffers, ~200 B a vertex (per row entry its correction, per
-        spring its ends' entries): allocated only while that pass is on, and outside any capture."""
-        if self.jacobi_split and self.d_corr.shape[0] < len(self.topology.spring_other):
-            self.d_corr = wp.zeros(len(self.topology.spring_other), dtype=wp.vec3, device=self.device)
-            self.d_end_slot = wp.array(self.topology.end_slot, dtype=wp.vec2i, device=self.device)
-
     def _launch_frame(self, dt: float, substeps: int):
-        key = (dt, substeps, self.fused, self.block_loop, self.jacobi_split)  # a graph / recording replays its path
-        self._size_split_buffer()
+        key = (dt, substeps, self.fused, self.block_loop)  # a graph / recording replays the path it captured
         with wp.ScopedDevice(self.device):
             if self.cfg.solver.cuda_graph and wp.get_device(self.device).is_cuda:
                 if key not in self._graphs:
@@ -428,8 +411,8 @@ class BalloonSim(Commands):
             w = self.block_loop_width
             self._launch(block_loop.solve_substep, (1, w), block_dim=w, device=dev,
                          inputs=[prm, h, h, inv_h2, inv_h2, self.cfg.solver.damping, self.d_rest_offset,
-                                 self.d_inv_mass, self.d_spring_offsets, self.d_end_split, self.d_spring_other,
-                                 self.d_end_rest, self.d_rest_length, self.d_springs, self.d_colour_offsets,
+                                 self.d_inv_mass, self.d_spring_offsets, self.d_spring_other, self.d_spring_index,
+                                 self.d_rest_length, self.d_jacobi_scale, self.d_springs, self.d_colour_offsets,
                                  self.d_face_offsets, self.d_face_pair, self.d_pair_area,
                                  self.cfg.shell.min_area_fraction, self.cfg.solver.iterations,
                                  int(self.cfg.solver.method == "jacobi"), w, self.d_mass, self.d_geo,
@@ -506,21 +489,9 @@ class BalloonSim(Commands):
     def _jacobi_pass(self, inv_h2, p_in, p_out, lam_in, lam_out, last, partials, count, k):
         """One Jacobi spring pass, applying first the volume step pending in `partials` (count 0: none)."""
         w = self.width
-        if self.jacobi_split:  # the same pass as a per-spring kernel + a gather (bitwise the same)
-            n_springs = len(self.topology.springs)
-            self._launch(constraints.project_springs_split, n_springs, device=self.device,
-                         inputs=[self.params, inv_h2, self.d_inv_mass, self.d_springs, self.d_rest_length,
-                                 self.d_jacobi_scale, self.d_end_slot, int(last), self.body, p_in, self.grad,
-                                 partials, count, self.volume_lambda, k, lam_in],
-                         outputs=[self.d_corr, lam_out, self.residual])
-            self._launch(constraints.gather_corrections, self.n_vertices, device=self.device,
-                         inputs=[self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.body, p_in,
-                                 self.grad, partials, count, self.volume_lambda, k, self.d_corr],
-                         outputs=[p_out])
-            return
         self._launch(constraints.project_springs_fused, (self.blocks, w), block_dim=w, device=self.device,
-                     inputs=[self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_end_split,
-                             self.d_spring_other, self.d_end_rest, w, int(last),
+                     inputs=[self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
+                             self.d_spring_index, self.d_rest_length, self.d_jacobi_scale, w, int(last),
                              self.body, p_in, self.grad, partials, count, self.volume_lambda, k, lam_in],
                      outputs=[p_out, lam_out, self.residual])
 

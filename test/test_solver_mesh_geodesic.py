@@ -92,19 +92,6 @@ def test_sphere_volume_constraint_within_five_iterations():
     assert worst < 1e-3
 
 
-def test_rows_list_structural_springs_before_bending():
-    """end_split[i] is where row i's bending springs start (the Jacobi gather picks the
-    compliance by it instead of reading a spring index)."""
-    from solver.mesh import build_topology
-    v, f = icosphere(2)
-    topo = build_topology(f, len(v))
-    entries = np.arange(len(topo.spring_other))
-    row = np.repeat(np.arange(len(v)), np.diff(topo.spring_offsets))
-    structural = topo.spring_index < topo.n_structural
-    np.testing.assert_array_equal(entries < topo.end_split[row], structural)
-    assert 0 < structural.sum() < len(entries)
-
-
 @pytest.mark.parametrize("mesh", ["icosphere:3", "sphere:5000"])
 def test_spring_colours_share_no_vertex_and_cover_every_spring(mesh):
     """Gauss-Seidel projects a colour's springs in parallel: no two may share a vertex. Colour c is
