@@ -79,7 +79,7 @@ balloon_sim:
       relaxation: 1.5  # Jacobi over-relaxation of the averaged spring corrections [applied at the next reset]
       damping: 0.0  # 1/s, decay rate of deformation velocities (0 = none; quasi-static runs) [applied at the next reset]
       cuda_graph: true  # capture a frame as a CUDA graph on cuda devices [read-only: set at start-up]
-      fused_iterations: false  # GPU: volume step fused into the spring pass (fewer launches; matches the default sequence on an H200, 1.06-1.11x faster) [applied at the next reset]
+      fused_iterations: true  # GPU: volume step fused into the spring pass (fewer launches; matches the unfused sequence; H200: Jacobi 9-11% faster up to 100k vertices, 3% slower at 1M, Gauss-Seidel 2.5-3% faster) [applied at the next reset]
       block_loop_max_vertices: 1024  # CUDA: up to this many vertices a substep runs as one launch of one block (block_loop.py; the CPU always). Measured on an H200: 1.8x (GS) / 1.07x (Jacobi) faster at 642 vertices, slower from 2.6k on (one multiprocessor does all the work) [applied at the next reset]
       guards: true  # check every frame; roll back and retry with more substeps [applied at the next reset]
       max_substeps: 64  # the guards' retry limit [applied at the next reset]

@@ -114,8 +114,9 @@ class SolverConfig:
     relaxation: float = 1.5  # Jacobi over-relaxation of the averaged spring corrections
     damping: float = 0.0  # 1/s, decay rate of deformation velocities (0 = none; quasi-static runs)
     cuda_graph: bool = True  # capture a frame as a CUDA graph on cuda devices
-    fused_iterations: bool = False  # GPU: volume step fused into the spring pass (fewer launches;
-    #                                matches the default sequence on an H200, 1.06-1.11x faster)
+    fused_iterations: bool = True  # GPU: volume step fused into the spring pass (fewer launches;
+    #                               matches the unfused sequence; H200: Jacobi 9-11% faster up to
+    #                               100k vertices, 3% slower at 1M, Gauss-Seidel 2.5-3% faster)
     block_loop_max_vertices: int = 1024  # CUDA: up to this many vertices a substep runs as one launch
     #                                     of one block (block_loop.py; the CPU always). Measured on an
     #                                     H200: 1.8x (GS) / 1.07x (Jacobi) faster at 642 vertices,

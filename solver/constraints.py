@@ -118,15 +118,6 @@ def project_spring(
     return strain
 
 
-@wp.func
-def colour_spring(colour_offsets: wp.array(dtype=wp.vec2i), c: int, t: int):
-    """The t-th spring of colour c: its structural run first, then its bending run."""
-    n_s = colour_offsets[c + 1][0] - colour_offsets[c][0]
-    if t < n_s:
-        return colour_offsets[c][0] + t
-    return colour_offsets[c][1] + (t - n_s)
-
-
 @wp.kernel
 def project_springs_colour(
     # Model:
@@ -135,8 +126,9 @@ def project_springs_colour(
     inv_mass_rest: wp.array(dtype=float),
     springs: wp.array(dtype=wp.vec2i),  # each kind sorted by colour: no two springs of a colour share a vertex
     rest_length: wp.array(dtype=float),
-    colour_offsets: wp.array(dtype=wp.vec2i),  # (C+1,) the structural and bending runs of each colour
-    c: int,  # the colour swept
+    first_structural: int,  # this colour: its structural run starts here and has n_structural springs,
+    n_structural: int,  # its bending run starts at first_bending (launch scalars, so no thread
+    first_bending: int,  # waits on a load to find its spring)
     report: int,
     # State in / out:
     body: wp.array(dtype=Body),
@@ -146,7 +138,10 @@ def project_springs_colour(
 ):
     """Gauss-Seidel over colours on the GPU: the springs of one colour in parallel."""
     b = body[0]
-    s = colour_spring(colour_offsets, c, wp.tid())
+    t = wp.tid()
+    s = first_structural + t
+    if t >= n_structural:
+        s = first_bending + (t - n_structural)
     strain = project_spring(params, inv_dt2, inv_mass_rest, springs, rest_length, s,
                             float(b.mass_scale), float(b.rest_scale), p, lam)
     if report != 0:

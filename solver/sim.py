@@ -165,9 +165,9 @@ class BalloonSim(Commands):
         self.blocks = n_blocks(n, self.width)
         self.volume_partials = wp.zeros((VOLUME_COLUMNS, self.blocks), dtype=wp.float64, device=dev)
         self.volume_lambda = wp.zeros(2 * cfg.solver.iterations + 2, dtype=wp.float64, device=dev)
-        # Fused iterations (constraints.py) save launches on a GPU (1.03-1.13x measured on an H100,
-        # before the reduction fix, so opt-in until re-verified there); on the CPU launches are
-        # cheap and the fused kernels' extra gathers are not. The tests run both paths.
+        # Fused iterations (constraints.py) save launches on a GPU (the default since session 5:
+        # H200, bench/results/gpu/h200_run5); on the CPU launches are cheap and the fused kernels'
+        # extra gathers are not. The tests run both paths.
         is_cpu = wp.get_device(dev).is_cpu
         self.fused = bool(cfg.solver.fused_iterations) and not is_cpu
         # A whole substep (forces, rigid step, predict, the constraint loop, area floor, finish,
@@ -461,10 +461,10 @@ class BalloonSim(Commands):
             return
         co = self.colour_offsets
         for c in range(len(co) - 1):
-            count = (co[c + 1][0] - co[c][0]) + (co[c + 1][1] - co[c][1])
-            self._launch(constraints.project_springs_colour, count, device=dev,
+            n_structural, n_bending = co[c + 1][0] - co[c][0], co[c + 1][1] - co[c][1]
+            self._launch(constraints.project_springs_colour, n_structural + n_bending, device=dev,
                       inputs=[prm, inv_h2, self.d_inv_mass, self.d_springs, self.d_rest_length,
-                              self.d_colour_offsets, c, int(last), self.body, p, lam, self.residual])
+                              co[c][0], n_structural, co[c][1], int(last), self.body, p, lam, self.residual])
 
     def _volume_partials(self, p):
         """grad V at p and the sums the volume step needs: (partials, how many)."""

@@ -51,3 +51,33 @@ def test_fused_matches_unfused(method, mesh, blocks_of_256, monkeypatch):
     np.testing.assert_allclose(b.com, a.com, atol=1e-5 * size)
     # and the fused path's volume is the mesh's (host float64 divergence theorem)
     assert abs(mesh_volume(x - b.com, fused.mesh.faces) - b.volume) < 1e-4 * b.volume
+
+
+def test_colour_launches_sweep_what_the_serial_sweep_does():
+    """The GPU's one-launch-per-colour Gauss-Seidel sweep (project_springs_colour: a colour is a
+    structural run plus a bending run) against the CPU's serial sweep, both run here on the same
+    state: springs within a colour share no vertex, so the two must agree bitwise."""
+    from solver import constraints
+
+    sim = make_sim(mesh={"path": "icosphere:3", "size": 0.2}, solver={"guards": False})
+    inflate_then_release(sim, 0.2, 5, 3)
+    dev, co = sim.device, sim.colour_offsets
+    outs = []
+    for serial in (True, False):
+        p, lam = wp.clone(sim.x), wp.zeros_like(sim.lam[0])
+        res = wp.zeros(1, dtype=float, device=dev)
+        common = [sim.params, 3600.0, sim.d_inv_mass, sim.d_springs, sim.d_rest_length]
+        if serial:
+            wp.launch(constraints.project_springs_serial, 1, device=dev,
+                      inputs=common + [sim.d_colour_offsets, 1, sim.body, p, lam, res])
+        else:
+            for c in range(len(co) - 1):
+                n_s, n_b = co[c + 1][0] - co[c][0], co[c + 1][1] - co[c][1]
+                wp.launch(constraints.project_springs_colour, n_s + n_b, device=dev,
+                          inputs=common + [co[c][0], n_s, co[c][1], 1, sim.body, p, lam, res])
+        outs.append((p.numpy(), lam.numpy(), res.numpy()))
+    (p0, l0, r0), (p1, l1, r1) = outs
+    assert np.count_nonzero(l0) > 0.9 * len(l0) and r0[0] > 0
+    np.testing.assert_array_equal(p0, p1)
+    np.testing.assert_array_equal(l0, l1)
+    np.testing.assert_array_equal(r0, r1)
