@@ -222,6 +222,8 @@ def colour_springs_iterated(pairs: np.ndarray, n_vertices: int, work: int = 300_
     icospheres of 642 / 2.6k / 10k vertices and a 20k Fibonacci sphere 14; from ~150k springs on
     there is no time for a pass at start-up and the greedy colours stay (41k / 164k icospheres
     17, a 100k Fibonacci sphere 16)."""
+    if len(pairs) == 0:
+        return np.zeros(0, dtype=np.int64)
     key = (hashlib.sha1(np.ascontiguousarray(pairs, dtype=np.int64).tobytes()).hexdigest(), n_vertices, work)
     if key in _COLOURS:  # sims on one mesh (tests, remeshing back and forth) colour it once
         return _COLOURS[key].copy()
