@@ -22,6 +22,9 @@ import warp as wp
 
 from .types import Body, Params
 
+# forward only: nothing differentiates through the solver (halves the kernels' compile time)
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.func
 def volume_terms(p: wp.array(dtype=wp.vec3), face_offsets: wp.array(dtype=int), face_pair: wp.array(dtype=wp.vec2i),

@@ -8,6 +8,9 @@ import warp as wp
 from . import membrane
 from .types import REACTION_GEODESIC, Body, Control, Params
 
+# forward only: nothing differentiates through the solver (halves the kernels' compile time)
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.func
 def vertex_normal(i: int, x: wp.array(dtype=wp.vec3), face_offsets: wp.array(dtype=int),

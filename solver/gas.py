@@ -6,6 +6,9 @@ import warp as wp
 
 from .types import FLOW_BERNOULLI, Body, Control, Params
 
+# forward only: nothing differentiates through the solver (halves the kernels' compile time)
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.func
 def bernoulli_outflow(dp: wp.float64, rho: wp.float64, area: wp.float64):

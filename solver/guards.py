@@ -9,6 +9,9 @@ import warp as wp
 
 from .types import Body
 
+# forward only: nothing differentiates through the solver (halves the kernels' compile time)
+wp.set_module_options({"enable_backward": False})
+
 # verdict slots
 NONFINITE_VERTICES = 0  # count
 MAX_DEFORMATION_SPEED = 1  # m/s, |v - v_com| (spin is exact and excluded)

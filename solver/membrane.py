@@ -20,6 +20,9 @@ import warp as wp
 
 from .types import Body, Params
 
+# forward only: nothing differentiates through the solver (halves the kernels' compile time)
+wp.set_module_options({"enable_backward": False})
+
 
 def rest_frames(vertices: np.ndarray, faces: np.ndarray):
     """Dm^-1 (2x2, in each triangle's own rest frame) and rest area A0 (m^2) per face."""

@@ -12,6 +12,9 @@ the same kernels, the same order of additions for a given device.
 """
 import warp as wp
 
+# forward only: nothing differentiates through the solver (halves the kernels' compile time)
+wp.set_module_options({"enable_backward": False})
+
 TILE = 256  # threads per block on the GPU
 
 

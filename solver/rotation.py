@@ -11,6 +11,9 @@ import warp as wp
 
 from .types import Body, Params
 
+# forward only: nothing differentiates through the solver (halves the kernels' compile time)
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.func
 def quat_from_rotation_vector(theta: wp.vec3d):
