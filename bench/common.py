@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import csv
 import datetime as _dt
-import hashlib
 import importlib.util
 import json
 import math
@@ -211,30 +210,6 @@ def geodesic_method(n_vertices: int) -> str:
 
 
 _MESHES: dict = {}
-_TOPOLOGY: dict = {}
-_PATCHED = False
-
-
-def _install_topology_cache() -> None:
-    """build_topology (greedy spring colouring, a Python loop: ~10 s at 655k vertices) is a pure
-    function of the faces; the benchmark builds many sims on one mesh, so it is memoised here."""
-    global _PATCHED
-    if _PATCHED:
-        return
-    import solver.sim as sim_mod
-
-    original = sim_mod.build_topology
-
-    def cached(faces, n_vertices):
-        f = np.ascontiguousarray(faces)
-        key = (int(n_vertices), f.shape, hashlib.sha1(f.tobytes()).hexdigest())
-        if key not in _TOPOLOGY:
-            _TOPOLOGY.clear()  # one mesh at a time is enough; keeps host memory flat
-            _TOPOLOGY[key] = original(faces, n_vertices)
-        return _TOPOLOGY[key]
-
-    sim_mod.build_topology = cached
-    _PATCHED = True
 
 
 def load_mesh_cached(path: str, size: float, fill_holes: bool = False):
@@ -250,11 +225,10 @@ def load_mesh_cached(path: str, size: float, fill_holes: bool = False):
 
 def make_sim(cfg: dict):
     """Simulator from a config dict (solver.make_simulator where it exists: shell or rigid
-    fidelity), reusing the loaded mesh and its topology."""
+    fidelity), reusing the loaded mesh (the solver memoises its topology)."""
     import solver
     from solver import SimConfig
 
-    _install_topology_cache()
     c = SimConfig.from_dict(cfg)
     mesh = load_mesh_cached(c.mesh.path, c.mesh.size, c.mesh.fill_holes)
     factory = getattr(solver, "make_simulator", None) or solver.BalloonSim

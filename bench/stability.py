@@ -179,9 +179,8 @@ def _build(case: dict):
     wp.config.quiet = True
     import solver
     from solver import SimConfig, ShellMesh
-    from .common import _install_topology_cache, load_mesh_cached
+    from .common import load_mesh_cached
 
-    _install_topology_cache()
     cfg_d = _deep(case["cfg"])
     mod = case.get("mesh_mod") or {}
     base = load_mesh_cached(cfg_d["mesh"]["path"], cfg_d["mesh"].get("size", SIZE))

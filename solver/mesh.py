@@ -148,8 +148,24 @@ class Topology:
     #                             springs[o[c,1]:o[c+1,1]] (bending); no two springs of a colour share a vertex
 
 
+_TOPOLOGIES: dict = {}  # (vertices, faces' shape, digest) -> Topology, newest last
+_CACHED_SPRINGS = 2_000_000  # older topologies stay while all together hold fewer springs (host memory)
+
+
 def build_topology(faces: np.ndarray, n_vertices: int) -> Topology:
-    faces = np.asarray(faces, dtype=np.int64)
+    """The mesh's topology, memoised: a pure function of the faces, and colouring its springs is
+    a Python loop (~10 s at 655k vertices), so simulators on one mesh (benchmarks, tests,
+    remeshing back and forth) share one Topology, whose arrays are read-only."""
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    key = (int(n_vertices), faces.shape, hashlib.sha1(faces.tobytes()).hexdigest())
+    topo = _TOPOLOGIES.pop(key, None) or _build_topology(faces, n_vertices)
+    _TOPOLOGIES[key] = topo
+    while len(_TOPOLOGIES) > 1 and sum(len(t.springs) for t in _TOPOLOGIES.values()) > _CACHED_SPRINGS:
+        _TOPOLOGIES.pop(next(iter(_TOPOLOGIES)))
+    return topo
+
+
+def _build_topology(faces: np.ndarray, n_vertices: int) -> Topology:
     # Structural springs = unique edges; bending = the two vertices opposite each shared edge (Fig 1).
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     opp = np.concatenate([faces[:, 2], faces[:, 0], faces[:, 1]])
@@ -192,13 +208,17 @@ def build_topology(faces: np.ndarray, n_vertices: int) -> Topology:
     face_offsets = np.concatenate([[0], np.cumsum(fcounts)])
 
     scale = 1.0 / np.maximum(counts[springs[:, 0]], counts[springs[:, 1]])
-    return Topology(
+    topo = Topology(
         springs=springs.astype(np.int32), n_structural=n_struct,
         spring_offsets=spring_offsets.astype(np.int32), spring_other=others[order].astype(np.int32),
         spring_index=sids[order].astype(np.int32),
         face_offsets=face_offsets.astype(np.int32), face_pair=pair[forder].astype(np.int32),
         face_index=fids[forder].astype(np.int32), jacobi_scale=scale.astype(np.float32),
         colour_offsets=colour_offsets.astype(np.int64))
+    for a in vars(topo).values():
+        if isinstance(a, np.ndarray):
+            a.flags.writeable = False  # shared by every simulator on this mesh
+    return topo
 
 
 def colour_springs(pairs: np.ndarray, n_vertices: int) -> np.ndarray:
@@ -224,9 +244,6 @@ def colour_springs_iterated(pairs: np.ndarray, n_vertices: int, work: int = 300_
     17, a 100k Fibonacci sphere 16)."""
     if len(pairs) == 0:
         return np.zeros(0, dtype=np.int64)
-    key = (hashlib.sha1(np.ascontiguousarray(pairs, dtype=np.int64).tobytes()).hexdigest(), n_vertices, work)
-    if key in _COLOURS:  # sims on one mesh (tests, remeshing back and forth) colour it once
-        return _COLOURS[key].copy()
     best = colour_springs(pairs, n_vertices)
     c = best
     for k in range(max(0, work // max(len(pairs), 1) - 1)):
@@ -240,13 +257,7 @@ def colour_springs_iterated(pairs: np.ndarray, n_vertices: int, work: int = 300_
         c[order] = colour_springs(pairs[order], n_vertices)
         if c.max() < best.max():
             best = c
-    if len(_COLOURS) >= 16:
-        _COLOURS.pop(next(iter(_COLOURS)))
-    _COLOURS[key] = best
-    return best.copy()
-
-
-_COLOURS: dict = {}
+    return best
 
 
 def lumped_masses(vertices: np.ndarray, faces: np.ndarray, total_mass: float) -> np.ndarray:
