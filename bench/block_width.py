@@ -11,7 +11,7 @@ import argparse
 import ctypes
 from pathlib import Path
 
-from .common import REPO, log, make_sim, metadata, print_table, write_csv, write_json
+from .common import REPO, init_cuda_only, log, make_sim, metadata, print_table, write_csv, write_json
 from .scaling import steady_scene
 from .scenes import timing_cfg
 
@@ -79,12 +79,7 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--out", default=str(REPO / "bench" / "results"))
     args = ap.parse_args(argv)
-    import warp as wp
-
-    wp.config.quiet = True
-    wp.init()
-    if not wp.get_device(args.device).is_cuda:
-        log("block_width: CUDA only (block widths and registers are a GPU question)")
+    if not init_cuda_only(args.device, "block_width", "block widths and registers are a GPU question"):
         return 1
     rows = []
     for mesh in args.meshes.split(","):

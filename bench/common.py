@@ -197,6 +197,18 @@ def print_table(rows: list[dict], cols: list[str], title: str = "") -> None:
 
 
 # ---- sims -------------------------------------------------------------------------------------
+def init_cuda_only(device: str, bench: str, why: str) -> bool:
+    """Warp initialised quietly for a GPU-only bench: True on a CUDA device, else it says why not."""
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.init()
+    if wp.get_device(device).is_cuda:
+        return True
+    log(f"{bench}: CUDA only ({why})")
+    return False
+
+
 def has_module(name: str) -> bool:
     return importlib.util.find_spec(name) is not None
 

@@ -13,7 +13,7 @@ import argparse
 from collections import defaultdict
 from pathlib import Path
 
-from .common import REPO, log, make_sim, metadata, write_csv, write_json
+from .common import REPO, init_cuda_only, log, make_sim, metadata, write_csv, write_json
 from .scaling import steady_scene
 from .scenes import timing_cfg
 
@@ -61,12 +61,7 @@ def main(argv=None) -> int:
     ap.add_argument("--methods", default="jacobi:fused,jacobi,gauss_seidel")
     ap.add_argument("--out", default=str(REPO / "bench" / "results"))
     args = ap.parse_args(argv)
-    import warp as wp
-
-    wp.config.quiet = True
-    wp.init()
-    if not wp.get_device(args.device).is_cuda:
-        log("kernel_profile: CUDA only (no device timer on the CPU)")
+    if not init_cuda_only(args.device, "kernel_profile", "no device timer on the CPU"):
         return 1
     rows, summaries = [], []
     for mesh in args.meshes.split(","):

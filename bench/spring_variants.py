@@ -32,7 +32,7 @@ import warp as wp
 
 from solver.reduce import sum_partials
 
-from .common import REPO, log, make_sim, metadata, write_json
+from .common import REPO, init_cuda_only, log, make_sim, metadata, write_json
 from .scenes import timing_cfg
 
 
@@ -321,10 +321,7 @@ def main(argv=None) -> int:
     ap.add_argument("--meshes", default="icosphere:4,sphere:100000,sphere:1000000")
     ap.add_argument("--out", default=str(REPO / "bench" / "results"))
     args = ap.parse_args(argv)
-    wp.config.quiet = True
-    wp.init()
-    if not wp.get_device(args.device).is_cuda:
-        log("spring_variants: CUDA only (graphs)")
+    if not init_cuda_only(args.device, "spring_variants", "graphs"):
         return 1
     results = []
     for mesh in args.meshes.split(","):
