@@ -43,13 +43,14 @@ def jacobi_phase(params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=f
                  spring_index: wp.array(dtype=int), rest_length: wp.array(dtype=float),
                  jacobi_scale: wp.array(dtype=float), mass_scale: float, rest_scale: float,
                  p_in: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3), lambda_in: wp.array(dtype=float),
-                 p_out: wp.array(dtype=wp.vec3), lambda_out: wp.array(dtype=float), lane: int, width: int):
+                 p_out: wp.array(dtype=wp.vec3), lambda_out: wp.array(dtype=float), report: int, lane: int,
+                 width: int):
     worst = float(0.0)
     i = lane
     while i < p_in.shape[0]:
         p_new, w = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
                                  rest_length, jacobi_scale, mass_scale, rest_scale, p_in, grad, 0.0, 0,
-                                 lambda_in, lambda_out, i)
+                                 lambda_in, lambda_out, report, i)
         p_out[i] = p_new
         worst = wp.max(worst, w)
         i += width
@@ -236,15 +237,16 @@ def solve_substep(
     for it in range(iterations):
         worst = float(0.0)
         odd = it % 2
+        last = int(it == iterations - 1)  # only the last iteration's strain is reported
         if jacobi != 0:
             if odd == 0:
                 worst = jacobi_phase(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
                                      rest_length, jacobi_scale, mass_scale, rest_scale, p_a, grad, lambda_a,
-                                     p_b, lambda_b, lane, width)
+                                     p_b, lambda_b, last, lane, width)
             else:
                 worst = jacobi_phase(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
                                      rest_length, jacobi_scale, mass_scale, rest_scale, p_b, grad, lambda_b,
-                                     p_a, lambda_a, lane, width)
+                                     p_a, lambda_a, last, lane, width)
             block_barrier(0)
         else:
             for c in range(colour_offsets.shape[0] - 1):
@@ -263,7 +265,7 @@ def solve_substep(
             dlam = volume_phase(params, inv_dt2_64, inv_mass_rest, face_offsets, face_pair, b, lam_v, p_a, grad,
                                 sums, lane, width)
         lam_v = lam_v + dlam
-        if it == iterations - 1:
+        if last != 0:
             wp.atomic_max(residual, 0, worst)
     if jacobi != 0 and iterations % 2 == 1:  # the result is in p_b
         finish_phase(inv_mass_rest, face_offsets, face_pair, area_rest, min_area_fraction, h, b, p_b, p_a, p_pred,

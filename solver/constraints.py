@@ -253,9 +253,10 @@ def corrected(p: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3), inv_mas
 
 @wp.func
 def jacobi_term(params: Params, inv_dt2: float, p_i: wp.vec3, w_i: float, p_j: wp.vec3, w_j: float, s: int,
-                rest: float, scale: float, lam: float):
-    """Vertex i's end of spring s in a Jacobi pass: (dlambda, dp_i, |C| / L0). Both ends evaluate
-    the same operands in the same order, so they agree on dlambda without atomics."""
+                rest: float, scale: float, lam: float, report: int):
+    """Vertex i's end of spring s in a Jacobi pass: (dlambda, dp_i, |C| / L0; the strain only when
+    `report`, else 0: it costs a division a spring). Both ends evaluate the same operands in the
+    same order, so they agree on dlambda without atomics."""
     d = p_i - p_j
     length = wp.length(d)
     alpha = params.bending_compliance
@@ -270,7 +271,8 @@ def jacobi_term(params: Params, inv_dt2: float, p_i: wp.vec3, w_i: float, p_j: w
         c = length - rest
         dlam = (-c - alpha_t * lam) / denom * params.relaxation * scale
         dp = (w_i * dlam / length) * d
-        strain = wp.abs(c) / rest
+        if report != 0:
+            strain = wp.abs(c) / rest
     return dlam, dp, strain
 
 
@@ -280,10 +282,10 @@ def jacobi_vertex(
     spring_other: wp.array(dtype=int), spring_index: wp.array(dtype=int), rest_length: wp.array(dtype=float),
     jacobi_scale: wp.array(dtype=float), mass_scale: float, rest_scale: float, p_in: wp.array(dtype=wp.vec3),
     grad: wp.array(dtype=wp.vec3), shift: float, pending: int, lambda_in: wp.array(dtype=float),
-    lambda_out: wp.array(dtype=float), i: int,
+    lambda_out: wp.array(dtype=float), report: int, i: int,
 ):
     """Vertex i's Jacobi spring pass (after the pending volume correction `shift`, pending 0: none):
-    its new position and the largest |C| / L0 of its springs; writes the multipliers of the springs
+    its new position and (when `report`) the largest |C| / L0 of its springs; writes the multipliers of the springs
     it owns (the lower-numbered end). (Taking four springs at a time, loads first, made the pass
     slower on an H200: 0.63 against 0.50 ms a frame at 100k, 4.4 against 3.0 at 1M; session 4.)"""
     w_i = inv_mass_rest[i] / mass_scale
@@ -296,7 +298,7 @@ def jacobi_vertex(
         lam = lambda_in[s]
         dlam, g, strain = jacobi_term(params, inv_dt2, p_i, w_i, corrected(p_in, grad, inv_mass_rest, j, shift, pending),
                                       inv_mass_rest[j] / mass_scale, s, rest_length[s] * rest_scale, jacobi_scale[s],
-                                      lam)
+                                      lam, report)
         dp += g
         worst = wp.max(worst, strain)
         if i < j:
@@ -339,7 +341,7 @@ def project_springs_fused(
     if i < p_in.shape[0]:
         p_new, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
                                      rest_length, jacobi_scale, float(b.mass_scale), float(b.rest_scale), p_in, grad,
-                                     float(dlam_v / b.mass_scale), count, lambda_in, lambda_out, i)
+                                     float(dlam_v / b.mass_scale), count, lambda_in, lambda_out, report, i)
         p_out[i] = p_new
         if report != 0:
             wp.atomic_max(residual, 0, worst)  # max is order-independent: still deterministic
