@@ -44,11 +44,15 @@ def measure_default(mesh: str, method: str, device: str, frames: int, block_max:
     steady_scene(sim)
     t = perf.time_frames(sim, device, frames, warmup=10, per_frame=False)
     out = {"mesh": mesh, "n_vertices": sim.n_vertices, "method": method, "block_loop": sim.block_loop,
-           "ms_default": t["ms_mean"], "spring_residual_end": sim.state().spring_residual, "ms_fused": None}
-    if not sim.block_loop and not sim.fused and wp_is_cuda(device):  # the fused iteration beside it
-        sim.fused = True
-        out["ms_fused"] = perf.time_frames(sim, device, frames, warmup=10, per_frame=False)["ms_mean"]
-        sim.fused = False
+           "ms_default": t["ms_mean"], "spring_residual_end": sim.state().spring_residual,
+           "ms_fused": None, "ms_unfused": None}
+    if not sim.block_loop and wp_is_cuda(device):  # the fused and the unfused iteration side by side
+        default = sim.fused
+        out["ms_fused" if default else "ms_unfused"] = t["ms_mean"]
+        sim.fused = not default
+        out["ms_unfused" if default else "ms_fused"] = perf.time_frames(sim, device, frames, warmup=10,
+                                                                         per_frame=False)["ms_mean"]
+        sim.fused = default
     return out
 
 
@@ -78,7 +82,8 @@ def main(argv=None) -> int:
         for method in ("jacobi", "gauss_seidel"):
             if args.default_path:
                 r = measure_default(mesh, method, args.device, args.frames, args.block_max)
-                fused = f", fused {r['ms_fused']:.3f} ms/frame" if r["ms_fused"] is not None else ""
+                fused = (f", fused {r['ms_fused']:.3f} / unfused {r['ms_unfused']:.3f} ms/frame"
+                         if r["ms_fused"] is not None else "")
                 log(f"{mesh} N={r['n_vertices']} {method}: {r['ms_default']:.3f} ms/frame "
                     f"(block loop {'on' if r['block_loop'] else 'off'}, strain {r['spring_residual_end']:.3g}){fused}")
             else:
@@ -86,7 +91,7 @@ def main(argv=None) -> int:
                 log(f"{mesh} N={r['n_vertices']} {method}: block {r['ms_block']:.3f} ms, multi-launch "
                     f"{r['ms_multi']:.3f} ms -> x{r['multi_over_block']:.2f}")
             rows.append(r)
-    cols = (["ms_default", "ms_fused", "block_loop", "spring_residual_end"] if args.default_path
+    cols = (["ms_default", "ms_fused", "ms_unfused", "block_loop", "spring_residual_end"] if args.default_path
             else ["ms_block", "ms_multi", "multi_over_block"])
     print_table(rows, ["mesh", "n_vertices", "method"] + cols, "block loop:")
     meta = metadata(args.device, False)
