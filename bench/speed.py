@@ -34,7 +34,10 @@ def _ours(ctx, subdiv: int) -> dict:
         for reaction in ("geodesic", "uniform"):
             modes = None if reaction == "geodesic" else ([True] if ctx.is_cuda else [False])
             for r in measure(ctx, mesh, method, reaction, modes):
-                if r.get("fused", "off") == "off":  # the default: the first such row (then the multi-launch one)
+                # the unfused iteration, the first such row (then the multi-launch one): the GPU
+                # default until session 5 and what the uniform ("simple PBD") rows time too; the
+                # fused default is 2.5-11% faster (scaling's fused rows)
+                if r.get("fused", "off") == "off":
                     out.setdefault((method, reaction, r["cuda_graph"]), r)
     return out
 
