@@ -23,14 +23,16 @@ VARIANTS = [  # (name, threads, extra wp.kernel options)
 ]
 
 
-def kernel_attributes(kernel, device) -> dict:
-    """Registers a thread and local (spill) bytes of a loaded CUDA kernel, from the driver."""
+def kernel_attributes(kernel, device, width: int) -> dict:
+    """Registers a thread and local (spill) bytes of a loaded CUDA kernel, from the driver. The
+    module is looked up by the block width it was loaded for (Module.get_kernel_hooks finds only
+    the default width of 256: the wider rows of session 6's H100 run read nothing)."""
     import warp as wp
 
     try:
         cuda = ctypes.CDLL("libcuda.so.1")
         dev = wp.get_device(device)
-        hooks = kernel.module.get_kernel_hooks(kernel, dev)
+        hooks = kernel.module.execs[(dev.context, width)].get_kernel_hooks(kernel)
         out = {}
         for name, attr in (("registers", 4), ("local_bytes", 3), ("max_threads", 0)):
             v = ctypes.c_int(0)
@@ -62,7 +64,7 @@ def measure(mesh: str, method: str, device: str, frames: int) -> list[dict]:
             t = perf.time_frames(sim, device, frames, warmup=10, per_frame=False)
             row = {"mesh": mesh, "n_vertices": sim.n_vertices, "method": method, "variant": name,
                    "threads": width, "ms_frame": t["ms_mean"], "spring_residual_end": sim.state().spring_residual}
-            row.update(kernel_attributes(k, device))
+            row.update(kernel_attributes(k, device, width))
             rows.append(row)
             log(f"{mesh} N={sim.n_vertices} {method} {name}: {t['ms_mean']:.3f} ms/frame, "
                 f"{row.get('registers')} registers, {row.get('local_bytes')} B local")
