@@ -121,6 +121,9 @@ class SolverConfig:
     #                                     of one block (block_loop.py; the CPU always). Measured on an
     #                                     H200: 1.8x (GS) / 1.07x (Jacobi) faster at 642 vertices,
     #                                     slower from 2.6k on (one multiprocessor does all the work)
+    cpu_threads: int = 0  # CPU: threads that share each substep (the block loop); 0 = one per usable
+    #                       core, at most 2 (what was measured: 2 cores), from 2000 vertices on. Sums
+    #                       are added in an order that depends on the count: results agree to rounding
     guards: bool = True  # check every frame; roll back and retry with more substeps
     max_substeps: int = 64  # the guards' retry limit
     max_edge_fraction: float = 1.0  # a vertex may deform at most this share of an edge per substep
@@ -235,6 +238,9 @@ class SimConfig:
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             raise ConfigError("solver.block_loop_max_vertices must be an integer >= 0, "
                               f"got {self.solver.block_loop_max_vertices!r}")
+        value = self.solver.cpu_threads
+        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 256:
+            raise ConfigError(f"solver.cpu_threads must be an integer in 0..256 (0: automatic), got {value!r}")
         positive("solver", "max_edge_fraction", self.solver.max_edge_fraction)
         positive("solver", "max_spring_residual", self.solver.max_spring_residual)
         positive("solver", "max_folded_fraction", self.solver.max_folded_fraction, allow_zero=True)

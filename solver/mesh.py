@@ -29,8 +29,18 @@ class ShellMesh:
 
 
 def icosphere(subdivisions: int, radius: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """trimesh's icosphere with its vertices numbered from the top down (by falling z, like the
+    Fibonacci sphere). Subdivision appends each level's midpoints, so neighbours were numbered
+    far apart; in height order a run of vertex numbers is a band of the sphere, which is what
+    lets the CPU threads (block_loop.Team) work on disjoint memory: 2 threads took 0.96x the
+    one-thread frame at 10k vertices in trimesh's order, 1.69x in this one (and one thread 3%
+    less)."""
     m = trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius)
-    return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int32)
+    v, f = np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces)
+    order = np.argsort(-v[:, 2], kind="stable")
+    new_index = np.empty_like(order)
+    new_index[order] = np.arange(len(order))
+    return v[order], new_index[f].astype(np.int32)
 
 
 def fibonacci_sphere(n: int, radius: float = 1.0) -> tuple[np.ndarray, np.ndarray]:

@@ -19,16 +19,22 @@ TILE = 256  # threads per block on the GPU
 
 
 @wp.func
-def sum_partials(partials: wp.array2d(dtype=wp.float64), row: int, count: int, lane: int, width: int):
-    """Sum of partials[row, :count] by one block: each thread adds a strided share serially,
-    then one tile sum (one tile op per call: no shared tile is reused while another thread may
-    still read it). The total is meant for lane 0. Every thread of the block must call it."""
+def lane_share(partials: wp.array2d(dtype=wp.float64), row: int, count: int, lane: int, width: int):
+    """This lane's strided share of partials[row, :count], added serially."""
     acc = wp.float64(0.0)
     c = lane
     while c < count:
         acc += partials[row, c]
         c += width
-    return wp.tile_sum(wp.tile(acc))[0]
+    return acc
+
+
+@wp.func
+def sum_partials(partials: wp.array2d(dtype=wp.float64), row: int, count: int, lane: int, width: int):
+    """Sum of partials[row, :count] by one block: each thread adds a strided share serially,
+    then one tile sum (one tile op per call: no shared tile is reused while another thread may
+    still read it). The total is meant for lane 0. Every thread of the block must call it."""
+    return wp.tile_sum(wp.tile(lane_share(partials, row, count, lane, width)))[0]
 
 
 @wp.kernel

@@ -175,7 +175,16 @@ class BalloonSim(Commands):
         # (bitwise the multi-launch sequence, ~60 launches fewer a substep); on a GPU while one
         # multiprocessor outruns those launches. The tests set it False to run the multi-launch path.
         self.block_loop = not self.rubber and (is_cpu or n <= cfg.solver.block_loop_max_vertices)
-        self.block_loop_width = block_width(dev) if is_cpu else block_loop.WIDTH
+        # On the CPU the block loop's lanes can be OS threads, each launching the kernel once
+        # (Warp runs a CPU launch on the calling thread, without the GIL): the second core.
+        fibers = is_cpu and wp.config.enable_cpu_blocks  # (tests: the GPU's block code path)
+        self.cpu_lanes = is_cpu and not fibers  # the block loop's variant without tile ops
+        self.cpu_threads = block_loop.cpu_threads(cfg.solver.cpu_threads, n) if self.cpu_lanes else 1
+        self.block_loop_width = (self.cpu_threads if self.cpu_threads > 1 else block_width(dev)) if is_cpu \
+            else block_loop.WIDTH
+        self._team_sync = wp.zeros(3, dtype=wp.int32, device=dev)
+        self._team_scratch = wp.zeros(max(self.cpu_threads, 1), dtype=wp.float64, device=dev)
+        self._team_pool = None  # the threads after the caller's, made at the first threaded substep
         self.d_colour_offsets = arr(topo.colour_offsets.astype(np.int32), wp.vec2i)
         self.outlet_frame = wp.zeros(2, dtype=wp.vec3d, device=dev)
         self.residual = wp.zeros(1, dtype=float, device=dev)
@@ -352,6 +361,23 @@ class BalloonSim(Commands):
         cmd.launch()
         self._recording.append(cmd.launch)
 
+    def _run_team(self, cmds):
+        """Run one recorded launch per CPU thread at once (this thread runs the first) and wait."""
+        from concurrent.futures import ThreadPoolExecutor
+
+        if self._team_pool is None:
+            self._team_pool = ThreadPoolExecutor(len(cmds) - 1, thread_name_prefix="balloon-lane")
+        others = [self._team_pool.submit(c.launch) for c in cmds[1:]]
+        try:
+            cmds[0].launch()
+        finally:
+            for f in others:
+                f.result()
+        if self._team_sync.numpy()[2]:  # a lane never reached a barrier: the substep is not valid
+            self._team_sync.zero_()
+            raise RuntimeError("the CPU threads of a substep lost each other at a barrier; "
+                               "set solver.cpu_threads: 1 and report this")
+
     def _call(self, fn):
         """A non-kernel step of the frame (e.g. zeroing an array), recorded likewise."""
         fn()
@@ -408,18 +434,29 @@ class BalloonSim(Commands):
         p_a, p_b = self.p
         l_a, l_b = self.lam
         if self.block_loop:  # the whole substep in one launch (block_loop.py)
-            w = self.block_loop_width
-            self._launch(block_loop.solve_substep, (1, w), block_dim=w, device=dev,
-                         inputs=[prm, h, h, inv_h2, inv_h2, self.cfg.solver.damping, self.d_rest_offset,
-                                 self.d_inv_mass, self.d_spring_offsets, self.d_spring_other, self.d_spring_index,
-                                 self.d_rest_length, self.d_jacobi_scale, self.d_springs, self.d_colour_offsets,
-                                 self.d_face_offsets, self.d_face_pair, self.d_pair_area,
-                                 self.cfg.shell.min_area_fraction, self.cfg.solver.iterations,
-                                 int(self.cfg.solver.method == "jacobi"), w, self.d_mass, self.d_geo,
-                                 self.d_corner_dm_inv, self.d_corner_area0, self.control, self.body, self.x, self.v,
-                                 self.normal, self.weight_cols, self.weight_sum, self.outlet_frame, self.moment_cols,
-                                 self.moment_sums, self.v_forced, p_a, p_b, self.p_pred, l_a, l_b, self.grad,
-                                 self.volume_sums, self.residual])
+            inputs = [prm, h, h, inv_h2, inv_h2, self.cfg.solver.damping, self.d_rest_offset,
+                      self.d_inv_mass, self.d_spring_offsets, self.d_spring_other, self.d_spring_index,
+                      self.d_rest_length, self.d_jacobi_scale, self.d_springs, self.d_colour_offsets,
+                      self.d_face_offsets, self.d_face_pair, self.d_pair_area,
+                      self.cfg.shell.min_area_fraction, self.cfg.solver.iterations,
+                      int(self.cfg.solver.method == "jacobi"), None, self.d_mass, self.d_geo,
+                      self.d_corner_dm_inv, self.d_corner_area0, self.control, self.body, self.x, self.v,
+                      self.normal, self.weight_cols, self.weight_sum, self.outlet_frame, self.moment_cols,
+                      self.moment_sums, self.v_forced, p_a, p_b, self.p_pred, l_a, l_b, self.grad,
+                      self.volume_sums, self.residual]
+            team_at = inputs.index(None)
+            w, threads = self.block_loop_width, self.cpu_threads if self.cpu_lanes else 1
+            kernel = block_loop.solve_substep_threads if self.cpu_lanes else block_loop.solve_substep
+            if threads <= 1:  # one block of w lanes (a GPU, the CPU's fibers) or one CPU thread
+                inputs[team_at] = block_loop.make_team(0, w, 1, self._team_sync, self._team_scratch)
+                self._launch(kernel, (1, w), block_dim=w, device=dev, inputs=inputs)
+                return
+            cmds = []
+            for lane in range(threads):  # one launch of one lane per thread
+                inputs[team_at] = block_loop.make_team(lane, threads, threads, self._team_sync, self._team_scratch)
+                cmds.append(wp.launch(kernel, (1, 1), block_dim=1, device=dev,
+                                      inputs=list(inputs), record_cmd=True))
+            self._call(lambda: self._run_team(cmds))
             return
         self._launch(forces.surface_pass, n, device=dev,
                   inputs=[self.d_face_offsets, self.d_face_pair, self.d_geo, self.control, self.x],
