@@ -7,13 +7,19 @@ launch's fixed time and doing microseconds of work. Here one block of `width` th
 all: each phase is a strided loop over the vertices (or one colour's springs) calling the same
 per-element wp.func as the kernel, block barriers stand where the kernel boundaries were, the
 sums are block sums, and lane 0 updates the body, which every thread reads back after a barrier.
-On the CPU (one thread, width 1) the result is bitwise the multi-launch sequence's
+On the CPU with one thread (width 1) the result is bitwise the multi-launch sequence's
 (test_solver_block_loop.py); on a GPU only the summation order differs.
 
-One block lives on one multiprocessor, so this pays only while the mesh is tiny: on an H200 1.81x
-(Gauss-Seidel) / 1.07x (Jacobi) faster at 642 vertices, 1.4-14x slower from 2.6k to 20k
-(bench/block_crossover.py). The sim uses it up to solver.block_loop_max_vertices on CUDA and
-always on the CPU (6-11% less frame time there: ~60 launch replays fewer a substep).
+On the CPU the lanes may also be OS threads (solver.cpu_threads; Team): the kernel is launched
+once per thread (Warp runs a CPU launch on the calling thread and releases the GIL), each thread
+takes a contiguous chunk of every phase, barriers are a spinning acquire/release barrier and the
+sums are the threads' partial sums added in lane order (test_solver_cpu_threads.py).
+
+One block lives on one multiprocessor, so on a GPU this pays only while the mesh is tiny: on an
+H200 1.81x (Gauss-Seidel) / 1.07x (Jacobi) faster at 642 vertices, 1.4-14x slower from 2.6k to
+20k (bench/block_crossover.py). The sim uses it up to solver.block_loop_max_vertices on CUDA and
+always on the CPU (6-11% less frame time there with one thread: ~60 launch replays fewer a
+substep; two threads on 2 cores: 1.3-1.9x less from 2.6k vertices, bench/cpu_threads.py).
 """
 import warp as wp
 
