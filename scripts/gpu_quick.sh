@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One short device call (when little device time is left): the CUDA solver tests, our default
 # path at each size, Newton's XPBD and the plain-PBD probe on the same icospheres (ratios from one
-# run), then the spring-pass variants, the block loop by width (and with CROSSOVER=1 the block-loop crossover). After the wheels are installed in /tmp/site
+# run), then the spring-pass variants (VARIANTS=0: not), the block loop by width (and with CROSSOVER=1 the block-loop crossover). After the wheels are installed in /tmp/site
 # (../shared/device/README.md); results under $OUT, most important first.
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
@@ -16,9 +16,11 @@ grep "ms/frame" "$OUT/sizes.log"
 (cd .baselines && timeout 70 python3 newton_probe.py cuda ${PROBE_SUBS:-4 5 6 7}; timeout 40 python3 pbd_probe.py cuda 4 5 6 7 8) \
   > "$OUT/probes.log" 2>&1
 grep "ms/frame" "$OUT/probes.log"
-timeout 90 python3 -m bench.spring_variants --meshes icosphere:4,sphere:100000,sphere:1000000 --out "$OUT/r" \
-  > "$OUT/variants.log" 2>&1
-grep "us/launch" "$OUT/variants.log"
+if [ "${VARIANTS:-1}" != 0 ]; then
+  timeout 90 python3 -m bench.spring_variants --meshes icosphere:4,sphere:100000,sphere:1000000 --out "$OUT/r" \
+    > "$OUT/variants.log" 2>&1
+  grep "us/launch" "$OUT/variants.log"
+fi
 timeout 70 python3 -m bench.block_width --frames 200 --out "$OUT/r" > "$OUT/block_width.log" 2>&1
 grep "ms/frame" "$OUT/block_width.log"
 if [ -n "${CROSSOVER:-}" ]; then
