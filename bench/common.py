@@ -102,6 +102,15 @@ def device_tag(device: str) -> str:
 _META: dict | None = None
 
 
+def _cpu_threads_auto():
+    try:
+        from solver import block_loop
+
+        return block_loop.cpu_threads(0, 10**9)
+    except (ImportError, AttributeError):  # an older solver (BENCH_COMMIT runs of old trees)
+        return None
+
+
 def metadata(device: str, quick: bool) -> dict:
     global _META
     if _META is None:
@@ -114,6 +123,8 @@ def metadata(device: str, quick: bool) -> dict:
             "device_tag": device_tag(device),
             "host_cpu": cpu_model(),
             "host_cores": os.cpu_count(),
+            # threads a CPU sim uses from 2000 vertices on (solver.cpu_threads: 0, automatic)
+            "cpu_threads_auto": _cpu_threads_auto(),
             "warp": wp.__version__,
             "numpy": np.__version__,
             "python": platform.python_version(),
