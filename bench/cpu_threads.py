@@ -4,13 +4,19 @@ sims stepped in alternating rounds so that host load falls on both alike; per-fr
 and best, the ratio of the medians, and how far the two trajectories are apart (the threads add
 the sums in another order, nothing else). The issue's CPU target is 20k vertices at 60 frames/s.
 
+Then the host shared: two processes stepping the same sim at once, each on 1 thread and then
+each on `--threads` threads (more threads than cores: a waiting thread must hand its core over).
+
     python -m bench.cpu_threads [--meshes icosphere:3,icosphere:4,...] [--threads 2] [--out DIR]
 
-Writes cpu_threads_cpu.csv / .json and cpu_threads_cpu.png (ms per frame against vertices).
+Writes cpu_threads_cpu.csv / .json (rows, and "shared" for the two-process runs) and
+cpu_threads_cpu.png (ms per frame against vertices).
 """
 from __future__ import annotations
 
 import argparse
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -51,6 +57,56 @@ def measure(mesh: str, method: str, threads: int, frames: int, rounds: int = 8) 
                     f"ms_best_{key}": float(a.min())})
     row["speedup_median"] = row["ms_median_1"] / row["ms_median_n"]
     row["fps_median_n"] = 1e3 / row["ms_median_n"]
+    return row
+
+
+def _stepping_sim(mesh: str, method: str, threads: int):
+    cfg = timing_cfg(mesh, method, "geodesic", "cpu")
+    cfg["solver"]["cpu_threads"] = threads
+    sim = make_sim(cfg)
+    steady_scene(sim)
+    for _ in range(3):
+        sim.step()
+    return sim
+
+
+def _ms_per_frame(sim, seconds: float) -> float:
+    t0, n = time.perf_counter(), 0
+    while time.perf_counter() - t0 < seconds:
+        sim.step()
+        n += 1
+    return 1e3 * (time.perf_counter() - t0) / n
+
+
+def worker(mesh: str, method: str, threads: int, seconds: float) -> int:
+    """The second process of measure_shared: set up, say so, wait for the start, step, report."""
+    sim = _stepping_sim(mesh, method, threads)
+    print("ready", flush=True)
+    sys.stdin.readline()
+    print(f"{_ms_per_frame(sim, seconds):.6f}", flush=True)
+    return 0
+
+
+def measure_shared(mesh: str, method: str, threads: int, seconds: float = 6.0) -> dict:
+    """ms per frame of two processes stepping the same sim at once, both on 1 thread and both on
+    `threads` threads."""
+    row = {"mesh": mesh, "method": method, "threads": threads, "processes": 2}
+    for t, key in ((1, "1"), (threads, "n")):
+        other = subprocess.Popen([sys.executable, "-m", "bench.cpu_threads", "--worker", mesh, method, str(t),
+                                  str(seconds)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                                 cwd=REPO)
+        sim = _stepping_sim(mesh, method, t)
+        while other.stdout.readline().strip() != "ready":
+            if other.poll() is not None:
+                raise RuntimeError("the second process of the shared-host run failed")
+        other.stdin.write("go\n")
+        other.stdin.flush()
+        mine = _ms_per_frame(sim, seconds)
+        theirs = float(other.stdout.readline())
+        other.wait()
+        row["n_vertices"] = sim.n_vertices
+        row[f"ms_each_{key}"] = (mine + theirs) / 2
+    row["shared_speedup"] = row["ms_each_1"] / row["ms_each_n"]
     return row
 
 
@@ -95,8 +151,17 @@ def main(argv=None) -> int:
     ap.add_argument("--methods", default="gauss_seidel,jacobi")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--frames", type=int, default=0, help="frames per sim (0: ~4 s of the one-thread sim)")
+    ap.add_argument("--shared", default="icosphere:4,icosphere:5",
+                    help="meshes for the two-process runs ('' = none)")
     ap.add_argument("--out", default=str(REPO / "bench" / "results"))
+    ap.add_argument("--worker", nargs=4, metavar=("MESH", "METHOD", "THREADS", "SECONDS"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.worker:
+        import warp as wp
+
+        wp.config.quiet = True
+        mesh, method, threads, seconds = args.worker
+        return worker(mesh, method, int(threads), float(seconds))
     import warp as wp
 
     wp.config.quiet = True
@@ -113,10 +178,16 @@ def main(argv=None) -> int:
                 f"{r['fps_median_n']:.0f} frames/s; trajectories {r['max_dx_m']:.2g} m apart")
     print_table(rows, ["mesh", "n_vertices", "method", "ms_median_1", "ms_median_n", "ms_p90_n", "ms_best_n",
                        "speedup_median", "fps_median_n", "max_dx_m"], "CPU threads (ms per frame):")
+    shared = []
+    for mesh in filter(None, args.shared.split(",")):
+        r = measure_shared(mesh, "gauss_seidel", args.threads)
+        shared.append(r)
+        log(f"{mesh} N={r['n_vertices']} gauss_seidel, two processes at once: {r['ms_each_1']:.2f} ms a frame each "
+            f"on 1 thread, {r['ms_each_n']:.2f} ms on {args.threads} threads -> x{r['shared_speedup']:.2f}")
     meta = metadata("cpu", False)
     out = Path(args.out)
-    write_csv(out, "cpu_threads", meta, rows)
-    write_json(out, "cpu_threads", meta, {"target_fps": TARGET_FPS, "rows": rows})
+    write_csv(out, "cpu_threads", meta, rows + shared)
+    write_json(out, "cpu_threads", meta, {"target_fps": TARGET_FPS, "rows": rows, "shared": shared})
     p = chart(rows, meta, out / "cpu_threads_cpu.png")
     if p:
         log(f"wrote {p}")

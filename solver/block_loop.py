@@ -35,9 +35,12 @@ WIDTH = 1024  # threads of the block on a GPU
 # no adjoint: nothing differentiates through a substep, and the kernel is large to compile
 wp.set_module_options({"enable_backward": False})
 
-# A CPU thread spins this many pauses at a barrier before it yields its core (an oversubscribed
-# host), and gives up after this many yields (a lane that never arrived: see Team.sync).
-SPINS_BEFORE_YIELD = 4000
+# A CPU thread spins this many pauses at a barrier before it yields its core, and gives up after
+# this many yields (a lane that never arrived: see Team.sync). Yield early: when threads outnumber
+# cores (two 2-thread sims on 2 cores) a spinning thread holds the core its partner needs; after
+# 4000 pauses a 2.6k-vertex frame took 18.7 ms that way against 3.0 ms for two 1-thread sims,
+# after 64 pauses 3.6 ms (10k: 12.4 against 12.0), and alone 2.2 ms either way (1 thread: 3.0).
+SPINS_BEFORE_YIELD = 64
 YIELDS_BEFORE_ABORT = 20_000_000
 
 
