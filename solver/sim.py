@@ -434,28 +434,28 @@ class BalloonSim(Commands):
         p_a, p_b = self.p
         l_a, l_b = self.lam
         if self.block_loop:  # the whole substep in one launch (block_loop.py)
-            inputs = [prm, h, h, inv_h2, inv_h2, self.cfg.solver.damping, self.d_rest_offset,
-                      self.d_inv_mass, self.d_spring_offsets, self.d_spring_other, self.d_spring_index,
-                      self.d_rest_length, self.d_jacobi_scale, self.d_springs, self.d_colour_offsets,
-                      self.d_face_offsets, self.d_face_pair, self.d_pair_area,
-                      self.cfg.shell.min_area_fraction, self.cfg.solver.iterations,
-                      int(self.cfg.solver.method == "jacobi"), None, self.d_mass, self.d_geo,
-                      self.d_corner_dm_inv, self.d_corner_area0, self.control, self.body, self.x, self.v,
-                      self.normal, self.weight_cols, self.weight_sum, self.outlet_frame, self.moment_cols,
-                      self.moment_sums, self.v_forced, p_a, p_b, self.p_pred, l_a, l_b, self.grad,
-                      self.volume_sums, self.residual]
-            team_at = inputs.index(None)
+            def inputs(team):
+                return [prm, h, h, inv_h2, inv_h2, self.cfg.solver.damping, self.d_rest_offset,
+                        self.d_inv_mass, self.d_spring_offsets, self.d_spring_other, self.d_spring_index,
+                        self.d_rest_length, self.d_jacobi_scale, self.d_springs, self.d_colour_offsets,
+                        self.d_face_offsets, self.d_face_pair, self.d_pair_area,
+                        self.cfg.shell.min_area_fraction, self.cfg.solver.iterations,
+                        int(self.cfg.solver.method == "jacobi"), team, self.d_mass, self.d_geo,
+                        self.d_corner_dm_inv, self.d_corner_area0, self.control, self.body, self.x, self.v,
+                        self.normal, self.weight_cols, self.weight_sum, self.outlet_frame, self.moment_cols,
+                        self.moment_sums, self.v_forced, p_a, p_b, self.p_pred, l_a, l_b, self.grad,
+                        self.volume_sums, self.residual]
+
             w, threads = self.block_loop_width, self.cpu_threads if self.cpu_lanes else 1
             kernel = block_loop.solve_substep_threads if self.cpu_lanes else block_loop.solve_substep
             if threads <= 1:  # one block of w lanes (a GPU, the CPU's fibers) or one CPU thread
-                inputs[team_at] = block_loop.make_team(0, w, 1, self._team_sync, self._team_scratch)
-                self._launch(kernel, (1, w), block_dim=w, device=dev, inputs=inputs)
+                team = block_loop.make_team(0, w, 1, self._team_sync, self._team_scratch)
+                self._launch(kernel, (1, w), block_dim=w, device=dev, inputs=inputs(team))
                 return
-            cmds = []
-            for lane in range(threads):  # one launch of one lane per thread
-                inputs[team_at] = block_loop.make_team(lane, threads, threads, self._team_sync, self._team_scratch)
-                cmds.append(wp.launch(kernel, (1, 1), block_dim=1, device=dev,
-                                      inputs=list(inputs), record_cmd=True))
+            cmds = [wp.launch(kernel, (1, 1), block_dim=1, device=dev, record_cmd=True,  # one lane a thread
+                              inputs=inputs(block_loop.make_team(lane, threads, threads, self._team_sync,
+                                                                 self._team_scratch)))
+                    for lane in range(threads)]
             self._call(lambda: self._run_team(cmds))
             return
         self._launch(forces.surface_pass, n, device=dev,
