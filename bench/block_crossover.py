@@ -2,7 +2,11 @@
 timed scene (bench/scenes.py) with the block loop and with the multi-launch sequence, same sim,
 CUDA graph on, for growing meshes. solver.block_loop_max_vertices is set from this.
 
-    python -m bench.block_crossover --device cuda [--meshes icosphere:3,icosphere:4,...]
+--default-path times each mesh's default path instead, beside it the fused and the unfused
+iteration, and up to FOLD_AB_MAX_BLOCKS blocks the fused iteration with its volume sums folded
+into the consumers against condensed first (sim.fold_volume_sums, on up to 16 blocks).
+
+    python -m bench.block_crossover --device cuda [--meshes icosphere:3,icosphere:4,...] [--default-path]
 """
 from __future__ import annotations
 
@@ -12,6 +16,8 @@ from pathlib import Path
 from .common import REPO, log, make_sim, metadata, print_table, write_csv, write_json
 from .scaling import steady_scene
 from .scenes import timing_cfg
+
+FOLD_AB_MAX_BLOCKS = 64  # --default-path: fold against condense up to this many blocks of 256
 
 MESHES = "icosphere:3,icosphere:4,sphere:5000,sphere:8000,icosphere:5,sphere:20000,icosphere:6"
 
@@ -45,7 +51,7 @@ def measure_default(mesh: str, method: str, device: str, frames: int, block_max:
     t = perf.time_frames(sim, device, frames, warmup=10, per_frame=False)
     out = {"mesh": mesh, "n_vertices": sim.n_vertices, "method": method, "block_loop": sim.block_loop,
            "ms_default": t["ms_mean"], "spring_residual_end": sim.state().spring_residual,
-           "ms_fused": None, "ms_unfused": None}
+           "ms_fused": None, "ms_unfused": None, "ms_fused_fold": None, "ms_fused_condense": None}
     if not sim.block_loop and wp_is_cuda(device):  # the fused and the unfused iteration side by side
         default = sim.fused
         out["ms_fused" if default else "ms_unfused"] = t["ms_mean"]
@@ -53,6 +59,13 @@ def measure_default(mesh: str, method: str, device: str, frames: int, block_max:
         out["ms_unfused" if default else "ms_fused"] = perf.time_frames(sim, device, frames, warmup=10,
                                                                          per_frame=False)["ms_mean"]
         sim.fused = default
+        if sim.blocks <= FOLD_AB_MAX_BLOCKS:  # the fused iteration with the volume sums folded or condensed
+            fold_default, sim.fused = sim.fold_volume_sums, True
+            for fold in (True, False):
+                sim.fold_volume_sums = fold
+                out["ms_fused_fold" if fold else "ms_fused_condense"] = perf.time_frames(
+                    sim, device, frames, warmup=10, per_frame=False)["ms_mean"]
+            sim.fold_volume_sums, sim.fused = fold_default, default
     return out
 
 
@@ -84,6 +97,9 @@ def main(argv=None) -> int:
                 r = measure_default(mesh, method, args.device, args.frames, args.block_max)
                 fused = (f", fused {r['ms_fused']:.3f} / unfused {r['ms_unfused']:.3f} ms/frame"
                          if r["ms_fused"] is not None else "")
+                if r["ms_fused_fold"] is not None:
+                    fused += (f"; fused, volume sums folded {r['ms_fused_fold']:.3f} / condensed "
+                              f"{r['ms_fused_condense']:.3f} ms/frame")
                 log(f"{mesh} N={r['n_vertices']} {method}: {r['ms_default']:.3f} ms/frame "
                     f"(block loop {'on' if r['block_loop'] else 'off'}, strain {r['spring_residual_end']:.3g}){fused}")
             else:
@@ -91,7 +107,8 @@ def main(argv=None) -> int:
                 log(f"{mesh} N={r['n_vertices']} {method}: block {r['ms_block']:.3f} ms, multi-launch "
                     f"{r['ms_multi']:.3f} ms -> x{r['multi_over_block']:.2f}")
             rows.append(r)
-    cols = (["ms_default", "ms_fused", "ms_unfused", "block_loop", "spring_residual_end"] if args.default_path
+    cols = (["ms_default", "ms_fused", "ms_unfused", "ms_fused_fold", "ms_fused_condense", "block_loop",
+             "spring_residual_end"] if args.default_path
             else ["ms_block", "ms_multi", "multi_over_block"])
     print_table(rows, ["mesh", "n_vertices", "method"] + cols, "block loop:")
     meta = metadata(args.device, False)

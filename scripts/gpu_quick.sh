@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One short device call (when little device time is left): the CUDA solver tests, our default
 # path at each size, Newton's XPBD and the plain-PBD probe on the same icospheres (ratios from one
-# run), then the spring-pass variants (VARIANTS=0: not), the block loop by width (and with CROSSOVER=1 the block-loop crossover). After the wheels are installed in /tmp/site
+# run), then the spring-pass variants (VARIANTS=0: not), the block loop by width (BLOCK_WIDTH=0: not) (and with CROSSOVER=1 the block-loop crossover). After the wheels are installed in /tmp/site
 # (../shared/device/README.md); results under $OUT, most important first.
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
@@ -13,7 +13,7 @@ tail -4 "$OUT/cuda_tests.log"
 timeout ${SIZES_S:-150} python3 -m bench.block_crossover --default-path --block-max ${BLOCK_MAX:-1024} --frames 200 --out "$OUT/r" \
   --meshes ${SIZES:-icosphere:4,icosphere:5,icosphere:6,sphere:100000,icosphere:7,icosphere:8,sphere:1000000} > "$OUT/sizes.log" 2>&1
 grep "ms/frame" "$OUT/sizes.log"
-(cd .baselines && timeout 70 python3 newton_probe.py cuda ${PROBE_SUBS:-4 5 6 7}; timeout 40 python3 pbd_probe.py cuda 4 5 6 7 8) \
+(cd .baselines && timeout ${NEWTON_S:-150} python3 newton_probe.py cuda ${PROBE_SUBS:-4 5 6 7}; timeout 40 python3 pbd_probe.py cuda 4 5 6 7 8) \
   > "$OUT/probes.log" 2>&1
 grep "ms/frame" "$OUT/probes.log"
 if [ "${VARIANTS:-1}" != 0 ]; then
@@ -21,8 +21,10 @@ if [ "${VARIANTS:-1}" != 0 ]; then
     > "$OUT/variants.log" 2>&1
   grep "us/launch" "$OUT/variants.log"
 fi
-timeout 70 python3 -m bench.block_width --frames 200 --out "$OUT/r" > "$OUT/block_width.log" 2>&1
-grep "ms/frame" "$OUT/block_width.log"
+if [ "${BLOCK_WIDTH:-1}" != 0 ]; then
+  timeout 70 python3 -m bench.block_width --frames 200 --out "$OUT/r" > "$OUT/block_width.log" 2>&1
+  grep "ms/frame" "$OUT/block_width.log"
+fi
 if [ -n "${CROSSOVER:-}" ]; then
   timeout 60 python3 -m bench.block_crossover --frames 200 --out "$OUT/r" \
     --meshes icosphere:3,icosphere:4,sphere:5000 > "$OUT/crossover.log" 2>&1

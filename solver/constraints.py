@@ -185,11 +185,18 @@ def project_springs_serial(
 @wp.func
 def volume_step(params: Params, inv_dt2: wp.float64, body: Body, sums: wp.array2d(dtype=wp.float64),
                 count: int, lambda_before: wp.float64):
-    """XPBD step of the volume multiplier from the sums (V, sum w |grad V|^2; reduce.condense)
-    of the shape the gradient was taken at; count 0: no step pending."""
+    """XPBD step of the volume multiplier from the sums (V, sum w |grad V|^2) of the shape the
+    gradient was taken at: sums[:, :count] added in order (count 1: reduce.condense's totals;
+    more: a small mesh's block partials, which every thread adds itself instead of a condense
+    launch); count 0: no step pending."""
     dlam = wp.float64(0.0)
     if count > 0:
-        dlam = volume_dlambda(params, inv_dt2, sums[0, 0], sums[1, 0], body.rest_volume, lambda_before)
+        volume = sums[0, 0]
+        weight = sums[1, 0]
+        for c in range(1, count):
+            volume += sums[0, c]
+            weight += sums[1, c]
+        dlam = volume_dlambda(params, inv_dt2, volume, weight, body.rest_volume, lambda_before)
     return dlam
 
 

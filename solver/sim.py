@@ -22,6 +22,8 @@ from .geodesic import equivalent_radius, geodesic_distances, geodesic_factor
 from .mesh import ShellMesh, build_topology, load_mesh, lumped_masses
 from .commands import CommandError, Commands, finite as _finite
 from .reduce import ColumnSum, block_width, n_blocks
+
+FOLD_MAX_BLOCKS = 16  # see fold_volume_sums
 from .types import (FLOW_BERNOULLI, FLOW_ISENTROPIC, MOMENT_COLUMNS, REACTION_GEODESIC,
                     REACTION_UNIFORM, VOLUME_COLUMNS, Body, Control, Params)
 
@@ -164,6 +166,10 @@ class BalloonSim(Commands):
         self.width = block_width(dev)
         self.blocks = n_blocks(n, self.width)
         self.volume_partials = wp.zeros((VOLUME_COLUMNS, self.blocks), dtype=wp.float64, device=dev)
+        # Up to FOLD_MAX_BLOCKS blocks the fused iteration's consumers add the block partials of the
+        # volume sums themselves: one launch (reduce.condense) fewer an iteration (GPU; width-1
+        # CPU blocks are one vertex each, so never there)
+        self.fold_volume_sums = self.blocks <= FOLD_MAX_BLOCKS
         self.volume_lambda = wp.zeros(2 * cfg.solver.iterations + 2, dtype=wp.float64, device=dev)
         # Fused iterations (constraints.py) save launches on a GPU (the default since session 5:
         # H200, bench/results/gpu/h200_run5); on the CPU launches are cheap and the fused kernels'
@@ -327,7 +333,8 @@ class BalloonSim(Commands):
             self._maybe_refresh_geodesics(float(self.body.numpy()[0]["volume"]))
 
     def _launch_frame(self, dt: float, substeps: int):
-        key = (dt, substeps, self.fused, self.block_loop)  # a graph / recording replays the path it captured
+        # a graph / recording replays the path it captured
+        key = (dt, substeps, self.fused, self.block_loop, self.fold_volume_sums)
         with wp.ScopedDevice(self.device):
             if self.cfg.solver.cuda_graph and wp.get_device(self.device).is_cuda:
                 if key not in self._graphs:
@@ -503,12 +510,15 @@ class BalloonSim(Commands):
                       inputs=[prm, inv_h2, self.d_inv_mass, self.d_springs, self.d_rest_length,
                               co[c][0], n_structural, co[c][1], int(last), self.body, p, lam, self.residual])
 
-    def _volume_partials(self, p):
-        """grad V at p and the sums the volume step needs: (partials, how many)."""
+    def _volume_partials(self, p, fold: bool = False):
+        """grad V at p and the sums the volume step needs: (partials, how many). `fold`: a
+        consumer that adds the block partials itself may get them unsummed (fold_volume_sums)."""
         dev, w = self.device, self.width
         self._launch(constraints.volume_partials, (self.blocks, w), block_dim=w, device=dev,
                   inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, w, self.body, p],
                   outputs=[self.grad, self.volume_partials])
+        if fold and self.fold_volume_sums:
+            return self.volume_partials, self.blocks
         self._launch(reduce.condense, (VOLUME_COLUMNS, w), block_dim=w, device=dev,
                   inputs=[self.volume_partials, self.blocks, w], outputs=[self.volume_sums2])
         return self.volume_sums2, 1
@@ -565,7 +575,7 @@ class BalloonSim(Commands):
             if not fused:
                 self._project_volume(p_a, inv_h2)
                 continue
-            partials, count = self._volume_partials(p_a)
+            partials, count = self._volume_partials(p_a, fold=True)
             if not jacobi:  # (Jacobi: the next pass applies it)
                 self._apply_volume(inv_h2, partials, count, k, p_a)
                 k += 1

@@ -15,10 +15,13 @@ import warp as wp
 from solver_scenes import TEST_DEVICE, inflate_then_release, make_sim, mesh_volume
 
 
-def run(fused: bool, method: str, mesh: str):
+def run(fused: bool, method: str, mesh: str, fold: bool | None = None):
     sim = make_sim(mesh={"path": mesh, "size": 0.2},
                    solver={"method": method, "iterations": 6, "substeps": 2, "guards": False})
     sim.fused = fused
+    if fold is not None:  # the block partials added by the volume step's consumers, or condensed first
+        assert sim.fold_volume_sums == (sim.blocks <= 16)  # on by default for small meshes on a GPU
+        sim.fold_volume_sums = fold
     sim.block_loop = False  # the multi-launch paths (a small mesh takes the one-launch loop by default)
     inflate_then_release(sim, 0.2, 20, 20)
     return sim
@@ -31,16 +34,17 @@ def use_cpu_blocks(monkeypatch):
         monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)
 
 
-CASES = [(method, mesh, False) for method in ("jacobi", "gauss_seidel") for mesh in ("icosphere:3", "icosphere:4")]
-# icosphere:4: 11 blocks of 256, the last one partial (CPU fibers are slow: this mesh only)
-CASES += [(method, "icosphere:4", True) for method in ("jacobi", "gauss_seidel")]
+CASES = [(method, mesh, False, None) for method in ("jacobi", "gauss_seidel") for mesh in ("icosphere:3", "icosphere:4")]
+# icosphere:4: 11 blocks of 256, the last one partial (CPU fibers are slow: this mesh only), its
+# volume sums folded into the consumers (the default up to 16 blocks) and condensed first
+CASES += [(method, "icosphere:4", True, fold) for method in ("jacobi", "gauss_seidel") for fold in (True, False)]
 
 
-@pytest.mark.parametrize("method, mesh, blocks_of_256", CASES)
-def test_fused_matches_unfused(method, mesh, blocks_of_256, monkeypatch):
+@pytest.mark.parametrize("method, mesh, blocks_of_256, fold", CASES)
+def test_fused_matches_unfused(method, mesh, blocks_of_256, fold, monkeypatch):
     if blocks_of_256:
         use_cpu_blocks(monkeypatch)
-    ref, fused = run(False, method, mesh), run(True, method, mesh)
+    ref, fused = run(False, method, mesh), run(True, method, mesh, fold)
     a, b = ref.state(), fused.state()
     x_ref, x = ref.vertices(), fused.vertices()
     size = np.ptp(x_ref, axis=0).max()
