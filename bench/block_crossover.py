@@ -4,7 +4,7 @@ CUDA graph on, for growing meshes. solver.block_loop_max_vertices is set from th
 
 --default-path times each mesh's default path instead, beside it the fused and the unfused
 iteration, and up to FOLD_AB_MAX_BLOCKS blocks the fused iteration with its volume sums folded
-into the consumers against condensed first (sim.fold_volume_sums, on up to 16 blocks).
+into the consumers against condensed first (sim.fold_volume_sums, on up to solver.sim.FOLD_MAX_BLOCKS).
 
     python -m bench.block_crossover --device cuda [--meshes icosphere:3,icosphere:4,...] [--default-path]
 """

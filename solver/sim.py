@@ -23,7 +23,9 @@ from .mesh import ShellMesh, build_topology, load_mesh, lumped_masses
 from .commands import CommandError, Commands, finite as _finite
 from .reduce import ColumnSum, block_width, n_blocks
 
-FOLD_MAX_BLOCKS = 16  # see fold_volume_sums
+# see fold_volume_sums; H100 (bench/results/gpu/h100_run6b): folding was 2.5-4.6% faster at 11
+# blocks (2.6k vertices), 1.5-2.4% at 20 (5k), 3% slower for Jacobi at 41 (10k)
+FOLD_MAX_BLOCKS = 32
 from .types import (FLOW_BERNOULLI, FLOW_ISENTROPIC, MOMENT_COLUMNS, REACTION_GEODESIC,
                     REACTION_UNIFORM, VOLUME_COLUMNS, Body, Control, Params)
 

@@ -20,7 +20,9 @@ def run(fused: bool, method: str, mesh: str, fold: bool | None = None):
                    solver={"method": method, "iterations": 6, "substeps": 2, "guards": False})
     sim.fused = fused
     if fold is not None:  # the block partials added by the volume step's consumers, or condensed first
-        assert sim.fold_volume_sums == (sim.blocks <= 16)  # on by default for small meshes on a GPU
+        from solver.sim import FOLD_MAX_BLOCKS
+
+        assert sim.fold_volume_sums == (sim.blocks <= FOLD_MAX_BLOCKS)  # on by default for small meshes
         sim.fold_volume_sums = fold
     sim.block_loop = False  # the multi-launch paths (a small mesh takes the one-launch loop by default)
     inflate_then_release(sim, 0.2, 20, 20)
@@ -36,7 +38,7 @@ def use_cpu_blocks(monkeypatch):
 
 CASES = [(method, mesh, False, None) for method in ("jacobi", "gauss_seidel") for mesh in ("icosphere:3", "icosphere:4")]
 # icosphere:4: 11 blocks of 256, the last one partial (CPU fibers are slow: this mesh only), its
-# volume sums folded into the consumers (the default up to 16 blocks) and condensed first
+# volume sums folded into the consumers (the default up to 32 blocks) and condensed first
 CASES += [(method, "icosphere:4", True, fold) for method in ("jacobi", "gauss_seidel") for fold in (True, False)]
 
 
