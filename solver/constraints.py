@@ -355,6 +355,86 @@ def project_springs_fused(
 
 
 @wp.kernel
+def project_springs_per_spring(
+    # Model:
+    params: Params,
+    inv_dt2: float,
+    inv_mass_rest: wp.array(dtype=float),
+    springs: wp.array(dtype=wp.vec2i),
+    spring_slots: wp.array(dtype=wp.vec2i),  # each end's entry in the vertex CSR (spring_offsets)
+    rest_length: wp.array(dtype=float),
+    jacobi_scale: wp.array(dtype=float),
+    report: int,
+    # State in:
+    body: wp.array(dtype=Body),
+    p_in: wp.array(dtype=wp.vec3),
+    grad: wp.array(dtype=wp.vec3),
+    partials: wp.array2d(dtype=wp.float64),
+    count: int,
+    volume_lambda: wp.array(dtype=wp.float64),
+    k: int,
+    lambda_in: wp.array(dtype=float),
+    # State out:
+    corrections: wp.array(dtype=wp.vec3),  # (2S,) each CSR entry's dp, for gather_corrections
+    volume_shift: wp.array(dtype=wp.float64),  # (1,) the pending volume step's dlambda
+    lambda_out: wp.array(dtype=float),
+    residual: wp.array(dtype=float),
+):
+    """project_springs_fused split in two for small meshes: one thread a spring (instead of one a
+    vertex walking its ~12 springs: that pass is latency-bound below ~100k vertices) evaluates
+    jacobi_term for each end with the very operands jacobi_vertex gives it, and stores each end's
+    dp in that end's CSR slot; gather_corrections adds them in CSR order. Bitwise the same."""
+    s = wp.tid()
+    b = body[0]
+    dlam_v = take_volume_step(params, inv_dt2, b, partials, count, volume_lambda, k, s)
+    if s == 0:
+        volume_shift[0] = dlam_v
+    shift = float(dlam_v / b.mass_scale)
+    mass_scale = float(b.mass_scale)
+    ab = springs[s]
+    p_a = corrected(p_in, grad, inv_mass_rest, ab[0], shift, count)
+    p_b = corrected(p_in, grad, inv_mass_rest, ab[1], shift, count)
+    w_a = inv_mass_rest[ab[0]] / mass_scale
+    w_b = inv_mass_rest[ab[1]] / mass_scale
+    rest = rest_length[s] * float(b.rest_scale)
+    lam = lambda_in[s]
+    dlam_a, g_a, strain = jacobi_term(params, inv_dt2, p_a, w_a, p_b, w_b, s, rest, jacobi_scale[s], lam, report)
+    dlam_b, g_b, strain_b = jacobi_term(params, inv_dt2, p_b, w_b, p_a, w_a, s, rest, jacobi_scale[s], lam, report)
+    slot = spring_slots[s]
+    corrections[slot[0]] = g_a
+    corrections[slot[1]] = g_b
+    lambda_out[s] = lam + dlam_a  # = lam + dlam_b: jacobi_term's dlambda is symmetric in the ends
+    if report != 0:
+        wp.atomic_max(residual, 0, wp.max(strain, strain_b))  # max: order-independent
+
+
+@wp.kernel
+def gather_corrections(
+    # Model:
+    inv_mass_rest: wp.array(dtype=float),
+    spring_offsets: wp.array(dtype=int),
+    # State in:
+    body: wp.array(dtype=Body),
+    p_in: wp.array(dtype=wp.vec3),
+    grad: wp.array(dtype=wp.vec3),
+    count: int,
+    volume_shift: wp.array(dtype=wp.float64),
+    corrections: wp.array(dtype=wp.vec3),
+    # State out:
+    p_out: wp.array(dtype=wp.vec3),
+):
+    """Second half of project_springs_per_spring: vertex i's position after the pending volume
+    step plus its springs' corrections, added in CSR order (jacobi_vertex's sum)."""
+    i = wp.tid()
+    shift = float(volume_shift[0] / body[0].mass_scale)
+    p_i = corrected(p_in, grad, inv_mass_rest, i, shift, count)
+    dp = wp.vec3(0.0)
+    for e in range(spring_offsets[i], spring_offsets[i + 1]):
+        dp += corrections[e]
+    p_out[i] = p_i + dp
+
+
+@wp.kernel
 def apply_volume(
     # Model:
     params: Params,
