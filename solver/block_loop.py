@@ -56,7 +56,8 @@ class Team:
     sync: wp.array(dtype=wp.int32)  # (3,) CPU threads' barrier: arrivals, generation, aborted
     scratch: wp.array(dtype=wp.float64)  # (threads,) each thread's share of a sum
     yield_fn: wp.uint64  # address of sched_yield (CPU threads), or 0
-    patience: int  # yields a CPU thread waits at a barrier before it gives up (YIELDS_BEFORE_ABORT)
+    patience: int  # rounds of spins (each ending in a yield) a CPU thread waits at a barrier before it
+    #               gives up (YIELDS_BEFORE_ABORT)
 
 
 @wp.func_native("""
@@ -64,22 +65,22 @@ class Team:
 WP_TILE_SYNC();
 #else
 if (threads > 1) {
-    int32_t* s = (int32_t*)sync.data;
+    uint32_t* s = (uint32_t*)sync.data;  // unsigned: the generation wraps (defined) after 2^32 barriers
     if (__atomic_load_n(&s[2], __ATOMIC_ACQUIRE) == 0) {
-        int32_t gen = __atomic_load_n(&s[1], __ATOMIC_ACQUIRE);
-        if (__atomic_add_fetch(&s[0], 1, __ATOMIC_ACQ_REL) == threads) {
-            __atomic_store_n(&s[0], 0, __ATOMIC_RELAXED);
-            __atomic_store_n(&s[1], gen + 1, __ATOMIC_RELEASE);
+        uint32_t gen = __atomic_load_n(&s[1], __ATOMIC_ACQUIRE);
+        if (__atomic_add_fetch(&s[0], 1u, __ATOMIC_ACQ_REL) == (uint32_t)threads) {
+            __atomic_store_n(&s[0], 0u, __ATOMIC_RELAXED);
+            __atomic_store_n(&s[1], gen + 1u, __ATOMIC_RELEASE);
         } else {
-            int64_t spins = 0, yields = 0;
+            int64_t spins = 0, rounds = 0;
             while (__atomic_load_n(&s[1], __ATOMIC_ACQUIRE) == gen && __atomic_load_n(&s[2], __ATOMIC_ACQUIRE) == 0) {
 #if defined(__x86_64__) || defined(__i386__)
                 __builtin_ia32_pause();
 #endif
-                if (++spins > spins_before_yield && yield_fn) {
-                    ((int32_t (*)(void))yield_fn)();
+                if (++spins > spins_before_yield) {  // a round: yield the core (if we can), count it
+                    if (yield_fn) ((int32_t (*)(void))yield_fn)();
                     spins = 0;
-                    if (++yields > yields_before_abort) __atomic_store_n(&s[2], 1, __ATOMIC_RELEASE);
+                    if (++rounds > yields_before_abort) __atomic_store_n(&s[2], 1u, __ATOMIC_RELEASE);
                 }
             }
         }
@@ -445,7 +446,7 @@ def _sched_yield_address() -> int:
 
     try:
         return ctypes.cast(ctypes.CDLL(None).sched_yield, ctypes.c_void_p).value or 0
-    except (AttributeError, OSError):  # no such symbol: the barrier only spins
+    except Exception:  # no such symbol, or no C library by that name (Windows): the barrier only spins
         return 0
 
 
@@ -454,7 +455,7 @@ _YIELD = None
 
 def make_team(lane_base: int, width: int, threads: int, sync, scratch) -> Team:
     global _YIELD
-    if _YIELD is None:
+    if _YIELD is None and threads > 1:
         _YIELD = _sched_yield_address()
     t = Team()
     t.lane_base, t.width, t.threads = lane_base, width, threads

@@ -9,6 +9,7 @@ device and runs a frame as a fixed sequence of kernels (captured as a CUDA graph
 """
 from __future__ import annotations
 
+import concurrent.futures
 import math
 from dataclasses import dataclass
 
@@ -64,6 +65,10 @@ def pick_device(name: str) -> str:
     if name.startswith("cuda") and not wp.is_cuda_available():
         raise RuntimeError(f"device '{name}' requested but no CUDA device is available")
     return name
+
+
+class LostLaneError(RuntimeError):
+    """A CPU thread of the block loop never reached a barrier (solver.cpu_threads)."""
 
 
 class BalloonSim(Commands):
@@ -170,8 +175,9 @@ class BalloonSim(Commands):
         self.blocks = n_blocks(n, self.width)
         self.volume_partials = wp.zeros((VOLUME_COLUMNS, self.blocks), dtype=wp.float64, device=dev)
         # Up to FOLD_MAX_BLOCKS blocks the fused iteration's consumers add the block partials of the
-        # volume sums themselves: one launch (reduce.condense) fewer an iteration (GPU; width-1
-        # CPU blocks are one vertex each, so never there)
+        # volume sums themselves: one launch (reduce.condense) fewer an iteration (a GPU; the CPU's
+        # width-1 blocks are one vertex each, so there only meshes of <= 32 vertices, which run
+        # the block loop anyway unless a test turns it off)
         self.fold_volume_sums = self.blocks <= FOLD_MAX_BLOCKS
         # Jacobi passes as a per-spring kernel plus a gather (constraints.project_springs_per_spring),
         # bitwise the per-vertex pass, up to PER_SPRING_MAX_VERTICES (GPU; the CPU runs the block loop)
@@ -318,7 +324,14 @@ class BalloonSim(Commands):
             for dst, src in zip(self.backup, (self.x, self.v, self.body)):
                 wp.copy(dst, src)
         while True:
-            self._launch_frame(dt, substeps)
+            try:
+                self._launch_frame(dt, substeps)
+            except LostLaneError:  # the CPU threads' substep is not valid: back to before the frame
+                if guard:
+                    for dst, src in zip((self.x, self.v, self.body), self.backup):
+                        wp.copy(dst, src)
+                    self._volume_sums(self.x)
+                raise
             limit = max(self.cfg.solver.max_substeps, 4 * self.substeps_floor)
             problem = self._check_frame(dt / substeps, substeps * 2 > limit) if guard else None
             if problem is None:
@@ -379,20 +392,23 @@ class BalloonSim(Commands):
 
     def _run_team(self, cmds):
         """Run one recorded launch per CPU thread at once (this thread runs the first) and wait."""
-        from concurrent.futures import ThreadPoolExecutor
-
         if self._team_pool is None:
-            self._team_pool = ThreadPoolExecutor(len(cmds) - 1, thread_name_prefix="balloon-lane")
+            self._team_pool = concurrent.futures.ThreadPoolExecutor(len(cmds) - 1, thread_name_prefix="balloon-lane")
         others = [self._team_pool.submit(c.launch) for c in cmds[1:]]
         try:
             cmds[0].launch()
         finally:
-            for f in others:
-                f.result()
-        if self._team_sync.numpy()[2]:  # a lane never reached a barrier: the substep is not valid
-            self._team_sync.zero_()
-            raise RuntimeError("the CPU threads of a substep lost each other at a barrier; "
-                               "set solver.cpu_threads: 1 and report this")
+            for f in others:  # every lane has returned before anything is raised
+                concurrent.futures.wait([f])
+            lost = bool(self._team_sync.numpy()[2])
+            if lost:  # the barrier starts clean next time, whatever is raised now
+                self._team_sync.zero_()
+        for f in others:
+            f.result()  # a lane's own error first: it is why the others waited in vain
+        if lost:  # a lane never reached a barrier
+            raise LostLaneError("the CPU threads of a substep lost each other at a barrier (the state "
+                                "is the one before the frame when solver.guards is on); set "
+                                "solver.cpu_threads: 1 and report this")
 
     def _call(self, fn):
         """A non-kernel step of the frame (e.g. zeroing an array), recorded likewise."""

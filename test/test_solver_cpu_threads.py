@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from solver import ConfigError, SimConfig, block_loop
+from solver.sim import LostLaneError
 from solver.mesh import icosphere
 from solver_scenes import TEST_DEVICE, inflate_then_release, make_sim
 
@@ -56,22 +57,39 @@ def test_two_threads_give_the_same_bits_twice():
 
 
 class _LostLane:
-    """A pool whose threads never run what they are given: lane 0 then waits at its first
-    barrier for a lane that does not come."""
+    """A pool whose threads never run what they are given (or fail with `error` first): lane 0
+    then waits at its first barrier for a lane that does not come."""
+
+    def __init__(self, error: Exception | None = None):
+        self.error = error
 
     def submit(self, fn):
         f = concurrent.futures.Future()
-        f.set_result(None)
+        if self.error is None:
+            f.set_result(None)
+        else:
+            f.set_exception(self.error)
         return f
 
 
-def test_a_lost_lane_is_reported_instead_of_hanging(monkeypatch):
-    monkeypatch.setattr(block_loop, "YIELDS_BEFORE_ABORT", 2000)  # give up after ~ms, not ~s
-    sim = make_sim(solver={"cpu_threads": 2})
-    sim._team_pool = _LostLane()
-    with pytest.raises(RuntimeError, match="lost each other"):
+@pytest.mark.parametrize("error", [None, ValueError("a lane failed before its launch")])
+def test_a_lost_lane_is_reported_instead_of_hanging(error, monkeypatch):
+    # ~0.5 s of waiting at a barrier before giving up, not ~30 s (read when the frame is recorded)
+    monkeypatch.setattr(block_loop, "YIELDS_BEFORE_ABORT", 100_000)
+    sim = make_sim(solver={"cpu_threads": 2})  # guards on: a frame can be rolled back
+    sim.inflate(0.2)
+    sim.step()
+    x0, v0, body0 = sim.vertices().copy(), sim.v.numpy().copy(), sim.body.numpy().copy()
+    sim._team_pool = _LostLane(error)
+    with pytest.raises(ValueError if error else LostLaneError, match="failed" if error else "lost each other"):
         sim.step()
     assert not sim._team_sync.numpy().any()  # the barrier is reset for the next substep
+    if error is None:  # the state from before the frame, as for a diverged one
+        assert np.array_equal(sim.vertices(), x0) and np.array_equal(sim.v.numpy(), v0)
+        assert np.array_equal(sim.body.numpy(), body0)
+        sim._team_pool = None  # real threads again: the next frame runs
+        sim.step()
+        assert sim.frames == 2 and np.isfinite(sim.vertices()).all()
 
 
 def test_thread_count_is_validated_and_resolved():
