@@ -159,7 +159,8 @@ class BalloonNode(Node):
         self.get_logger().info(
             f"ready: mesh '{v['mesh.path']}' ({self.sim.n_vertices} vertices, "
             f"{self.sim.n_faces} faces, {v['mesh.size']} m), {v.get('solver.fidelity', 'shell')} model "
-            f"on {self.sim.device}, "
+            f"on {self.sim.device}"
+            + (f" ({self.sim.cpu_threads} threads)" if getattr(self.sim, 'cpu_threads', 1) > 1 else '') + ", "
             f"dt {v['solver.dt']:.4g} s x {v['solver.substeps']} substeps x "
             f"{v['solver.iterations']} iterations, real_time_factor {v['real_time_factor']:g}"
             + (f", duration {v['duration']:g} s" if v['duration'] > 0 else '')
