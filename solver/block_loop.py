@@ -54,7 +54,7 @@ class Team:
     width: int  # lanes in all
     threads: int  # CPU threads sharing the substep (1: a block, the fibers or one thread)
     sync: wp.array(dtype=wp.int32)  # (3,) CPU threads' barrier: arrivals, generation, aborted
-    scratch: wp.array(dtype=wp.float64)  # (threads,) each thread's share of a sum
+    scratch: wp.array(dtype=wp.float64)  # (rows x threads,) each thread's shares of the sums posted
     yield_fn: wp.uint64  # address of sched_yield (CPU threads), or 0
     patience: int  # rounds of spins (each ending in a yield) a CPU thread waits at a barrier before it
     #               gives up (YIELDS_BEFORE_ABORT)
@@ -119,7 +119,7 @@ def lane_span(begin: int, end: int, lane: int, team: Team):
 
 @wp.func
 def threads_max(value: float, lane: int, team: Team):
-    """The largest of the CPU threads' values, for every lane (team_sum's exchange)."""
+    """The largest of the CPU threads' values, for every lane (scratch's first `threads` slots)."""
     top = wp.float64(value)
     if team.threads > 1:
         team.scratch[lane] = top
@@ -189,22 +189,35 @@ def _substep_kernel(block_sums: bool):
     two threads would corrupt. The two kernels are otherwise the same code."""
 
     @wp.func
-    def team_sum(value: wp.float64, lane: int, team: Team):
-        """The sum over the team's lanes of each lane's value: a block's tile sum (for lane 0), or
-        the CPU threads' values added in lane order (for every lane; one thread: its value).
+    def post(value: wp.float64, row: int, lane: int, team: Team):
+        """This lane's share of sum number `row`. A block: its tile sum (the total, for lane 0; one
+        tile op per value). CPU threads: kept in scratch[row, lane] for collect(), which lane 0
+        calls after one block_barrier for all the rows posted; one thread: the value itself.
         Every lane must call it."""
-        total = value
+        out = value
         if wp.static(block_sums):
-            total = wp.tile_sum(wp.tile(value))[0]
+            out = wp.tile_sum(wp.tile(value))[0]
         elif team.threads > 1:
-            team.scratch[lane] = value
-            block_barrier(team)
-            total = wp.float64(0.0)
-            for k in range(team.threads):
-                total += team.scratch[k]
-            block_barrier(team)  # no lane writes its next value before every lane has read this one
+            team.scratch[row * team.threads + lane] = value
+        return out
+
+    @wp.func
+    def collect(posted: wp.float64, row: int, team: Team):
+        """Sum number `row`, for lane 0: the posted value, or the CPU threads' shares added in lane
+        order. No lane posts again before a later barrier, which lane 0 reaches after collecting."""
+        total = posted
+        if wp.static(not block_sums):
+            if team.threads > 1:
+                total = wp.float64(0.0)
+                for j in range(team.threads):
+                    total += team.scratch[row * team.threads + j]
         return total
 
+    @wp.func
+    def posted_barrier(team: Team):
+        """The barrier between post() and collect() (CPU threads only)."""
+        if team.threads > 1:
+            block_barrier(team)
 
     @wp.func
     def volume_sums(inv_mass_rest: wp.array(dtype=float), face_offsets: wp.array(dtype=int),
@@ -223,12 +236,12 @@ def _substep_kernel(block_sums: bool):
             i += r[2]
         # one tile op per value, its total written out by lane 0 and read back after the barrier
         # by every thread (reduce.py: no shared result is read after a later tile op)
-        total = team_sum(share, lane, team)
+        v = post(share, 0, lane, team)
+        w = post(weight, 1, lane, team)
+        posted_barrier(team)
         if lane == 0:
-            sums[0] = total
-        total_w = team_sum(weight, lane, team)
-        if lane == 0:
-            sums[1] = total_w
+            sums[0] = collect(v, 0, team)
+            sums[1] = collect(w, 1, team)
 
 
     @wp.func
@@ -321,9 +334,10 @@ def _substep_kernel(block_sums: bool):
             i += r[2]
         block_barrier(team)
         if params.reaction_mode == REACTION_GEODESIC:
-            total = team_sum(lane_share(weight_columns, 0, weight_columns.shape[1], lane, team.width), lane, team)
+            total = post(lane_share(weight_columns, 0, weight_columns.shape[1], lane, team.width), 0, lane, team)
+            posted_barrier(team)
             if lane == 0:
-                weight_sum[0] = total
+                weight_sum[0] = collect(total, 0, team)
         if lane == 0:
             body[0] = gas_update(params, h_64, ctl, outlet_frame, body[0], weight_sum[0])
         block_barrier(team)
@@ -335,10 +349,14 @@ def _substep_kernel(block_sums: bool):
                          corner_area0, v, v_forced, moment_columns, i)
             i += r[2]
         block_barrier(team)
-        for k in range(moment_columns.shape[0]):
-            total = team_sum(lane_share(moment_columns, k, moment_columns.shape[1], lane, team.width), lane, team)
+        for k in range(moment_columns.shape[0]):  # all 22 posted, then one barrier (CPU threads)
+            total = post(lane_share(moment_columns, k, moment_columns.shape[1], lane, team.width), k, lane, team)
             if lane == 0:
-                moment_sums[k] = total
+                moment_sums[k] = total  # (a block: the total; CPU threads: collected below)
+        posted_barrier(team)
+        if lane == 0:
+            for k in range(moment_columns.shape[0]):
+                moment_sums[k] = collect(moment_sums[k], k, team)
         block_barrier(team)
         if lane == 0:
             body[0] = rigid_update(h_64, moment_sums, b)

@@ -202,7 +202,8 @@ class BalloonSim(Commands):
         self.block_loop_width = (self.cpu_threads if self.cpu_threads > 1 else block_width(dev)) if is_cpu \
             else block_loop.WIDTH
         self._team_sync = wp.zeros(3, dtype=wp.int32, device=dev)
-        self._team_scratch = wp.zeros(max(self.cpu_threads, 1), dtype=wp.float64, device=dev)
+        # each thread's shares of up to MOMENT_COLUMNS sums posted at once (block_loop.post)
+        self._team_scratch = wp.zeros(MOMENT_COLUMNS * max(self.cpu_threads, 1), dtype=wp.float64, device=dev)
         self._team_pool = None  # the threads after the caller's, made at the first threaded substep
         self.d_colour_offsets = arr(topo.colour_offsets.astype(np.int32), wp.vec2i)
         self.outlet_frame = wp.zeros(2, dtype=wp.vec3d, device=dev)
