@@ -4,9 +4,7 @@ CUDA graph on, for growing meshes. solver.block_loop_max_vertices is set from th
 
 --default-path times each mesh's default path instead, beside it the fused and the unfused
 iteration, and up to FOLD_AB_MAX_BLOCKS blocks the fused iteration with its volume sums folded
-into the consumers against condensed first (sim.fold_volume_sums, on up to solver.sim.FOLD_MAX_BLOCKS),
-and up to PER_SPRING_AB_MAX_VERTICES the fused Jacobi pass per spring against per vertex
-(sim.per_spring_jacobi).
+into the consumers against condensed first (sim.fold_volume_sums, on up to solver.sim.FOLD_MAX_BLOCKS).
 
     python -m bench.block_crossover --device cuda [--meshes icosphere:3,icosphere:4,...] [--default-path]
 """
@@ -20,7 +18,6 @@ from .scaling import steady_scene
 from .scenes import timing_cfg
 
 FOLD_AB_MAX_BLOCKS = 64  # --default-path: fold against condense up to this many blocks of 256
-PER_SPRING_AB_MAX_VERTICES = 200_000  # --default-path: Jacobi per spring against per vertex up to this size
 
 MESHES = "icosphere:3,icosphere:4,sphere:5000,sphere:8000,icosphere:5,sphere:20000,icosphere:6"
 
@@ -54,8 +51,7 @@ def measure_default(mesh: str, method: str, device: str, frames: int, block_max:
     t = perf.time_frames(sim, device, frames, warmup=10, per_frame=False)
     out = {"mesh": mesh, "n_vertices": sim.n_vertices, "method": method, "block_loop": sim.block_loop,
            "ms_default": t["ms_mean"], "spring_residual_end": sim.state().spring_residual,
-           "ms_fused": None, "ms_unfused": None, "ms_fused_fold": None, "ms_fused_condense": None,
-           "ms_fused_per_spring": None, "ms_fused_per_vertex": None}
+           "ms_fused": None, "ms_unfused": None, "ms_fused_fold": None, "ms_fused_condense": None}
     if not sim.block_loop and wp_is_cuda(device):  # the fused and the unfused iteration side by side
         default = sim.fused
         out["ms_fused" if default else "ms_unfused"] = t["ms_mean"]
@@ -70,13 +66,6 @@ def measure_default(mesh: str, method: str, device: str, frames: int, block_max:
                 out["ms_fused_fold" if fold else "ms_fused_condense"] = perf.time_frames(
                     sim, device, frames, warmup=10, per_frame=False)["ms_mean"]
             sim.fold_volume_sums, sim.fused = fold_default, default
-        if method == "jacobi" and sim.n_vertices <= PER_SPRING_AB_MAX_VERTICES:  # the pass per spring or per vertex
-            split_default, sim.fused = sim.per_spring_jacobi, True
-            for split in (True, False):
-                sim.per_spring_jacobi = split
-                out["ms_fused_per_spring" if split else "ms_fused_per_vertex"] = perf.time_frames(
-                    sim, device, frames, warmup=10, per_frame=False)["ms_mean"]
-            sim.per_spring_jacobi, sim.fused = split_default, default
     return out
 
 
@@ -108,9 +97,6 @@ def main(argv=None) -> int:
                 r = measure_default(mesh, method, args.device, args.frames, args.block_max)
                 fused = (f", fused {r['ms_fused']:.3f} / unfused {r['ms_unfused']:.3f} ms/frame"
                          if r["ms_fused"] is not None else "")
-                if r["ms_fused_per_spring"] is not None:
-                    fused += (f"; fused, pass per spring {r['ms_fused_per_spring']:.3f} / per vertex "
-                              f"{r['ms_fused_per_vertex']:.3f} ms/frame")
                 if r["ms_fused_fold"] is not None:
                     fused += (f"; fused, volume sums folded {r['ms_fused_fold']:.3f} / condensed "
                               f"{r['ms_fused_condense']:.3f} ms/frame")
@@ -121,8 +107,7 @@ def main(argv=None) -> int:
                 log(f"{mesh} N={r['n_vertices']} {method}: block {r['ms_block']:.3f} ms, multi-launch "
                     f"{r['ms_multi']:.3f} ms -> x{r['multi_over_block']:.2f}")
             rows.append(r)
-    cols = (["ms_default", "ms_fused", "ms_unfused", "ms_fused_fold", "ms_fused_condense", "ms_fused_per_spring",
-             "ms_fused_per_vertex", "block_loop",
+    cols = (["ms_default", "ms_fused", "ms_unfused", "ms_fused_fold", "ms_fused_condense", "block_loop",
              "spring_residual_end"] if args.default_path
             else ["ms_block", "ms_multi", "multi_over_block"])
     print_table(rows, ["mesh", "n_vertices", "method"] + cols, "block loop:")

@@ -27,7 +27,6 @@ from .reduce import ColumnSum, block_width, n_blocks
 # see fold_volume_sums; H100 (bench/results/gpu/h100_run6b): folding was 2.5-4.6% faster at 11
 # blocks (2.6k vertices), 1.5-2.4% at 20 (5k), 3% slower for Jacobi at 41 (10k)
 FOLD_MAX_BLOCKS = 32
-PER_SPRING_MAX_VERTICES = 0  # see per_spring_jacobi (not yet timed on a GPU in the sim: off)
 from .types import (FLOW_BERNOULLI, FLOW_ISENTROPIC, MOMENT_COLUMNS, REACTION_GEODESIC,
                     REACTION_UNIFORM, VOLUME_COLUMNS, Body, Control, Params)
 
@@ -179,10 +178,6 @@ class BalloonSim(Commands):
         # width-1 blocks are one vertex each, so there only meshes of <= 32 vertices, which run
         # the block loop anyway unless a test turns it off)
         self.fold_volume_sums = self.blocks <= FOLD_MAX_BLOCKS
-        # Jacobi passes as a per-spring kernel plus a gather (constraints.project_springs_per_spring),
-        # bitwise the per-vertex pass, up to PER_SPRING_MAX_VERTICES (GPU; the CPU runs the block loop)
-        self.per_spring_jacobi = n <= PER_SPRING_MAX_VERTICES
-        self._per_spring = None  # (slots, corrections, volume shift), made at the first such pass
         self.volume_lambda = wp.zeros(2 * cfg.solver.iterations + 2, dtype=wp.float64, device=dev)
         # Fused iterations (constraints.py) save launches on a GPU (the default since session 5:
         # H200, bench/results/gpu/h200_run5); on the CPU launches are cheap and the fused kernels'
@@ -355,9 +350,7 @@ class BalloonSim(Commands):
 
     def _launch_frame(self, dt: float, substeps: int):
         # a graph / recording replays the path it captured
-        key = (dt, substeps, self.fused, self.block_loop, self.fold_volume_sums, self.per_spring_jacobi)
-        if self.per_spring_jacobi:
-            self._per_spring_arrays()  # allocated before any graph capture
+        key = (dt, substeps, self.fused, self.block_loop, self.fold_volume_sums)
         with wp.ScopedDevice(self.device):
             if self.cfg.solver.cuda_graph and wp.get_device(self.device).is_cuda:
                 if key not in self._graphs:
@@ -562,37 +555,11 @@ class BalloonSim(Commands):
     def _jacobi_pass(self, inv_h2, p_in, p_out, lam_in, lam_out, last, partials, count, k):
         """One Jacobi spring pass, applying first the volume step pending in `partials` (count 0: none)."""
         w = self.width
-        if self.per_spring_jacobi:
-            slots, corrections, shift = self._per_spring_arrays()
-            self._launch(constraints.project_springs_per_spring, len(self.topology.springs), device=self.device,
-                         inputs=[self.params, inv_h2, self.d_inv_mass, self.d_springs, slots, self.d_rest_length,
-                                 self.d_jacobi_scale, int(last), self.body, p_in, self.grad, partials, count,
-                                 self.volume_lambda, k, lam_in],
-                         outputs=[corrections, shift, lam_out, self.residual])
-            self._launch(constraints.gather_corrections, self.n_vertices, device=self.device,
-                         inputs=[self.d_inv_mass, self.d_spring_offsets, self.body, p_in, self.grad, count, shift,
-                                 corrections], outputs=[p_out])
-            return
         self._launch(constraints.project_springs_fused, (self.blocks, w), block_dim=w, device=self.device,
                      inputs=[self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
                              self.d_spring_index, self.d_rest_length, self.d_jacobi_scale, w, int(last),
                              self.body, p_in, self.grad, partials, count, self.volume_lambda, k, lam_in],
                      outputs=[p_out, lam_out, self.residual])
-
-    def _per_spring_arrays(self):
-        """Each spring's two CSR entries (where its ends' corrections go), the corrections, and
-        the pending volume step's dlambda, for project_springs_per_spring."""
-        if self._per_spring is None:
-            topo, dev = self.topology, self.device
-            owner = np.repeat(np.arange(self.n_vertices), np.diff(topo.spring_offsets))
-            first_end = topo.springs[topo.spring_index, 0] == owner
-            slots = np.empty((len(topo.springs), 2), dtype=np.int32)
-            slots[topo.spring_index[first_end], 0] = np.nonzero(first_end)[0]
-            slots[topo.spring_index[~first_end], 1] = np.nonzero(~first_end)[0]
-            self._per_spring = (wp.array(slots, dtype=wp.vec2i, device=dev),
-                                wp.zeros(len(topo.spring_other), dtype=wp.vec3, device=dev),
-                                wp.zeros(1, dtype=wp.float64, device=dev))
-        return self._per_spring
 
     def _apply_volume(self, inv_h2, partials, count, k, p):
         w = self.width

@@ -15,11 +15,10 @@ import warp as wp
 from solver_scenes import TEST_DEVICE, inflate_then_release, make_sim, mesh_volume
 
 
-def run(fused: bool, method: str, mesh: str, fold: bool | None = None, per_spring: bool = False):
+def run(fused: bool, method: str, mesh: str, fold: bool | None = None):
     sim = make_sim(mesh={"path": mesh, "size": 0.2},
                    solver={"method": method, "iterations": 6, "substeps": 2, "guards": False})
     sim.fused = fused
-    sim.per_spring_jacobi = per_spring
     if fold is not None:  # the block partials added by the volume step's consumers, or condensed first
         from solver.sim import FOLD_MAX_BLOCKS
 
@@ -88,22 +87,3 @@ def test_colour_launches_sweep_what_the_serial_sweep_does():
     np.testing.assert_array_equal(p0, p1)
     np.testing.assert_array_equal(l0, l1)
     np.testing.assert_array_equal(r0, r1)
-
-
-@pytest.mark.parametrize("fused", [False, True])
-def test_per_spring_jacobi_pass_is_the_vertex_pass(fused):
-    """constraints.project_springs_per_spring + gather_corrections (one thread a spring, each end's
-    dp in its CSR slot, then each vertex adds its slots in CSR order) against the per-vertex pass:
-    the same operands in the same order, so the same bits on the CPU; on a GPU the two kernels may
-    contract multiply-adds differently, so there float32 rounding."""
-    ref, alt = run(fused, "jacobi", "icosphere:3"), run(fused, "jacobi", "icosphere:3", per_spring=True)
-    assert alt.per_spring_jacobi and alt._per_spring is not None and not ref.per_spring_jacobi
-    if TEST_DEVICE == "cpu":
-        assert np.array_equal(alt.vertices(), ref.vertices())
-        assert np.array_equal(alt.lam[0].numpy(), ref.lam[0].numpy())
-        assert np.array_equal(alt.body.numpy(), ref.body.numpy())
-        assert alt.state().spring_residual == ref.state().spring_residual
-        return
-    size = np.ptp(ref.vertices(), axis=0).max()
-    assert np.abs(alt.vertices() - ref.vertices()).max() < 1e-5 * size
-    assert alt.state().spring_residual == pytest.approx(ref.state().spring_residual, rel=1e-3)
