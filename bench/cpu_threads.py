@@ -22,23 +22,26 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import REPO, log, make_sim, metadata, print_table, write_csv, write_json
+from .common import REPO, load_mesh_cached, log, make_sim, metadata, print_table, write_csv, write_json
 from .scaling import steady_scene
-from .scenes import timing_cfg
+from .scenes import SIZE, timing_cfg
 
 MESHES = "icosphere:3,icosphere:4,icosphere:5,sphere:20000,icosphere:6"
 TARGET_FPS = 60.0
 
 
+def _stepping_sim(mesh: str, method: str, threads: int):
+    cfg = timing_cfg(mesh, method, "geodesic", "cpu")
+    cfg["solver"]["cpu_threads"] = threads
+    sim = make_sim(cfg)
+    steady_scene(sim)
+    for _ in range(3):  # kernel load, the recording of the frame
+        sim.step()
+    return sim
+
+
 def measure(mesh: str, method: str, threads: int, frames: int, rounds: int = 8) -> dict:
-    sims = {}
-    for t in (1, threads):
-        cfg = timing_cfg(mesh, method, "geodesic", "cpu")
-        cfg["solver"]["cpu_threads"] = t
-        sims[t] = make_sim(cfg)
-        steady_scene(sims[t])
-        for _ in range(3):  # kernel load, the recording of the frame
-            sims[t].step()
+    sims = {t: _stepping_sim(mesh, method, t) for t in (1, threads)}
     per = {1: [], threads: []}
     for _ in range(rounds):
         for t, sim in sims.items():
@@ -58,16 +61,6 @@ def measure(mesh: str, method: str, threads: int, frames: int, rounds: int = 8) 
     row["speedup_median"] = row["ms_median_1"] / row["ms_median_n"]
     row["fps_median_n"] = 1e3 / row["ms_median_n"]
     return row
-
-
-def _stepping_sim(mesh: str, method: str, threads: int):
-    cfg = timing_cfg(mesh, method, "geodesic", "cpu")
-    cfg["solver"]["cpu_threads"] = threads
-    sim = make_sim(cfg)
-    steady_scene(sim)
-    for _ in range(3):
-        sim.step()
-    return sim
 
 
 def _ms_per_frame(sim, seconds: float) -> float:
@@ -169,7 +162,7 @@ def main(argv=None) -> int:
     rows = []
     for mesh in args.meshes.split(","):
         for method in args.methods.split(","):
-            n = make_sim(timing_cfg(mesh, method, "geodesic", "cpu")).n_vertices
+            n = len(load_mesh_cached(mesh, SIZE).vertices)  # (the frames to time: ~4 s of one thread)
             frames = args.frames or int(np.clip(4000.0 / (1.3e-3 * n + 0.1), 40, 400))
             r = measure(mesh, method, args.threads, frames)
             rows.append(r)
