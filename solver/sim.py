@@ -472,7 +472,7 @@ class BalloonSim(Commands):
                         self.moment_sums, self.v_forced, p_a, p_b, self.p_pred, l_a, l_b, self.grad,
                         self.volume_sums, self.residual]
 
-            w, threads = self.block_loop_width, self.cpu_threads if self.cpu_lanes else 1
+            w, threads = self.block_loop_width, self.cpu_threads  # (1 off the CPU and for the fibers)
             kernel = block_loop.solve_substep_threads if self.cpu_lanes else block_loop.solve_substep
             if threads <= 1:  # one block of w lanes (a GPU, the CPU's fibers) or one CPU thread
                 team = block_loop.make_team(0, w, 1, self._team_sync, self._team_scratch)

@@ -16,7 +16,6 @@ import pytest
 
 from solver import ConfigError, SimConfig, block_loop
 from solver.sim import LostLaneError
-from solver.mesh import icosphere
 from solver_scenes import TEST_DEVICE, inflate_then_release, make_sim
 
 pytestmark = pytest.mark.skipif(TEST_DEVICE != "cpu", reason="the CPU's threads (run by the CPU suite)")
@@ -100,20 +99,3 @@ def test_thread_count_is_validated_and_resolved():
     assert block_loop.cpu_threads(0, block_loop.THREADS_FROM_VERTICES - 1) == 1  # automatic, small mesh
     assert block_loop.cpu_threads(0, 10**5) in (1, 2)  # automatic: one per usable core, at most 2
     assert make_sim().cpu_threads == 1  # icosphere:3 (642 vertices) is below the threshold
-
-
-def test_icosphere_is_numbered_from_the_top_down():
-    import trimesh
-
-    v, f = icosphere(3)
-    assert np.all(np.diff(v[:, 2]) <= 0)  # a run of vertex numbers is a band of the sphere
-    m = trimesh.creation.icosphere(subdivisions=3)
-
-    def triangles(verts, faces):  # each triangle's corners from its smallest one on: winding kept
-        out = []
-        for t in np.round(np.asarray(verts)[np.asarray(faces)], 9):
-            k = min(range(3), key=lambda i: tuple(t[i]))
-            out.append(tuple(np.roll(t, -k, axis=0).ravel()))
-        return sorted(out)
-
-    assert len(v) == len(m.vertices) and triangles(v, f) == triangles(m.vertices, m.faces)

@@ -190,3 +190,20 @@ def test_display_mesh_rides_on_the_simulated_surface():
     r_shown = np.linalg.norm(shown - centre, axis=1)
     assert r_sim > 0.08  # it did inflate
     assert np.abs(r_shown / r_sim - 1).max() < 0.01
+
+
+def test_icosphere_is_numbered_from_the_top_down():
+    """solver.mesh.icosphere is trimesh's, renumbered by falling z (a band of the sphere per
+    run of numbers, for the CPU threads): the same vertices and triangles, wound the same way."""
+    v, f = icosphere(3)
+    assert np.all(np.diff(v[:, 2]) <= 0)  # a run of vertex numbers is a band of the sphere
+    m = trimesh.creation.icosphere(subdivisions=3)
+
+    def triangles(verts, faces):  # each triangle's corners from its smallest one on: winding kept
+        out = []
+        for t in np.round(np.asarray(verts)[np.asarray(faces)], 9):
+            k = min(range(3), key=lambda i: tuple(t[i]))
+            out.append(tuple(np.roll(t, -k, axis=0).ravel()))
+        return sorted(out)
+
+    assert len(v) == len(m.vertices) and triangles(v, f) == triangles(m.vertices, m.faces)
