@@ -392,8 +392,7 @@ class BalloonSim(Commands):
         try:
             cmds[0].launch()
         finally:
-            for f in others:  # every lane has returned before anything is raised
-                concurrent.futures.wait([f])
+            concurrent.futures.wait(others)  # every lane has returned before anything is raised
             lost = bool(self._team_sync.numpy()[2])
             if lost:  # the barrier starts clean next time, whatever is raised now
                 self._team_sync.zero_()
