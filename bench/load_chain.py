@@ -1,0 +1,169 @@
+"""Is the Jacobi spring pass bound by a chain of dependent loads, and does the store of each
+spring's multiplier inside the loop make that chain as long as the vertex's springs?
+
+The pass at 2.6k vertices takes ~15 us on an H100 (bench.spring_variants) where a copy takes 1.4:
+far more than its arithmetic. Each spring reads its entry (other end, spring index), then that
+end's position and the spring's data: two dependent loads. If every spring waits for the one
+before it, 12 springs are 24 load latencies in a row. A store inside the loop (the multiplier of
+a spring the vertex owns) may alias any later load, so the compiler cannot issue the next
+spring's loads before it. Variants, each timed as a CUDA graph of back-to-back launches:
+
+  chase_K    K dependent loads per thread (j = next[j]): the latency of one load level
+  plain      the pass as bench.spring_variants has it (store inside the loop)
+  nostore    plain without the store inside the loop (diagnostic only: no multipliers written)
+  deferred   the first UNROLL springs unrolled at compile time, the multipliers kept in registers
+             and stored after the loop; the same numbers as plain (checked: max |diff|)
+
+    python -m bench.load_chain [--device cuda] [--meshes icosphere:4,sphere:100000] [--out DIR]
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+from .common import REPO, log, make_sim, metadata, write_json
+from .scenes import timing_cfg
+from .spring_variants import graph_time, plain_pass
+
+UNROLL = 12  # springs unrolled (an icosphere vertex has 12: 6 structural, 6 bending)
+
+
+@wp.kernel(enable_backward=False)
+def chase(nxt: wp.array(dtype=int), depth: int, out: wp.array(dtype=int)):
+    i = wp.tid()
+    j = i
+    for _ in range(depth):
+        j = nxt[j]
+    out[i] = j
+
+
+@wp.kernel(enable_backward=False)
+def nostore_pass(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), other: wp.array(dtype=int),
+                 index: wp.array(dtype=int), rest_length: wp.array(dtype=float), scale: wp.array(dtype=float),
+                 alpha_t: float, p_in: wp.array(dtype=wp.vec3), lam_in: wp.array(dtype=float),
+                 p_out: wp.array(dtype=wp.vec3), lam_out: wp.array(dtype=float)):
+    i = wp.tid()
+    w_i = inv_mass[i]
+    p_i = p_in[i]
+    dp = wp.vec3(0.0)
+    total = float(0.0)
+    for e in range(offsets[i], offsets[i + 1]):
+        j = other[e]
+        s = index[e]
+        w_j = inv_mass[j]
+        d = p_i - p_in[j]
+        length = wp.length(d)
+        lam = lam_in[s]
+        dlam = (-(length - rest_length[s]) - alpha_t * lam) / (wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t) * scale[s]
+        dp += (w_i * dlam / length) * d
+        total += dlam
+    lam_out[i] = total
+    p_out[i] = p_i + dp
+
+
+SpringIds = wp.types.vector(length=UNROLL, dtype=int)
+SpringValues = wp.types.vector(length=UNROLL, dtype=float)
+
+
+@wp.kernel(enable_backward=False)
+def deferred_pass(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), other: wp.array(dtype=int),
+                  index: wp.array(dtype=int), rest_length: wp.array(dtype=float), scale: wp.array(dtype=float),
+                  alpha_t: float, p_in: wp.array(dtype=wp.vec3), lam_in: wp.array(dtype=float),
+                  p_out: wp.array(dtype=wp.vec3), lam_out: wp.array(dtype=float)):
+    i = wp.tid()
+    w_i = inv_mass[i]
+    p_i = p_in[i]
+    start = offsets[i]
+    end = offsets[i + 1]
+    dp = wp.vec3(0.0)
+    owned = SpringIds()
+    value = SpringValues()
+    for k in range(wp.static(UNROLL)):  # unrolled: no store between these loads
+        e = start + k
+        owned[k] = -1
+        if e < end:
+            j = other[e]
+            s = index[e]
+            w_j = inv_mass[j]
+            d = p_i - p_in[j]
+            length = wp.length(d)
+            lam = lam_in[s]
+            dlam = (-(length - rest_length[s]) - alpha_t * lam) / (wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t) * scale[s]
+            dp += (w_i * dlam / length) * d
+            if i < j:
+                owned[k] = s
+                value[k] = lam + dlam
+    for e in range(start + wp.static(UNROLL), end):  # a vertex of more springs: the rest as plain
+        j = other[e]
+        s = index[e]
+        w_j = inv_mass[j]
+        d = p_i - p_in[j]
+        length = wp.length(d)
+        lam = lam_in[s]
+        dlam = (-(length - rest_length[s]) - alpha_t * lam) / (wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t) * scale[s]
+        dp += (w_i * dlam / length) * d
+        if i < j:
+            lam_out[s] = lam + dlam
+    for k in range(wp.static(UNROLL)):
+        if owned[k] >= 0:
+            lam_out[owned[k]] = value[k]
+    p_out[i] = p_i + dp
+
+
+def measure(mesh: str, device: str) -> dict:
+    sim = make_sim(timing_cfg(mesh, "jacobi", "geodesic", device))
+    sim.step()
+    n = sim.n_vertices
+    l_in, l_out = sim.lam
+    p_in, p_out = sim.p
+    wp.copy(p_in, sim.x)
+    alpha_t = 1e-9
+    model = [sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index, sim.d_rest_length,
+             sim.d_jacobi_scale, alpha_t]
+    rows = {}
+    rng = np.random.default_rng(0)
+    nxt = wp.array(rng.permutation(n).astype(np.int32), dtype=int, device=device)
+    hops = wp.zeros(n, dtype=int, device=device)
+    for depth in (1, 8, 24):
+        rows[f"chase_{depth}"] = graph_time(device, lambda: wp.launch(chase, n, inputs=[nxt, depth], outputs=[hops],
+                                                                      device=device))
+    outs = {}
+    for name, kernel in (("plain", plain_pass), ("nostore", nostore_pass), ("deferred", deferred_pass)):
+        rows[name] = graph_time(device, lambda: wp.launch(kernel, n, inputs=model + [p_in, l_in],
+                                                          outputs=[p_out, l_out], device=device))
+        l_out.zero_()
+        wp.launch(kernel, n, inputs=model + [p_in, l_in], outputs=[p_out, l_out], device=device)
+        outs[name] = (p_out.numpy().copy(), l_out.numpy().copy())
+    rows["deferred_max_abs_diff_vs_plain"] = float(max(np.abs(outs["deferred"][0] - outs["plain"][0]).max(),
+                                                       np.abs(outs["deferred"][1] - outs["plain"][1]).max()))
+    degree = np.diff(sim.topology.spring_offsets)
+    return {"mesh": mesh, "n_vertices": n, "max_springs_per_vertex": int(degree.max()),
+            "mean_springs_per_vertex": float(degree.mean()), "us_per_launch": rows}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bench.load_chain", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", default="cuda")
+    ap.add_argument("--meshes", default="icosphere:4,icosphere:5,sphere:100000,sphere:1000000")
+    ap.add_argument("--out", default=str(REPO / "bench" / "results"))
+    args = ap.parse_args(argv)
+    wp.config.quiet = True
+    wp.init()
+    results = []
+    for mesh in args.meshes.split(","):
+        r = measure(mesh, args.device)
+        results.append(r)
+        log(f"{mesh} N={r['n_vertices']} (springs a vertex: max {r['max_springs_per_vertex']}, mean "
+            f"{r['mean_springs_per_vertex']:.1f}): " + ", ".join(f"{k} {v:.2f}" for k, v in r["us_per_launch"].items())
+            + " us/launch")
+    write_json(Path(args.out), f"load_chain_{args.device.split(':')[0]}", metadata(args.device, False),
+               {"results": results})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
