@@ -22,8 +22,6 @@ import warp as wp
 
 from .types import Body, Params
 
-FACES_UNROLLED = 6  # triangles a vertex's volume gather unrolls (6 on an icosphere but its 12 poles)
-
 # forward only: nothing differentiates through the solver (halves the kernels' compile time)
 wp.set_module_options({"enable_backward": False})
 
@@ -34,13 +32,7 @@ def volume_terms(p: wp.array(dtype=wp.vec3), face_offsets: wp.array(dtype=int), 
     """grad_i V (a gather over vertex i's triangles) and vertex i's shares of V (p.grad/3) and of
     sum w |grad V|^2."""
     g = wp.vec3(0.0)
-    start = face_offsets[i]
-    end = face_offsets[i + 1]
-    for k in range(wp.static(FACES_UNROLLED)):  # unrolled: every triangle's loads issued at once
-        if start + k < end:
-            jk = face_pair[start + k]
-            g += wp.cross(p[jk[0]], p[jk[1]])
-    for s in range(start + wp.static(FACES_UNROLLED), end):  # the rest, in the same order
+    for s in range(face_offsets[i], face_offsets[i + 1]):
         jk = face_pair[s]
         g += wp.cross(p[jk[0]], p[jk[1]])
     g = g / 6.0
@@ -290,11 +282,6 @@ def jacobi_term(params: Params, inv_dt2: float, p_i: wp.vec3, w_i: float, p_j: w
     return dlam, dp, strain
 
 
-SPRINGS_UNROLLED = 12  # springs a vertex's pass unrolls (an icosphere vertex has 12: 6 structural, 6 bending)
-OwnedSprings = wp.types.vector(length=SPRINGS_UNROLLED, dtype=int)
-OwnedValues = wp.types.vector(length=SPRINGS_UNROLLED, dtype=float)
-
-
 @wp.func
 def jacobi_vertex(
     params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=float), spring_offsets: wp.array(dtype=int),
@@ -305,37 +292,17 @@ def jacobi_vertex(
 ):
     """Vertex i's Jacobi spring pass (after the pending volume correction `shift`, pending 0: none):
     its new position and (when `report`) the largest |C| / L0 of its springs; writes the multipliers of the springs
-    it owns (the lower-numbered end).
-
-    The first SPRINGS_UNROLLED springs are unrolled and their multipliers stored only after the
-    loop: a store inside it may alias every later load, so each spring's two dependent loads
-    (its entry, then its other end) would wait for the spring before (bench.load_chain). A vertex
-    of more springs takes the rest in a plain loop. Same operations in the same order either way."""
+    it owns (the lower-numbered end). (Taking four springs at a time, loads first, made the pass
+    slower on an H200: 0.63 against 0.50 ms a frame at 100k, 4.4 against 3.0 at 1M; session 4.
+    Unrolling all 12 with the multiplier stores after the loop was slower too on an H100, 0.70
+    against 0.45 ms at 100k, though the chain of dependent loads is not what bounds the pass:
+    one load level costs ~0.15 us there, 24 of them 3.6 us of its 14 at 2.6k; bench.load_chain,
+    session 7.)"""
     w_i = inv_mass_rest[i] / mass_scale
     p_i = corrected(p_in, grad, inv_mass_rest, i, shift, pending)
     dp = wp.vec3(0.0)
     worst = float(0.0)
-    start = spring_offsets[i]
-    end = spring_offsets[i + 1]
-    owned = OwnedSprings()  # the springs this vertex writes (-1: none) and their new multipliers
-    value = OwnedValues()
-    for k in range(wp.static(SPRINGS_UNROLLED)):
-        e = start + k
-        owned[k] = -1
-        if e < end:
-            j = spring_other[e]
-            s = spring_index[e]
-            lam = lambda_in[s]
-            dlam, g, strain = jacobi_term(params, inv_dt2, p_i, w_i,
-                                          corrected(p_in, grad, inv_mass_rest, j, shift, pending),
-                                          inv_mass_rest[j] / mass_scale, s, rest_length[s] * rest_scale,
-                                          jacobi_scale[s], lam, report)
-            dp += g
-            worst = wp.max(worst, strain)
-            if i < j:  # one writer per spring: the lower-numbered end
-                owned[k] = s
-                value[k] = lam + dlam
-    for e in range(start + wp.static(SPRINGS_UNROLLED), end):
+    for e in range(spring_offsets[i], spring_offsets[i + 1]):
         j = spring_other[e]
         s = spring_index[e]
         lam = lambda_in[s]
@@ -345,10 +312,7 @@ def jacobi_vertex(
         dp += g
         worst = wp.max(worst, strain)
         if i < j:
-            lambda_out[s] = lam + dlam
-    for k in range(wp.static(SPRINGS_UNROLLED)):
-        if owned[k] >= 0:
-            lambda_out[owned[k]] = value[k]
+            lambda_out[s] = lam + dlam  # one writer per spring: the lower-numbered end
     return p_i + dp, worst
 
 
