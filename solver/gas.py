@@ -4,7 +4,6 @@ One thread per substep does this bookkeeping on the device, so a frame needs no 
 """
 import warp as wp
 
-from .reduce import sum_partials
 from .types import FLOW_BERNOULLI, Body, Control, Params
 
 # forward only: nothing differentiates through the solver (halves the kernels' compile time)
@@ -112,31 +111,6 @@ def gas_step(
     body[0] = gas_update(params, dt, control[0], outlet_frame, body[0], weight_total[0])
 
 
-@wp.kernel
-def gas_step_folded(
-    # Model:
-    params: Params,
-    dt: wp.float64,
-    width: int,
-    # Control:
-    control: wp.array(dtype=Control),
-    # State in:
-    weight_partials: wp.array2d(dtype=wp.float64),  # (1, count) the reaction weights' block partials
-    count: int,
-    # State in / out:
-    outlet_frame: wp.array(dtype=wp.vec3d),
-    body: wp.array(dtype=Body),
-    weight_total: wp.array(dtype=wp.float64),  # out: their sum (as reduce.condense leaves it)
-):
-    """gas_step after adding the weights' block partials itself (one block: reduce.condense's
-    sum, one launch fewer a substep)."""
-    _blk, lane = wp.tid()
-    total = sum_partials(weight_partials, 0, count, lane, width)
-    if lane == 0:
-        weight_total[0] = total
-        body[0] = gas_update(params, dt, control[0], outlet_frame, body[0], total)
-
-
 @wp.func
 def finish_gas(params: Params, dt: wp.float64, volume: wp.float64, b: Body):
     """After the shell has moved: its new volume and the ideal-gas pressure P = n R T / V.
@@ -153,17 +127,3 @@ def finish_gas(params: Params, dt: wp.float64, volume: wp.float64, b: Body):
 def gas_finish(params: Params, dt: wp.float64, volume_sums: wp.array(dtype=wp.float64),
                body: wp.array(dtype=Body)):
     body[0] = finish_gas(params, dt, volume_sums[0], body[0])
-
-
-@wp.kernel
-def gas_finish_folded(params: Params, dt: wp.float64, width: int, volume_partials: wp.array2d(dtype=wp.float64),
-                      count: int, volume_sums: wp.array2d(dtype=wp.float64), body: wp.array(dtype=Body)):
-    """gas_finish after adding the volume sums' block partials (V, sum w |grad V|^2) itself, into
-    volume_sums as reduce.condense leaves them (one block, one launch fewer a substep)."""
-    _blk, lane = wp.tid()
-    volume = sum_partials(volume_partials, 0, count, lane, width)
-    weight = sum_partials(volume_partials, 1, count, lane, width)
-    if lane == 0:
-        volume_sums[0, 0] = volume
-        volume_sums[1, 0] = weight
-        body[0] = finish_gas(params, dt, volume, body[0])

@@ -490,13 +490,10 @@ class BalloonSim(Commands):
         self._launch(forces.surface_pass, (self.blocks, w), block_dim=w, device=dev,
                   inputs=[self.d_face_offsets, self.d_face_pair, self.d_geo, w, self.control, self.x],
                   outputs=[self.normal, self.weight_cols, self.outlet_frame, weight_partials])
-        if prm.reaction_mode == REACTION_GEODESIC:  # the weights' sum, then the gas step
-            self._launch(gas.gas_step_folded, (1, w), block_dim=w, device=dev,
-                      inputs=[prm, h, w, self.control, weight_partials, self.blocks, self.outlet_frame, self.body,
-                              self.weight_sum])
-        else:
-            self._launch(gas.gas_step, 1, device=dev,
-                      inputs=[prm, h, self.control, self.outlet_frame, self.body, self.weight_sum])
+        if prm.reaction_mode == REACTION_GEODESIC:
+            self._sum_weights.fold(weight_partials, self.weight_sum2, self._launch)
+        self._launch(gas.gas_step, 1, device=dev,
+                  inputs=[prm, h, self.control, self.outlet_frame, self.body, self.weight_sum])
         moment_partials = self._sum_moments.partials_for(self.moment_cols)
         self._launch(forces.apply_forces, (self.blocks, w), block_dim=w, device=dev,
                   inputs=[prm, h, self.d_mass, self.d_face_offsets, self.d_face_pair, w, self.control,
@@ -516,11 +513,6 @@ class BalloonSim(Commands):
                               self.cfg.shell.min_area_fraction, self.body, p_a], outputs=[p_b])
             p_a = p_b
         self._launch(rotation.finish, n, device=dev, inputs=[h, self.body, p_a, self.p_pred, self.x, self.v])
-        if self.fused:  # grad V and the volume sums' block partials, then their sum and the gas
-            self._volume_block_partials(self.x)
-            self._launch(gas.gas_finish_folded, (1, w), block_dim=w, device=dev,
-                      inputs=[prm, h, w, self.volume_partials, self.blocks], outputs=[self.volume_sums2, self.body])
-            return
         self._volume_sums(self.x)
         self._launch(gas.gas_finish, 1, device=dev, inputs=[prm, h, self.volume_sums, self.body])
 
@@ -545,19 +537,14 @@ class BalloonSim(Commands):
         """grad V at p and the sums the volume step needs: (partials, how many). `fold`: a
         consumer that adds the block partials itself may get them unsummed (fold_volume_sums)."""
         dev, w = self.device, self.width
-        self._volume_block_partials(p)
+        self._launch(constraints.volume_partials, (self.blocks, w), block_dim=w, device=dev,
+                  inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, w, self.body, p],
+                  outputs=[self.grad, self.volume_partials])
         if fold and self.fold_volume_sums:
             return self.volume_partials, self.blocks
         self._launch(reduce.condense, (VOLUME_COLUMNS, w), block_dim=w, device=dev,
                   inputs=[self.volume_partials, self.blocks, w], outputs=[self.volume_sums2])
         return self.volume_sums2, 1
-
-    def _volume_block_partials(self, p):
-        """grad V at p and each block's shares of V and of sum w |grad V|^2 (volume_partials)."""
-        w = self.width
-        self._launch(constraints.volume_partials, (self.blocks, w), block_dim=w, device=self.device,
-                     inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, w, self.body, p],
-                     outputs=[self.grad, self.volume_partials])
 
     def _volume_sums(self, p):
         """grad V at p, and V and sum w |grad V|^2 into volume_sums."""
