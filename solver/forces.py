@@ -6,9 +6,7 @@ same bit for bit on every run.
 import warp as wp
 
 from . import membrane
-from .types import MOMENT_COLUMNS, REACTION_GEODESIC, Body, Control, Params
-
-MomentRow = wp.types.vector(length=MOMENT_COLUMNS, dtype=wp.float64)  # a vertex's row of the moment table
+from .types import REACTION_GEODESIC, Body, Control, Params
 
 # forward only: nothing differentiates through the solver (halves the kernels' compile time)
 wp.set_module_options({"enable_backward": False})
@@ -31,18 +29,15 @@ def surface_vertex(face_offsets: wp.array(dtype=int), face_pair: wp.array(dtype=
                    geodesic_factor: wp.array(dtype=float), o: int, x: wp.array(dtype=wp.vec3),
                    normal: wp.array(dtype=wp.vec3), weight_columns: wp.array2d(dtype=wp.float64),
                    outlet_frame: wp.array(dtype=wp.vec3d), i: int):
-    """Vertex i's normal and reaction weight (returned too); the outlet vertex (o) also writes the
-    outlet frame."""
+    """Vertex i's normal and reaction weight; the outlet vertex (o) also writes the outlet frame."""
     n_i = vertex_normal(i, x, face_offsets, face_pair)
     n_exit = vertex_normal(o, x, face_offsets, face_pair)
     normal[i] = n_i
     # Geodesic weight (METHOD.md §6): near the outlet and facing the same way as it.
-    weight = wp.float64(geodesic_factor[i] * wp.max(0.0, wp.dot(n_i, n_exit)))
-    weight_columns[0, i] = weight
+    weight_columns[0, i] = wp.float64(geodesic_factor[i] * wp.max(0.0, wp.dot(n_i, n_exit)))
     if i == o:
         outlet_frame[0] = wp.vec3d(x[i])
         outlet_frame[1] = wp.vec3d(n_i)
-    return weight
 
 
 @wp.kernel
@@ -51,7 +46,6 @@ def surface_pass(
     face_offsets: wp.array(dtype=int),
     face_pair: wp.array(dtype=wp.vec2i),
     geodesic_factor: wp.array(dtype=float),  # exp(-(d/sigma)^p), 0 beyond the radius
-    width: int,  # threads per block (reduce.block_width)
     # Control:
     control: wp.array(dtype=Control),
     # State in:
@@ -60,32 +54,20 @@ def surface_pass(
     normal: wp.array(dtype=wp.vec3),
     weight_columns: wp.array2d(dtype=wp.float64),  # (1, N) reaction weight per vertex
     outlet_frame: wp.array(dtype=wp.vec3d),
-    partials: wp.array2d(dtype=wp.float64),  # (1, blocks): each block's sum of the weights
 ):
-    """Every vertex's normal and reaction weight, and each block's sum of the weights (one tile
-    sum: the partial reduce.block_sums would form from weight_columns). CPU (width 1): a block
-    is one vertex."""
-    blk, lane = wp.tid()
-    i = blk * width + lane
-    weight = wp.float64(0.0)
-    if i < x.shape[0]:
-        weight = surface_vertex(face_offsets, face_pair, geodesic_factor, control[0].outlet_vertex, x, normal,
-                                weight_columns, outlet_frame, i)
-    total = weight
-    if width > 1:
-        total = wp.tile_sum(wp.tile(weight))[0]
-    if lane == 0:
-        partials[0, blk] = total
+    surface_vertex(face_offsets, face_pair, geodesic_factor, control[0].outlet_vertex, x, normal, weight_columns,
+                   outlet_frame, wp.tid())
 
 
 @wp.func
-def force_row(params: Params, dt: float, mass_rest: wp.array(dtype=float), face_offsets: wp.array(dtype=int),
-              face_pair: wp.array(dtype=wp.vec2i), c: Control, b: Body, x: wp.array(dtype=wp.vec3),
-              weight_columns: wp.array2d(dtype=wp.float64), volume_grad: wp.array(dtype=wp.vec3),
-              corner_dm_inv: wp.array(dtype=wp.mat22), corner_area0: wp.array(dtype=float),
-              v: wp.array(dtype=wp.vec3), v_out: wp.array(dtype=wp.vec3), i: int):
-    """v += dt f / m for vertex i; returns the vertex's row of the moment table (its last six
-    entries hold the torque and force of everything but the outlet's reaction)."""
+def force_vertex(params: Params, dt: float, mass_rest: wp.array(dtype=float), face_offsets: wp.array(dtype=int),
+                 face_pair: wp.array(dtype=wp.vec2i), c: Control, b: Body, x: wp.array(dtype=wp.vec3),
+                 weight_columns: wp.array2d(dtype=wp.float64), volume_grad: wp.array(dtype=wp.vec3),
+                 corner_dm_inv: wp.array(dtype=wp.mat22), corner_area0: wp.array(dtype=float),
+                 v: wp.array(dtype=wp.vec3), v_out: wp.array(dtype=wp.vec3), moments: wp.array2d(dtype=wp.float64),
+                 i: int):
+    """v += dt f / m for every vertex, and the vertex's row of the moment table (its last six
+    columns hold the torque and force of everything but the outlet's reaction)."""
     share = mass_rest[i] / float(params.shell_mass)  # by-mass share of whole-body forces
     m = mass_rest[i] * float(b.mass_scale)  # shell + its share of the gas
     g = wp.vec3(params.gravity)
@@ -139,40 +121,24 @@ def force_row(params: Params, dt: float, mass_rest: wp.array(dtype=float), face_
     md = wp.float64(m)
     vd = wp.vec3d(vi)
     fd = wp.vec3d(f - f_react)  # every force but the reaction (whose torque is exactly r x F)
-    row = MomentRow()
-    row[0] = md
-    row[1] = md * r[0]
-    row[2] = md * r[1]
-    row[3] = md * r[2]
-    row[4] = md * r[0] * r[0]
-    row[5] = md * r[1] * r[1]
-    row[6] = md * r[2] * r[2]
-    row[7] = md * r[0] * r[1]
-    row[8] = md * r[0] * r[2]
-    row[9] = md * r[1] * r[2]
+    moments[0, i] = md
+    moments[1, i] = md * r[0]
+    moments[2, i] = md * r[1]
+    moments[3, i] = md * r[2]
+    moments[4, i] = md * r[0] * r[0]
+    moments[5, i] = md * r[1] * r[1]
+    moments[6, i] = md * r[2] * r[2]
+    moments[7, i] = md * r[0] * r[1]
+    moments[8, i] = md * r[0] * r[2]
+    moments[9, i] = md * r[1] * r[2]
     lin = md * vd
     ang = md * wp.cross(r, vd)
     tau = wp.cross(r, fd)
     for k in range(3):
-        row[10 + k] = lin[k]
-        row[13 + k] = ang[k]
-        row[16 + k] = tau[k]
-        row[19 + k] = fd[k]
-    return row
-
-
-@wp.func
-def force_vertex(params: Params, dt: float, mass_rest: wp.array(dtype=float), face_offsets: wp.array(dtype=int),
-                 face_pair: wp.array(dtype=wp.vec2i), c: Control, b: Body, x: wp.array(dtype=wp.vec3),
-                 weight_columns: wp.array2d(dtype=wp.float64), volume_grad: wp.array(dtype=wp.vec3),
-                 corner_dm_inv: wp.array(dtype=wp.mat22), corner_area0: wp.array(dtype=float),
-                 v: wp.array(dtype=wp.vec3), v_out: wp.array(dtype=wp.vec3), moments: wp.array2d(dtype=wp.float64),
-                 i: int):
-    """force_row, its row written into column i of the moment table (the block loop sums the columns)."""
-    row = force_row(params, dt, mass_rest, face_offsets, face_pair, c, b, x, weight_columns, volume_grad,
-                    corner_dm_inv, corner_area0, v, v_out, i)
-    for k in range(wp.static(MOMENT_COLUMNS)):
-        moments[k, i] = row[k]
+        moments[10 + k, i] = lin[k]
+        moments[13 + k, i] = ang[k]
+        moments[16 + k, i] = tau[k]
+        moments[19 + k, i] = fd[k]
 
 
 @wp.kernel
@@ -183,7 +149,6 @@ def apply_forces(
     mass_rest: wp.array(dtype=float),  # kg, shell share per vertex
     face_offsets: wp.array(dtype=int),
     face_pair: wp.array(dtype=wp.vec2i),
-    width: int,  # threads per block (reduce.block_width)
     # Control:
     control: wp.array(dtype=Control),
     # State in:
@@ -196,20 +161,7 @@ def apply_forces(
     v: wp.array(dtype=wp.vec3),
     # State out:
     v_out: wp.array(dtype=wp.vec3),  # a separate array: neighbours read v for their drag
-    partials: wp.array2d(dtype=wp.float64),  # (MOMENT_COLUMNS, blocks): each block's moment sums
+    moments: wp.array2d(dtype=wp.float64),  # (MOMENT_COLUMNS, N)
 ):
-    """The forces on every vertex and each block's share of the moment table, one tile sum a
-    column (the partials reduce.block_sums would form from the whole table, without writing it:
-    22 float64 a vertex). On the CPU (width 1) a block is one vertex, its partials its row."""
-    blk, lane = wp.tid()
-    i = blk * width + lane
-    row = MomentRow()
-    if i < x.shape[0]:
-        row = force_row(params, dt, mass_rest, face_offsets, face_pair, control[0], body[0], x, weight_columns,
-                        volume_grad, corner_dm_inv, corner_area0, v, v_out, i)
-    for k in range(wp.static(MOMENT_COLUMNS)):
-        total = row[k]
-        if width > 1:  # (each total is read before the next tile op, as in reduce.block_sums)
-            total = wp.tile_sum(wp.tile(row[k]))[0]
-        if lane == 0:
-            partials[k, blk] = total
+    force_vertex(params, dt, mass_rest, face_offsets, face_pair, control[0], body[0], x, weight_columns, volume_grad,
+                 corner_dm_inv, corner_area0, v, v_out, moments, wp.tid())

@@ -87,17 +87,12 @@ class ColumnSum:
 
     def __call__(self, values: wp.array2d, out: wp.array2d, launch=wp.launch):
         """`launch`: wp.launch or a caller's wrapper with its signature (e.g. a recorder)."""
-        if self.width > 1:
-            launch(block_sums, (values.shape[0], self.blocks, self.width), block_dim=self.width,
-                   inputs=[values, self.width], outputs=[self.partial], device=values.device)
-        self.fold(self.partials_for(values), out, launch)
-
-    def partials_for(self, values: wp.array2d) -> wp.array2d:
-        """Where a producer that forms the block partials itself writes them: (K, blocks). With one
-        thread per block (the CPU) the partials are the values themselves."""
-        return self.partial if self.width > 1 else values
-
-    def fold(self, partials: wp.array2d, out: wp.array2d, launch=wp.launch):
-        """out[k, 0] = the sum of partials[k, :blocks] (the second stage)."""
-        launch(condense, (partials.shape[0], self.width), block_dim=self.width,
-               inputs=[partials, self.blocks, self.width], outputs=[out], device=partials.device)
+        k = values.shape[0]
+        if self.width == 1:  # one thread per block: the block partials would be the values themselves
+            launch(condense, (k, 1), block_dim=1, inputs=[values, values.shape[1], 1], outputs=[out],
+                   device=values.device)
+            return
+        launch(block_sums, (k, self.blocks, self.width), block_dim=self.width,
+               inputs=[values, self.width], outputs=[self.partial], device=values.device)
+        launch(condense, (k, self.width), block_dim=self.width,
+               inputs=[self.partial, self.blocks, self.width], outputs=[out], device=values.device)

@@ -483,23 +483,18 @@ class BalloonSim(Commands):
                     for lane in range(threads)]
             self._call(lambda: self._run_team(cmds))
             return
-        # the two sums of a substep's forces: each producer kernel forms its block partials itself
-        # (one launch fewer each, and the moment table is never written out), then one fold
-        w = self.width
-        weight_partials = self._sum_weights.partials_for(self.weight_cols)
-        self._launch(forces.surface_pass, (self.blocks, w), block_dim=w, device=dev,
-                  inputs=[self.d_face_offsets, self.d_face_pair, self.d_geo, w, self.control, self.x],
-                  outputs=[self.normal, self.weight_cols, self.outlet_frame, weight_partials])
+        self._launch(forces.surface_pass, n, device=dev,
+                  inputs=[self.d_face_offsets, self.d_face_pair, self.d_geo, self.control, self.x],
+                  outputs=[self.normal, self.weight_cols, self.outlet_frame])
         if prm.reaction_mode == REACTION_GEODESIC:
-            self._sum_weights.fold(weight_partials, self.weight_sum2, self._launch)
+            self._sum_weights(self.weight_cols, self.weight_sum2, self._launch)
         self._launch(gas.gas_step, 1, device=dev,
                   inputs=[prm, h, self.control, self.outlet_frame, self.body, self.weight_sum])
-        moment_partials = self._sum_moments.partials_for(self.moment_cols)
-        self._launch(forces.apply_forces, (self.blocks, w), block_dim=w, device=dev,
-                  inputs=[prm, h, self.d_mass, self.d_face_offsets, self.d_face_pair, w, self.control,
+        self._launch(forces.apply_forces, n, device=dev,
+                  inputs=[prm, h, self.d_mass, self.d_face_offsets, self.d_face_pair, self.control,
                           self.body, self.x, self.weight_cols, self.grad, self.d_corner_dm_inv,
-                          self.d_corner_area0, self.v], outputs=[self.v_forced, moment_partials])
-        self._sum_moments.fold(moment_partials, self.moment_sums2, self._launch)
+                          self.d_corner_area0, self.v], outputs=[self.v_forced, self.moment_cols])
+        self._sum_moments(self.moment_cols, self.moment_sums2, self._launch)
         self._launch(rotation.rigid_step, 1, device=dev, inputs=[h, self.moment_sums, self.body])
         self._launch(rotation.predict, n, device=dev,
                   inputs=[prm, h, self.cfg.solver.damping, self.d_rest_offset, self.body, self.x, self.v_forced],
