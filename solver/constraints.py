@@ -202,13 +202,14 @@ def volume_step(params: Params, inv_dt2: wp.float64, body: Body, sums: wp.array2
 
 @wp.func
 def take_volume_step(params: Params, inv_dt2: float, body: Body, sums: wp.array2d(dtype=wp.float64), count: int,
-                     volume_lambda: wp.array(dtype=wp.float64), k: int):
-    """The pending volume step from volume_lambda[k]: (dlambda, the new multiplier). The caller's
-    thread 0 records the new one in volume_lambda[k + 1] (another index than every reader's) as
-    its last store: a store before the spring loop would hold back every load in it."""
+                     volume_lambda: wp.array(dtype=wp.float64), k: int, thread: int):
+    """The pending volume step from volume_lambda[k]; thread 0 of the launch records the new
+    multiplier in volume_lambda[k + 1] (another index than every reader's)."""
     lam_v = volume_lambda[k]
     dlam_v = volume_step(params, wp.float64(inv_dt2), body, sums, count, lam_v)
-    return dlam_v, lam_v + dlam_v
+    if thread == 0:
+        volume_lambda[k + 1] = lam_v + dlam_v
+    return dlam_v
 
 
 @wp.kernel
@@ -347,7 +348,7 @@ def project_springs_fused(
     blk, lane = wp.tid()
     i = blk * width + lane
     b = body[0]
-    dlam_v, lam_v = take_volume_step(params, inv_dt2, b, partials, count, volume_lambda, k)
+    dlam_v = take_volume_step(params, inv_dt2, b, partials, count, volume_lambda, k, i)
     if i < p_in.shape[0]:
         p_new, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
                                      rest_length, jacobi_scale, float(b.mass_scale), float(b.rest_scale), p_in, grad,
@@ -355,8 +356,6 @@ def project_springs_fused(
         p_out[i] = p_new
         if report != 0:
             wp.atomic_max(residual, 0, worst)  # max is order-independent: still deterministic
-    if i == 0:
-        volume_lambda[k + 1] = lam_v
 
 
 @wp.kernel
@@ -380,11 +379,9 @@ def apply_volume(
     blk, lane = wp.tid()
     i = blk * width + lane
     b = body[0]
-    dlam_v, lam_v = take_volume_step(params, inv_dt2, b, partials, count, volume_lambda, k)
+    dlam_v = take_volume_step(params, inv_dt2, b, partials, count, volume_lambda, k, i)
     if i < p.shape[0]:
         p[i] = corrected(p, grad, inv_mass_rest, i, float(dlam_v / b.mass_scale), count)
-    if i == 0:
-        volume_lambda[k + 1] = lam_v
 
 
 # ---- triangle-area floor ----------------------------------------------------------------------
