@@ -14,6 +14,13 @@ spring's loads before it. Variants, each timed as a CUDA graph of back-to-back l
   deferred   the first UNROLL springs unrolled at compile time, the multipliers kept in registers
              and stored after the loop; the same numbers as plain (checked: max |diff|)
 
+Measured on an H100 (session 7, bench/results/gpu/h100_run7), us a launch at 2.6k / 100k / 1M:
+chase_1 1.45 / 1.77 / 4.2, chase_24 5.0 / 16.4 / 174, plain 13.9 / 20.2 / 162, nostore 13.3 /
+19.3 / 153, deferred 14.5 / 20.9 / 192. One load level costs ~0.15 us at 2.6k, so the pass's
+24 levels are ~3.6 us of its 14, and taking the store out gains 4%: the chain is not what
+bounds it. The deferred pass, in the sim, made Jacobi frames slower (0.70 against 0.45 ms at
+100k) and was not kept.
+
     python -m bench.load_chain [--device cuda] [--meshes icosphere:4,sphere:100000] [--out DIR]
 """
 from __future__ import annotations
