@@ -13,6 +13,12 @@ spring's loads before it. Variants, each timed as a CUDA graph of back-to-back l
   nostore    plain without the store inside the loop (diagnostic only: no multipliers written)
   deferred   the first UNROLL springs unrolled at compile time, the multipliers kept in registers
              and stored after the loop; the same numbers as plain (checked: max |diff|)
+  fast_math  plain compiled with fast math (approximate division and square root): is the pass
+             bound by its IEEE division / sqrt sequences?
+  cheap      plain's loads and stores with trivial arithmetic (no sqrt, no division): what is
+             left without the arithmetic
+  tid2d      plain launched as (blocks, 256) like the solver's fused kernels, whose thread
+             index is decomposed with 64-bit integer divisions
 
 Measured on an H100 (session 7, bench/results/gpu/h100_run7), us a launch at 2.6k / 100k / 1M:
 chase_1 1.45 / 1.77 / 4.2, chase_24 5.0 / 16.4 / 174, plain 13.9 / 20.2 / 162, nostore 13.3 /
@@ -120,6 +126,56 @@ def deferred_pass(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int),
     p_out[i] = p_i + dp
 
 
+# plain's own source, compiled in a module of its own with fast math
+plain_fast_math = wp.kernel(plain_pass.func, module="unique")
+plain_fast_math.module.options["fast_math"] = True
+
+
+@wp.kernel(enable_backward=False)
+def cheap_pass(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), other: wp.array(dtype=int),
+               index: wp.array(dtype=int), rest_length: wp.array(dtype=float), scale: wp.array(dtype=float),
+               alpha_t: float, p_in: wp.array(dtype=wp.vec3), lam_in: wp.array(dtype=float),
+               p_out: wp.array(dtype=wp.vec3), lam_out: wp.array(dtype=float)):
+    i = wp.tid()
+    w_i = inv_mass[i]
+    p_i = p_in[i]
+    dp = wp.vec3(0.0)
+    for e in range(offsets[i], offsets[i + 1]):
+        j = other[e]
+        s = index[e]
+        lam = lam_in[s]
+        dlam = (rest_length[s] - alpha_t * lam) * scale[s] * inv_mass[j]
+        dp += dlam * (p_i - p_in[j])
+        if i < j:
+            lam_out[s] = lam + dlam
+    p_out[i] = p_i + w_i * dp
+
+
+@wp.kernel(enable_backward=False)
+def plain_2d(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), other: wp.array(dtype=int),
+             index: wp.array(dtype=int), rest_length: wp.array(dtype=float), scale: wp.array(dtype=float),
+             alpha_t: float, width: int, p_in: wp.array(dtype=wp.vec3), lam_in: wp.array(dtype=float),
+             p_out: wp.array(dtype=wp.vec3), lam_out: wp.array(dtype=float)):
+    blk, lane = wp.tid()
+    i = blk * width + lane
+    if i < p_in.shape[0]:
+        w_i = inv_mass[i]
+        p_i = p_in[i]
+        dp = wp.vec3(0.0)
+        for e in range(offsets[i], offsets[i + 1]):
+            j = other[e]
+            s = index[e]
+            w_j = inv_mass[j]
+            d = p_i - p_in[j]
+            length = wp.length(d)
+            lam = lam_in[s]
+            dlam = (-(length - rest_length[s]) - alpha_t * lam) / (wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t) * scale[s]
+            dp += (w_i * dlam / length) * d
+            if i < j:
+                lam_out[s] = lam + dlam
+        p_out[i] = p_i + dp
+
+
 def measure(mesh: str, device: str) -> dict:
     sim = make_sim(timing_cfg(mesh, "jacobi", "geodesic", device))
     sim.step()
@@ -144,6 +200,13 @@ def measure(mesh: str, device: str) -> dict:
         l_out.zero_()
         wp.launch(kernel, n, inputs=model + [p_in, l_in], outputs=[p_out, l_out], device=device)
         outs[name] = (p_out.numpy().copy(), l_out.numpy().copy())
+    for name, kernel in (("fast_math", plain_fast_math), ("cheap", cheap_pass)):
+        rows[name] = graph_time(device, lambda: wp.launch(kernel, n, inputs=model + [p_in, l_in],
+                                                          outputs=[p_out, l_out], device=device))
+    w = 256
+    rows["tid2d"] = graph_time(device, lambda: wp.launch(plain_2d, ((n + w - 1) // w, w), block_dim=w,
+                                                         inputs=model + [w, p_in, l_in], outputs=[p_out, l_out],
+                                                         device=device))
     rows["deferred_max_abs_diff_vs_plain"] = float(max(np.abs(outs["deferred"][0] - outs["plain"][0]).max(),
                                                        np.abs(outs["deferred"][1] - outs["plain"][1]).max()))
     degree = np.diff(sim.topology.spring_offsets)

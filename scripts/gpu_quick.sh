@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One short device call (when little device time is left): the CUDA solver tests, our default
 # path at each size, Newton's XPBD and the plain-PBD probe on the same icospheres (ratios from one
-# run), then the spring-pass variants (VARIANTS=0: not), the block loop by width (BLOCK_WIDTH=0: not) (and with CROSSOVER=1 the block-loop crossover). After the wheels are installed in /tmp/site
+# run), then the spring-pass variants (VARIANTS=0: not), the spring pass's load chain and arithmetic (LOAD_CHAIN=0: not), the block loop by width (BLOCK_WIDTH=0: not) (and with CROSSOVER=1 the block-loop crossover). After the wheels are installed in /tmp/site
 # (../shared/device/README.md); results under $OUT, most important first.
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
@@ -20,6 +20,11 @@ if [ "${VARIANTS:-1}" != 0 ]; then
   timeout 90 python3 -m bench.spring_variants --meshes icosphere:4,sphere:100000,sphere:1000000 --out "$OUT/r" \
     > "$OUT/variants.log" 2>&1
   grep "us/launch" "$OUT/variants.log"
+fi
+if [ "${LOAD_CHAIN:-1}" != 0 ]; then
+  timeout 90 python3 -m bench.load_chain --meshes icosphere:4,sphere:100000,sphere:1000000 --out "$OUT/r" \
+    > "$OUT/load_chain.log" 2>&1
+  grep "us/launch" "$OUT/load_chain.log"
 fi
 if [ "${BLOCK_WIDTH:-1}" != 0 ]; then
   timeout 70 python3 -m bench.block_width --frames 200 --out "$OUT/r" > "$OUT/block_width.log" 2>&1
