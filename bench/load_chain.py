@@ -39,7 +39,7 @@ import warp as wp
 
 from .common import REPO, log, make_sim, metadata, write_json
 from .scenes import timing_cfg
-from .spring_variants import graph_time, plain_pass
+from .spring_variants import graph_time, plain_pass, plain_vertex
 
 UNROLL = 12  # springs unrolled (an icosphere vertex has 12: 6 structural, 6 bending)
 
@@ -159,21 +159,7 @@ def plain_2d(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), othe
     blk, lane = wp.tid()
     i = blk * width + lane
     if i < p_in.shape[0]:
-        w_i = inv_mass[i]
-        p_i = p_in[i]
-        dp = wp.vec3(0.0)
-        for e in range(offsets[i], offsets[i + 1]):
-            j = other[e]
-            s = index[e]
-            w_j = inv_mass[j]
-            d = p_i - p_in[j]
-            length = wp.length(d)
-            lam = lam_in[s]
-            dlam = (-(length - rest_length[s]) - alpha_t * lam) / (wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t) * scale[s]
-            dp += (w_i * dlam / length) * d
-            if i < j:
-                lam_out[s] = lam + dlam
-        p_out[i] = p_i + dp
+        plain_vertex(inv_mass, offsets, other, index, rest_length, scale, alpha_t, p_in, lam_in, p_out, lam_out, i)
 
 
 def measure(mesh: str, device: str) -> dict:

@@ -50,12 +50,11 @@ def copy_pass(p_in: wp.array(dtype=wp.vec3), p_out: wp.array(dtype=wp.vec3)):
     p_out[i] = p_in[i]
 
 
-@wp.kernel
-def plain_pass(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), other: wp.array(dtype=int),
-               index: wp.array(dtype=int), rest_length: wp.array(dtype=float), scale: wp.array(dtype=float),
-               alpha_t: float, p_in: wp.array(dtype=wp.vec3), lam_in: wp.array(dtype=float),
-               p_out: wp.array(dtype=wp.vec3), lam_out: wp.array(dtype=float)):
-    i = wp.tid()
+@wp.func
+def plain_vertex(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), other: wp.array(dtype=int),
+                 index: wp.array(dtype=int), rest_length: wp.array(dtype=float), scale: wp.array(dtype=float),
+                 alpha_t: float, p_in: wp.array(dtype=wp.vec3), lam_in: wp.array(dtype=float),
+                 p_out: wp.array(dtype=wp.vec3), lam_out: wp.array(dtype=float), i: int):
     w_i = inv_mass[i]
     p_i = p_in[i]
     dp = wp.vec3(0.0)
@@ -71,6 +70,14 @@ def plain_pass(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), ot
         if i < j:
             lam_out[s] = lam + dlam
     p_out[i] = p_i + dp
+
+
+@wp.kernel
+def plain_pass(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), other: wp.array(dtype=int),
+               index: wp.array(dtype=int), rest_length: wp.array(dtype=float), scale: wp.array(dtype=float),
+               alpha_t: float, p_in: wp.array(dtype=wp.vec3), lam_in: wp.array(dtype=float),
+               p_out: wp.array(dtype=wp.vec3), lam_out: wp.array(dtype=float)):
+    plain_vertex(inv_mass, offsets, other, index, rest_length, scale, alpha_t, p_in, lam_in, p_out, lam_out, wp.tid())
 
 
 @wp.kernel
