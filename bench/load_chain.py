@@ -39,7 +39,7 @@ import warp as wp
 
 from .common import REPO, log, make_sim, metadata, write_json
 from .scenes import timing_cfg
-from .spring_variants import graph_time, plain_pass, plain_vertex
+from .spring_variants import graph_time, plain_pass, plain_spring, plain_vertex
 
 UNROLL = 12  # springs unrolled (an icosphere vertex has 12: 6 structural, 6 bending)
 
@@ -66,12 +66,9 @@ def nostore_pass(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), 
     for e in range(offsets[i], offsets[i + 1]):
         j = other[e]
         s = index[e]
-        w_j = inv_mass[j]
-        d = p_i - p_in[j]
-        length = wp.length(d)
         lam = lam_in[s]
-        dlam = (-(length - rest_length[s]) - alpha_t * lam) / (wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t) * scale[s]
-        dp += (w_i * dlam / length) * d
+        dlam, g = plain_spring(p_i, w_i, p_in[j], inv_mass[j], rest_length[s], scale[s], lam, alpha_t)
+        dp += g
         total += dlam
     lam_out[i] = total
     p_out[i] = p_i + dp
@@ -100,24 +97,18 @@ def deferred_pass(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int),
         if e < end:
             j = other[e]
             s = index[e]
-            w_j = inv_mass[j]
-            d = p_i - p_in[j]
-            length = wp.length(d)
             lam = lam_in[s]
-            dlam = (-(length - rest_length[s]) - alpha_t * lam) / (wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t) * scale[s]
-            dp += (w_i * dlam / length) * d
+            dlam, g = plain_spring(p_i, w_i, p_in[j], inv_mass[j], rest_length[s], scale[s], lam, alpha_t)
+            dp += g
             if i < j:
                 owned[k] = s
                 value[k] = lam + dlam
     for e in range(start + wp.static(UNROLL), end):  # a vertex of more springs: the rest as plain
         j = other[e]
         s = index[e]
-        w_j = inv_mass[j]
-        d = p_i - p_in[j]
-        length = wp.length(d)
         lam = lam_in[s]
-        dlam = (-(length - rest_length[s]) - alpha_t * lam) / (wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t) * scale[s]
-        dp += (w_i * dlam / length) * d
+        dlam, g = plain_spring(p_i, w_i, p_in[j], inv_mass[j], rest_length[s], scale[s], lam, alpha_t)
+        dp += g
         if i < j:
             lam_out[s] = lam + dlam
     for k in range(wp.static(UNROLL)):

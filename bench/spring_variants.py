@@ -51,6 +51,16 @@ def copy_pass(p_in: wp.array(dtype=wp.vec3), p_out: wp.array(dtype=wp.vec3)):
 
 
 @wp.func
+def plain_spring(p_i: wp.vec3, w_i: float, p_j: wp.vec3, w_j: float, rest: float, scale: float, lam: float,
+                 alpha_t: float):
+    """Vertex i's end of one spring in the plain pass: (dlambda, the correction of p_i)."""
+    d = p_i - p_j
+    length = wp.length(d)
+    dlam = (-(length - rest) - alpha_t * lam) / (wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t) * scale
+    return dlam, (w_i * dlam / length) * d
+
+
+@wp.func
 def plain_vertex(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), other: wp.array(dtype=int),
                  index: wp.array(dtype=int), rest_length: wp.array(dtype=float), scale: wp.array(dtype=float),
                  alpha_t: float, p_in: wp.array(dtype=wp.vec3), lam_in: wp.array(dtype=float),
@@ -61,12 +71,9 @@ def plain_vertex(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), 
     for e in range(offsets[i], offsets[i + 1]):
         j = other[e]
         s = index[e]
-        w_j = inv_mass[j]
-        d = p_i - p_in[j]
-        length = wp.length(d)
         lam = lam_in[s]
-        dlam = (-(length - rest_length[s]) - alpha_t * lam) / (wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t) * scale[s]
-        dp += (w_i * dlam / length) * d
+        dlam, g = plain_spring(p_i, w_i, p_in[j], inv_mass[j], rest_length[s], scale[s], lam, alpha_t)
+        dp += g
         if i < j:
             lam_out[s] = lam + dlam
     p_out[i] = p_i + dp
