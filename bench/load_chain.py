@@ -19,6 +19,10 @@ spring's loads before it. Variants, each timed as a CUDA graph of back-to-back l
              left without the arithmetic
   tid2d      plain launched as (blocks, 256) like the solver's fused kernels, whose thread
              index is decomposed with 64-bit integer divisions
+  split_K    K threads a vertex (K = 2, 4), each taking every K-th of its springs, their
+             corrections added by a tile sum over each vertex's K lanes: a K times shorter
+             chain a thread, in another order of additions (max |diff| against plain reported;
+             GPU and the CPU's fibers only)
 
 Measured on an H100 (session 7, bench/results/gpu/h100_run7), us a launch at 2.6k / 100k / 1M:
 chase_1 1.45 / 1.77 / 4.2, chase_24 5.0 / 16.4 / 174, plain 13.9 / 20.2 / 162, nostore 13.3 /
@@ -153,18 +157,63 @@ def plain_2d(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), othe
         plain_vertex(inv_mass, offsets, other, index, rest_length, scale, alpha_t, p_in, lam_in, p_out, lam_out, i)
 
 
+SPLIT_WIDTH = 256  # threads a block of the split passes
+
+
+def split_pass_kernel(split: int):
+    """The pass with `split` threads a vertex (see split_K above)."""
+    vertices = SPLIT_WIDTH // split  # a block's vertices
+
+    @wp.kernel(enable_backward=False, module="unique")
+    def split_pass(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), other: wp.array(dtype=int),
+                   index: wp.array(dtype=int), rest_length: wp.array(dtype=float), scale: wp.array(dtype=float),
+                   alpha_t: float, p_in: wp.array(dtype=wp.vec3), lam_in: wp.array(dtype=float),
+                   p_out: wp.array(dtype=wp.vec3), lam_out: wp.array(dtype=float)):
+        blk, t = wp.tid()
+        i = blk * wp.static(vertices) + t // wp.static(split)
+        dp = wp.vec3(0.0)
+        p_i = wp.vec3(0.0)
+        if i < p_in.shape[0]:
+            w_i = inv_mass[i]
+            p_i = p_in[i]
+            e = offsets[i] + t % wp.static(split)
+            end = offsets[i + 1]
+            while e < end:
+                j = other[e]
+                s = index[e]
+                lam = lam_in[s]
+                dlam, g = plain_spring(p_i, w_i, p_in[j], inv_mass[j], rest_length[s], scale[s], lam, alpha_t)
+                dp += g
+                if i < j:
+                    lam_out[s] = lam + dlam
+                e += wp.static(split)
+        lanes = wp.tile_zeros(shape=(wp.static(SPLIT_WIDTH),), dtype=wp.vec3, storage="shared")
+        lanes[t] = dp
+        total = wp.tile_extract(wp.tile_sum(wp.tile_reshape(lanes, shape=(wp.static(vertices), wp.static(split))),
+                                            axis=1), t // wp.static(split))
+        if i < p_in.shape[0] and t % wp.static(split) == 0:
+            p_out[i] = p_i + total
+
+    return split_pass
+
+
+SPLIT_PASSES = {k: split_pass_kernel(k) for k in (2, 4)}
+
+
 def measure(mesh: str, device: str) -> dict:
     sim = make_sim(timing_cfg(mesh, "jacobi", "geodesic", device))
     sim.step()
     n = sim.n_vertices
     l_in, l_out = sim.lam
     p_in, p_out = sim.p
-    wp.copy(p_in, sim.x)
+    # the rest shape moved by 0.1 mm noise, so every spring has a correction to make (the checks
+    # below compare real numbers, not p + 0)
+    rng = np.random.default_rng(0)
+    p_in.assign(sim.x.numpy() + rng.normal(0.0, 1e-4, (n, 3)).astype(np.float32))
     alpha_t = 1e-9
     model = [sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index, sim.d_rest_length,
              sim.d_jacobi_scale, alpha_t]
     rows = {}
-    rng = np.random.default_rng(0)
     nxt = wp.array(rng.permutation(n).astype(np.int32), dtype=int, device=device)
     hops = wp.zeros(n, dtype=int, device=device)
     for depth in (1, 8, 24):
@@ -175,6 +224,7 @@ def measure(mesh: str, device: str) -> dict:
         rows[name] = graph_time(device, lambda: wp.launch(kernel, n, inputs=model + [p_in, l_in],
                                                           outputs=[p_out, l_out], device=device))
         l_out.zero_()
+        p_out.zero_()  # (each check reads only what its own launch wrote)
         wp.launch(kernel, n, inputs=model + [p_in, l_in], outputs=[p_out, l_out], device=device)
         outs[name] = (p_out.numpy().copy(), l_out.numpy().copy())
     for name, kernel in (("fast_math", plain_fast_math), ("cheap", cheap_pass)):
@@ -184,6 +234,18 @@ def measure(mesh: str, device: str) -> dict:
     rows["tid2d"] = graph_time(device, lambda: wp.launch(plain_2d, ((n + w - 1) // w, w), block_dim=w,
                                                          inputs=model + [w, p_in, l_in], outputs=[p_out, l_out],
                                                          device=device))
+    if not wp.get_device(device).is_cpu or wp.config.enable_cpu_blocks:  # (tile sums over real blocks)
+        for k, kernel in SPLIT_PASSES.items():
+            blocks = (n * k + SPLIT_WIDTH - 1) // SPLIT_WIDTH
+            rows[f"split_{k}"] = graph_time(device, lambda: wp.launch(
+                kernel, (blocks, SPLIT_WIDTH), block_dim=SPLIT_WIDTH, inputs=model + [p_in, l_in],
+                outputs=[p_out, l_out], device=device))
+            l_out.zero_()
+            p_out.zero_()  # (each check reads only what its own launch wrote)
+            wp.launch(kernel, (blocks, SPLIT_WIDTH), block_dim=SPLIT_WIDTH, inputs=model + [p_in, l_in],
+                      outputs=[p_out, l_out], device=device)
+            rows[f"split_{k}_max_abs_diff_vs_plain"] = float(max(np.abs(p_out.numpy() - outs["plain"][0]).max(),
+                                                                 np.abs(l_out.numpy() - outs["plain"][1]).max()))
     rows["deferred_max_abs_diff_vs_plain"] = float(max(np.abs(outs["deferred"][0] - outs["plain"][0]).max(),
                                                        np.abs(outs["deferred"][1] - outs["plain"][1]).max()))
     degree = np.diff(sim.topology.spring_offsets)
@@ -205,7 +267,7 @@ def main(argv=None) -> int:
         r = measure(mesh, args.device)
         results.append(r)
         log(f"{mesh} N={r['n_vertices']} (springs a vertex: max {r['max_springs_per_vertex']}, mean "
-            f"{r['mean_springs_per_vertex']:.1f}): " + ", ".join(f"{k} {v:.2f}" for k, v in r["us_per_launch"].items())
+            f"{r['mean_springs_per_vertex']:.1f}): " + ", ".join(f"{k} {v:.4g}" for k, v in r["us_per_launch"].items())
             + " us/launch")
     write_json(Path(args.out), f"load_chain_{args.device.split(':')[0]}", metadata(args.device, False),
                {"results": results})
