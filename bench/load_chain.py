@@ -15,6 +15,8 @@ spring's loads before it. Variants, each timed as a CUDA graph of back-to-back l
              and stored after the loop; the same numbers as plain (checked: max |diff|)
   fast_math  plain compiled with fast math (approximate division and square root): is the pass
              bound by its IEEE division / sqrt sequences?
+  approx     plain with the GPU's approximate division (wp.div_approx) and square root
+             (sqrt.approx), exact on the CPU: fast math for this one term only
   cheap      plain's loads and stores with trivial arithmetic (no sqrt, no division): what is
              left without the arithmetic
   tid2d      plain launched as (blocks, 256) like the solver's fused kernels, whose thread
@@ -118,6 +120,44 @@ def deferred_pass(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int),
     for k in range(wp.static(UNROLL)):
         if owned[k] >= 0:
             lam_out[owned[k]] = value[k]
+    p_out[i] = p_i + dp
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+    float r;
+    asm("sqrt.approx.ftz.f32 %0, %1;" : "=f"(r) : "f"(x));
+    return r;
+#else
+    return sqrtf(x);
+#endif
+""")
+def sqrt_approx(x: float) -> float:
+    """sqrt: approximate on a GPU (no slow path for denormals), exact on the CPU."""
+    ...
+
+
+@wp.kernel(enable_backward=False)
+def approx_pass(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), other: wp.array(dtype=int),
+                index: wp.array(dtype=int), rest_length: wp.array(dtype=float), scale: wp.array(dtype=float),
+                alpha_t: float, p_in: wp.array(dtype=wp.vec3), lam_in: wp.array(dtype=float),
+                p_out: wp.array(dtype=wp.vec3), lam_out: wp.array(dtype=float)):
+    i = wp.tid()
+    w_i = inv_mass[i]
+    p_i = p_in[i]
+    dp = wp.vec3(0.0)
+    for e in range(offsets[i], offsets[i + 1]):
+        j = other[e]
+        s = index[e]
+        lam = lam_in[s]
+        w_j = inv_mass[j]
+        d = p_i - p_in[j]
+        length = sqrt_approx(wp.dot(d, d))
+        dlam = wp.div_approx(-(length - rest_length[s]) - alpha_t * lam,
+                             wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t) * scale[s]
+        dp += wp.div_approx(w_i * dlam, length) * d
+        if i < j:
+            lam_out[s] = lam + dlam
     p_out[i] = p_i + dp
 
 
@@ -227,9 +267,13 @@ def measure(mesh: str, device: str) -> dict:
         p_out.zero_()  # (each check reads only what its own launch wrote)
         wp.launch(kernel, n, inputs=model + [p_in, l_in], outputs=[p_out, l_out], device=device)
         outs[name] = (p_out.numpy().copy(), l_out.numpy().copy())
-    for name, kernel in (("fast_math", plain_fast_math), ("cheap", cheap_pass)):
+    for name, kernel in (("fast_math", plain_fast_math), ("approx", approx_pass), ("cheap", cheap_pass)):
         rows[name] = graph_time(device, lambda: wp.launch(kernel, n, inputs=model + [p_in, l_in],
                                                           outputs=[p_out, l_out], device=device))
+        if name != "cheap":  # how far the approximations move the result
+            p_out.zero_()
+            wp.launch(kernel, n, inputs=model + [p_in, l_in], outputs=[p_out, l_out], device=device)
+            rows[f"{name}_max_abs_diff_vs_plain"] = float(np.abs(p_out.numpy() - outs["plain"][0]).max())
     w = 256
     rows["tid2d"] = graph_time(device, lambda: wp.launch(plain_2d, ((n + w - 1) // w, w), block_dim=w,
                                                          inputs=model + [w, p_in, l_in], outputs=[p_out, l_out],
