@@ -1,0 +1,120 @@
+"""A/B of solver versions on one machine: the timed scene's frame (bench/scenes.py; each mesh's
+default path, CUDA graph on a GPU) for the working tree's solver and for earlier commits'
+solvers, interleaved round by round, each version and round in a process of its own (Warp keeps
+each version's kernels apart by their hashes). What session 7 used to time its changes against
+main (bench/results/gpu/h100_run7).
+
+Here, with git:  python -m bench.ab prepare REV [REV ...]   # .carry_ab/REV/solver (ignored by git)
+Then (e.g. on the GPU machine, carrying .carry_ab):
+                 python -m bench.ab run [--device cuda] [--meshes icosphere:4,sphere:100000]
+                     [--methods jacobi,gauss_seidel] [--rounds 2] [--frames 300] [--out DIR]
+Versions: `tree` (the checkout) and every folder of .carry_ab. Prints one line a timing and a
+table of each version's mean over the rounds against `tree`; writes ab_<device>.json.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+STORE = REPO / ".carry_ab"
+
+
+def prepare(revs: list[str]) -> None:
+    for rev in revs:
+        dest = STORE / rev
+        dest.mkdir(parents=True, exist_ok=True)
+        archive = subprocess.run(["git", "-C", str(REPO), "archive", rev, "solver"], capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", str(dest)], input=archive.stdout, check=True)
+        print(f"{rev}: {dest / 'solver'}")
+
+
+def frames(root: str, tag: str, meshes: list[str], methods: list[str], device: str, n: int) -> None:
+    """One version's timings, in this process (its solver first on sys.path)."""
+    sys.path.insert(0, root)
+    import warp as wp
+
+    wp.config.quiet = True
+    import solver
+
+    from .common import make_sim
+    from .perf import time_frames
+    from .scaling import steady_scene
+    from .scenes import timing_cfg
+
+    assert Path(solver.__file__).resolve().is_relative_to(Path(root).resolve()), solver.__file__
+    for mesh in meshes:
+        for method in methods:
+            sim = make_sim(timing_cfg(mesh, method, "geodesic", device, graph=True))
+            steady_scene(sim)
+            ms = time_frames(sim, device, n, warmup=20, per_frame=False)["ms_mean"]
+            print(json.dumps({"tag": tag, "mesh": mesh, "method": method, "block_loop": bool(sim.block_loop),
+                              "ms": round(ms, 4)}), flush=True)
+
+
+def run(args) -> int:
+    versions = {"tree": str(REPO)} | {d.name: str(d) for d in sorted(STORE.glob("*")) if (d / "solver").is_dir()}
+    rows = []
+    for round_ in range(args.rounds):
+        for tag, root in versions.items():
+            cmd = [sys.executable, "-m", "bench.ab", "frames", "--root", root, "--tag", tag, "--meshes", args.meshes,
+                   "--methods", args.methods, "--device", args.device, "--frames", str(args.frames)]
+            out = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=args.timeout)
+            for line in out.stdout.splitlines():
+                if line.startswith("{"):
+                    print(line, flush=True)
+                    rows.append(json.loads(line) | {"round": round_})
+            if out.returncode != 0:
+                print(f"{tag} round {round_}: exit {out.returncode}: {out.stderr[-400:]}", flush=True)
+    print("\nmesh, method: ms per frame (mean over rounds), ratio to tree (>1: slower than tree)")
+    keys = sorted({(r["mesh"], r["method"]) for r in rows}, key=lambda k: (k[0], k[1]))
+    for mesh, method in keys:
+        mean = {}
+        for tag in versions:
+            ms = [r["ms"] for r in rows if (r["mesh"], r["method"], r["tag"]) == (mesh, method, tag)]
+            if ms:
+                mean[tag] = sum(ms) / len(ms)
+        base = mean.get("tree")
+        print(f"{mesh}, {method}: " + ", ".join(
+            f"{t} {v:.4f}" + (f" ({v / base:.3f}x)" if base and t != "tree" else "") for t, v in mean.items()))
+    from .common import metadata, write_json
+
+    write_json(Path(args.out), f"ab_{args.device.split(':')[0]}", metadata(args.device, False),
+               {"versions": versions, "rows": rows})
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bench.ab", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("prepare")
+    p.add_argument("revs", nargs="+")
+    for name in ("run", "frames"):
+        p = sub.add_parser(name)
+        p.add_argument("--device", default="cuda")
+        p.add_argument("--meshes", default="icosphere:3,icosphere:4,icosphere:5,icosphere:6,sphere:100000")
+        p.add_argument("--methods", default="jacobi,gauss_seidel")
+        p.add_argument("--frames", type=int, default=300)
+        if name == "run":
+            p.add_argument("--rounds", type=int, default=2)
+            p.add_argument("--timeout", type=float, default=120.0, help="s, one version's round")
+            p.add_argument("--out", default=str(REPO / "bench" / "results"))
+        else:
+            p.add_argument("--root", required=True)
+            p.add_argument("--tag", required=True)
+    args = ap.parse_args(argv)
+    if args.cmd == "prepare":
+        prepare(args.revs)
+        return 0
+    if args.cmd == "frames":
+        frames(args.root, args.tag, args.meshes.split(","), args.methods.split(","), args.device, args.frames)
+        return 0
+    return run(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
