@@ -4,11 +4,12 @@ solvers, interleaved round by round, each version and round in a process of its 
 each version's kernels apart by their hashes). What session 7 used to time its changes against
 main (bench/results/gpu/h100_run7).
 
-Here, with git:  python -m bench.ab prepare REV [REV ...]   # .carry_ab/REV/solver (ignored by git)
+Here, with git:  python -m bench.ab prepare REV [REV ...]   # .carry_ab/<commit>/solver (ignored by git)
 Then (e.g. on the GPU machine, carrying .carry_ab):
                  python -m bench.ab run [--device cuda] [--meshes icosphere:4,sphere:100000]
                      [--methods jacobi,gauss_seidel] [--rounds 2] [--frames 300] [--out DIR]
-Versions: `tree` (the checkout) and every folder of .carry_ab. Prints one line a timing and a
+Versions: `tree` (the checkout) and every folder of .carry_ab; only solver/ differs between them
+(the harness, bench/, is the tree's). Prints one line a timing and a
 table of each version's mean over the rounds against `tree`; writes ab_<device>.json.
 """
 from __future__ import annotations
@@ -24,12 +25,18 @@ STORE = REPO / ".carry_ab"
 
 
 def prepare(revs: list[str]) -> None:
+    """Each revision's solver/ into .carry_ab/<its short commit hash>/solver (afresh)."""
+    import shutil
+
     for rev in revs:
-        dest = STORE / rev
-        dest.mkdir(parents=True, exist_ok=True)
-        archive = subprocess.run(["git", "-C", str(REPO), "archive", rev, "solver"], capture_output=True, check=True)
+        sha = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", rev], capture_output=True, text=True,
+                             check=True).stdout.strip()
+        dest = STORE / sha
+        shutil.rmtree(dest, ignore_errors=True)
+        dest.mkdir(parents=True)
+        archive = subprocess.run(["git", "-C", str(REPO), "archive", sha, "solver"], capture_output=True, check=True)
         subprocess.run(["tar", "-x", "-C", str(dest)], input=archive.stdout, check=True)
-        print(f"{rev}: {dest / 'solver'}")
+        print(f"{rev} = {sha}: {dest / 'solver'}")
 
 
 def frames(root: str, tag: str, meshes: list[str], methods: list[str], device: str, n: int) -> None:
@@ -45,7 +52,9 @@ def frames(root: str, tag: str, meshes: list[str], methods: list[str], device: s
     from .scaling import steady_scene
     from .scenes import timing_cfg
 
-    assert Path(solver.__file__).resolve().is_relative_to(Path(root).resolve()), solver.__file__
+    where = Path(solver.__file__).resolve()
+    assert where.is_relative_to(Path(root).resolve()), where
+    assert Path(root).resolve().is_relative_to(STORE.resolve()) or not where.is_relative_to(STORE.resolve()), where
     for mesh in meshes:
         for method in methods:
             sim = make_sim(timing_cfg(mesh, method, "geodesic", device, graph=True))
@@ -58,17 +67,23 @@ def frames(root: str, tag: str, meshes: list[str], methods: list[str], device: s
 def run(args) -> int:
     versions = {"tree": str(REPO)} | {d.name: str(d) for d in sorted(STORE.glob("*")) if (d / "solver").is_dir()}
     rows = []
+    order = list(versions.items())
     for round_ in range(args.rounds):
-        for tag, root in versions.items():
+        for tag, root in order if round_ % 2 == 0 else order[::-1]:  # no version always goes first
             cmd = [sys.executable, "-m", "bench.ab", "frames", "--root", root, "--tag", tag, "--meshes", args.meshes,
                    "--methods", args.methods, "--device", args.device, "--frames", str(args.frames)]
-            out = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=args.timeout)
-            for line in out.stdout.splitlines():
+            try:
+                out = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=args.timeout)
+                stdout, failed = out.stdout, (f"exit {out.returncode}: {out.stderr[-400:]}" if out.returncode else "")
+            except subprocess.TimeoutExpired as e:  # keep what it timed before the limit
+                stdout = e.stdout.decode() if isinstance(e.stdout, bytes) else (e.stdout or "")
+                failed = f"cut off after {args.timeout:g} s"
+            for line in stdout.splitlines():
                 if line.startswith("{"):
                     print(line, flush=True)
                     rows.append(json.loads(line) | {"round": round_})
-            if out.returncode != 0:
-                print(f"{tag} round {round_}: exit {out.returncode}: {out.stderr[-400:]}", flush=True)
+            if failed:
+                print(f"{tag} round {round_}: {failed}", flush=True)
     print("\nmesh, method: ms per frame (mean over rounds), ratio to tree (>1: slower than tree)")
     keys = sorted({(r["mesh"], r["method"]) for r in rows}, key=lambda k: (k[0], k[1]))
     for mesh, method in keys:
@@ -101,7 +116,7 @@ def main(argv=None) -> int:
         p.add_argument("--frames", type=int, default=300)
         if name == "run":
             p.add_argument("--rounds", type=int, default=2)
-            p.add_argument("--timeout", type=float, default=120.0, help="s, one version's round")
+            p.add_argument("--timeout", type=float, default=240.0, help="s, one version's round (compiles included)")
             p.add_argument("--out", default=str(REPO / "bench" / "results"))
         else:
             p.add_argument("--root", required=True)

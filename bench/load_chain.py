@@ -10,7 +10,8 @@ spring's loads before it. Variants, each timed as a CUDA graph of back-to-back l
 
   chase_K    K dependent loads per thread (j = next[j]): the latency of one load level
   plain      the pass as bench.spring_variants has it (store inside the loop)
-  nostore    plain without the store inside the loop (diagnostic only: no multipliers written)
+  nostore    plain without the store inside the loop (diagnostic only: each vertex writes the
+             sum of its multiplier steps, once, after the loop)
   deferred   the first UNROLL springs unrolled at compile time, the multipliers kept in registers
              and stored after the loop; the same numbers as plain (checked: max |diff|)
   fast_math  plain compiled with fast math (approximate division and square root): is the pass
@@ -260,41 +261,32 @@ def measure(mesh: str, device: str) -> dict:
         rows[f"chase_{depth}"] = graph_time(device, lambda: wp.launch(chase, n, inputs=[nxt, depth], outputs=[hops],
                                                                       device=device))
     outs = {}
-    for name, kernel in (("plain", plain_pass), ("nostore", nostore_pass), ("deferred", deferred_pass)):
-        rows[name] = graph_time(device, lambda: wp.launch(kernel, n, inputs=model + [p_in, l_in],
-                                                          outputs=[p_out, l_out], device=device))
+
+    def timed(name, launch):
+        """us a launch of `launch`, then one launch into zeroed outputs, kept for the checks."""
+        rows[name] = graph_time(device, launch)
         l_out.zero_()
-        p_out.zero_()  # (each check reads only what its own launch wrote)
-        wp.launch(kernel, n, inputs=model + [p_in, l_in], outputs=[p_out, l_out], device=device)
+        p_out.zero_()
+        launch()
         outs[name] = (p_out.numpy().copy(), l_out.numpy().copy())
-    for name, kernel in (("fast_math", plain_fast_math), ("approx", approx_pass), ("cheap", cheap_pass)):
-        rows[name] = graph_time(device, lambda: wp.launch(kernel, n, inputs=model + [p_in, l_in],
-                                                          outputs=[p_out, l_out], device=device))
-        if name != "cheap":  # how far the approximations move the result
-            p_out.zero_()
-            wp.launch(kernel, n, inputs=model + [p_in, l_in], outputs=[p_out, l_out], device=device)
-            rows[f"{name}_max_abs_diff_vs_plain"] = float(np.abs(p_out.numpy() - outs["plain"][0]).max())
+
+    for name, kernel in (("plain", plain_pass), ("nostore", nostore_pass), ("deferred", deferred_pass),
+                         ("fast_math", plain_fast_math), ("approx", approx_pass), ("cheap", cheap_pass)):
+        timed(name, lambda: wp.launch(kernel, n, inputs=model + [p_in, l_in], outputs=[p_out, l_out], device=device))
     w = 256
-    rows["tid2d"] = graph_time(device, lambda: wp.launch(plain_2d, ((n + w - 1) // w, w), block_dim=w,
-                                                         inputs=model + [w, p_in, l_in], outputs=[p_out, l_out],
-                                                         device=device))
+    timed("tid2d", lambda: wp.launch(plain_2d, ((n + w - 1) // w, w), block_dim=w, inputs=model + [w, p_in, l_in],
+                                     outputs=[p_out, l_out], device=device))
     if not wp.get_device(device).is_cpu or wp.config.enable_cpu_blocks:  # (tile sums over real blocks)
         for k, kernel in SPLIT_PASSES.items():
             blocks = (n * k + SPLIT_WIDTH - 1) // SPLIT_WIDTH
-            rows[f"split_{k}"] = graph_time(device, lambda: wp.launch(
-                kernel, (blocks, SPLIT_WIDTH), block_dim=SPLIT_WIDTH, inputs=model + [p_in, l_in],
-                outputs=[p_out, l_out], device=device))
-            l_out.zero_()
-            p_out.zero_()  # (each check reads only what its own launch wrote)
-            wp.launch(kernel, (blocks, SPLIT_WIDTH), block_dim=SPLIT_WIDTH, inputs=model + [p_in, l_in],
-                      outputs=[p_out, l_out], device=device)
-            rows[f"split_{k}_max_abs_diff_vs_plain"] = float(max(np.abs(p_out.numpy() - outs["plain"][0]).max(),
-                                                                 np.abs(l_out.numpy() - outs["plain"][1]).max()))
-    rows["deferred_max_abs_diff_vs_plain"] = float(max(np.abs(outs["deferred"][0] - outs["plain"][0]).max(),
-                                                       np.abs(outs["deferred"][1] - outs["plain"][1]).max()))
+            timed(f"split_{k}", lambda: wp.launch(kernel, (blocks, SPLIT_WIDTH), block_dim=SPLIT_WIDTH,
+                                                  inputs=model + [p_in, l_in], outputs=[p_out, l_out], device=device))
+    # positions and multipliers against plain's (nostore and cheap compute other things)
+    diffs = {name: float(max(np.abs(p - outs["plain"][0]).max(), np.abs(lam - outs["plain"][1]).max()))
+             for name, (p, lam) in outs.items() if name not in ("plain", "nostore", "cheap")}
     degree = np.diff(sim.topology.spring_offsets)
     return {"mesh": mesh, "n_vertices": n, "max_springs_per_vertex": int(degree.max()),
-            "mean_springs_per_vertex": float(degree.mean()), "us_per_launch": rows}
+            "mean_springs_per_vertex": float(degree.mean()), "us_per_launch": rows, "max_abs_diff_vs_plain": diffs}
 
 
 def main(argv=None) -> int:
@@ -312,7 +304,7 @@ def main(argv=None) -> int:
         results.append(r)
         log(f"{mesh} N={r['n_vertices']} (springs a vertex: max {r['max_springs_per_vertex']}, mean "
             f"{r['mean_springs_per_vertex']:.1f}): " + ", ".join(f"{k} {v:.4g}" for k, v in r["us_per_launch"].items())
-            + " us/launch")
+            + " us/launch; max |diff| from plain: " + ", ".join(f"{k} {v:.2g}" for k, v in r["max_abs_diff_vs_plain"].items()))
     write_json(Path(args.out), f"load_chain_{args.device.split(':')[0]}", metadata(args.device, False),
                {"results": results})
     return 0

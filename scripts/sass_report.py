@@ -2,12 +2,15 @@
 (warp-lang's bundled NVRTC), assembles them with ptxas and disassembles them with cuobjdump
 (NVIDIA's PyPI wheels, pinned below, downloaded once into ~/.cache/balloon_sim_ros/cuda-tools),
 and prints for each forward kernel: registers, spill bytes, SASS instructions, calls, and the
-order of its global loads (L), stores (S), special-function ops (M: sqrt, rcp, ...) and calls (C).
+order of its global loads (L), stores (S), special-function ops (M: sqrt, rcp, ...) and calls (C)
+up to its end (the slow-path subroutines after it are not listed). Every module the named ones
+create on import is compiled, unique-module variants included; --only filters the kernels. A
+launch's leading `C M` is Warp's 64-bit division of the thread index, once a thread.
 
 A call in a loop body is a slow path (IEEE division and square root have one each): the
 scheduler cannot move loads across it, so each spring's loads wait for the spring before
 (session 7: plain pass `LLL M C LLL M C L M C` a spring, with approximate division and sqrt
-`LLLLLLLLL MM S` and no call). Latency still has to be timed on a GPU (bench.load_chain).
+`LLLLLLLLL MM S` and no call in the loop). Latency still has to be timed on a GPU (bench.load_chain).
 
     python scripts/sass_report.py [--arch 90] [--only NAME] MODULE [MODULE ...]
     python scripts/sass_report.py --only pass bench.load_chain
@@ -55,6 +58,8 @@ def kernels(sass: str, only: str) -> list[dict]:
             m = re.match(r"\s+/\*[0-9a-f]{4}\*/\s+(.*?) ;", line)
             if m:
                 words = m.group(1).split()
+                if words[0] == "EXIT":  # (unpredicated: the end of the kernel; slow-path subroutines follow)
+                    break
                 ops.append(words[1] if words[0].startswith("@") else words[0])
         order = "".join(mark for op in ops for prefix, mark in MARKS if op.startswith(prefix))
         rows.append({"kernel": name, "instructions": len(ops), "calls": order.count("C"), "order": order})
@@ -72,12 +77,19 @@ def main(argv=None) -> int:
 
     wp.config.quiet = True
     wp.init()
+    from warp._src.context import user_modules
+
     bin_dir = tools()
+    before = set(user_modules)
     for name in args.modules:
         importlib.import_module(name)
+    # every Warp module the import created: the named ones, what they import, and their
+    # module="unique" kernels (e.g. a variant compiled with other options)
+    created = [m for m in user_modules if m not in before and user_modules[m].kernels]
+    for name in created:
         with tempfile.TemporaryDirectory() as tmp:
             wp.compile_aot_module(name, arch=args.arch, module_dir=tmp, use_ptx=True)
-            for ptx in Path(tmp).glob("*.ptx"):
+            for ptx in list(Path(tmp).glob("*.ptx")):
                 clean = ptx.with_suffix(".clean.ptx")  # (NVRTC's PTX ends in a NUL byte ptxas rejects)
                 clean.write_bytes(ptx.read_bytes().rstrip(b"\0"))
                 cubin = ptx.with_suffix(".cubin")
