@@ -46,7 +46,7 @@ import warp as wp
 
 from .common import REPO, log, make_sim, metadata, write_json
 from .scenes import timing_cfg
-from .spring_variants import graph_time, plain_pass, plain_spring, plain_vertex
+from .spring_variants import graph_time, pass_kernel, plain_pass, plain_spring, plain_springs, plain_vertex
 
 UNROLL = 12  # springs unrolled (an icosphere vertex has 12: 6 structural, 6 bending)
 
@@ -110,14 +110,9 @@ def deferred_pass(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int),
             if i < j:
                 owned[k] = s
                 value[k] = lam + dlam
-    for e in range(start + wp.static(UNROLL), end):  # a vertex of more springs: the rest as plain
-        j = other[e]
-        s = index[e]
-        lam = lam_in[s]
-        dlam, g = plain_spring(p_i, w_i, p_in[j], inv_mass[j], rest_length[s], scale[s], lam, alpha_t)
-        dp += g
-        if i < j:
-            lam_out[s] = lam + dlam
+    # a vertex of more springs: the rest as plain
+    dp = plain_springs(i, start + wp.static(UNROLL), end, p_i, w_i, dp, inv_mass, other, index, rest_length, scale,
+                       alpha_t, p_in, lam_in, lam_out)
     for k in range(wp.static(UNROLL)):
         if owned[k] >= 0:
             lam_out[owned[k]] = value[k]
@@ -138,53 +133,30 @@ def sqrt_approx(x: float) -> float:
     ...
 
 
-@wp.kernel(enable_backward=False)
-def approx_pass(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), other: wp.array(dtype=int),
-                index: wp.array(dtype=int), rest_length: wp.array(dtype=float), scale: wp.array(dtype=float),
-                alpha_t: float, p_in: wp.array(dtype=wp.vec3), lam_in: wp.array(dtype=float),
-                p_out: wp.array(dtype=wp.vec3), lam_out: wp.array(dtype=float)):
-    i = wp.tid()
-    w_i = inv_mass[i]
-    p_i = p_in[i]
-    dp = wp.vec3(0.0)
-    for e in range(offsets[i], offsets[i + 1]):
-        j = other[e]
-        s = index[e]
-        lam = lam_in[s]
-        w_j = inv_mass[j]
-        d = p_i - p_in[j]
-        length = sqrt_approx(wp.dot(d, d))
-        dlam = wp.div_approx(-(length - rest_length[s]) - alpha_t * lam,
-                             wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t) * scale[s]
-        dp += wp.div_approx(w_i * dlam, length) * d
-        if i < j:
-            lam_out[s] = lam + dlam
-    p_out[i] = p_i + dp
+@wp.func
+def approx_spring(p_i: wp.vec3, w_i: float, p_j: wp.vec3, w_j: float, rest: float, scale: float, lam: float,
+                  alpha_t: float):
+    """plain_spring with the GPU's approximate square root and divisions (exact on the CPU)."""
+    d = p_i - p_j
+    length = sqrt_approx(wp.dot(d, d))
+    dlam = wp.div_approx(-(length - rest) - alpha_t * lam, wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t) * scale
+    return dlam, wp.div_approx(w_i * dlam, length) * d
 
 
-# plain's own source, compiled in a module of its own with fast math
-plain_fast_math = wp.kernel(plain_pass.func, module="unique")
+@wp.func
+def cheap_spring(p_i: wp.vec3, w_i: float, p_j: wp.vec3, w_j: float, rest: float, scale: float, lam: float,
+                 alpha_t: float):
+    """plain_spring's operands with trivial arithmetic (no square root, no division)."""
+    dlam = (rest - alpha_t * lam) * scale * w_j
+    return dlam, (w_i * dlam) * (p_i - p_j)
+
+
+approx_pass = pass_kernel(approx_spring)
+cheap_pass = pass_kernel(cheap_spring)
+# plain, compiled in a module of its own with fast math (a named one: a "unique" module is named by
+# its content, so another pass_kernel(plain_spring) would share it, options included)
+plain_fast_math = pass_kernel(plain_spring, module=f"{__name__}.fast_math")
 plain_fast_math.module.options["fast_math"] = True
-
-
-@wp.kernel(enable_backward=False)
-def cheap_pass(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), other: wp.array(dtype=int),
-               index: wp.array(dtype=int), rest_length: wp.array(dtype=float), scale: wp.array(dtype=float),
-               alpha_t: float, p_in: wp.array(dtype=wp.vec3), lam_in: wp.array(dtype=float),
-               p_out: wp.array(dtype=wp.vec3), lam_out: wp.array(dtype=float)):
-    i = wp.tid()
-    w_i = inv_mass[i]
-    p_i = p_in[i]
-    dp = wp.vec3(0.0)
-    for e in range(offsets[i], offsets[i + 1]):
-        j = other[e]
-        s = index[e]
-        lam = lam_in[s]
-        dlam = (rest_length[s] - alpha_t * lam) * scale[s] * inv_mass[j]
-        dp += dlam * (p_i - p_in[j])
-        if i < j:
-            lam_out[s] = lam + dlam
-    p_out[i] = p_i + w_i * dp
 
 
 @wp.kernel(enable_backward=False)

@@ -60,31 +60,63 @@ def plain_spring(p_i: wp.vec3, w_i: float, p_j: wp.vec3, w_j: float, rest: float
     return dlam, (w_i * dlam / length) * d
 
 
-@wp.func
-def plain_vertex(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), other: wp.array(dtype=int),
-                 index: wp.array(dtype=int), rest_length: wp.array(dtype=float), scale: wp.array(dtype=float),
-                 alpha_t: float, p_in: wp.array(dtype=wp.vec3), lam_in: wp.array(dtype=float),
-                 p_out: wp.array(dtype=wp.vec3), lam_out: wp.array(dtype=float), i: int):
-    w_i = inv_mass[i]
-    p_i = p_in[i]
-    dp = wp.vec3(0.0)
-    for e in range(offsets[i], offsets[i + 1]):
-        j = other[e]
-        s = index[e]
-        lam = lam_in[s]
-        dlam, g = plain_spring(p_i, w_i, p_in[j], inv_mass[j], rest_length[s], scale[s], lam, alpha_t)
-        dp += g
-        if i < j:
-            lam_out[s] = lam + dlam
-    p_out[i] = p_i + dp
+def spring_loop(term):
+    """The plain pass's loop over vertex i's CSR entries [begin, end), with `term` (a wp.func
+    with plain_spring's signature) for one spring's end: dp plus the corrections, added in entry
+    order; stores the multipliers of the springs vertex i owns (the lower-numbered end)."""
+
+    @wp.func
+    def loop(i: int, begin: int, end: int, p_i: wp.vec3, w_i: float, dp: wp.vec3, inv_mass: wp.array(dtype=float),
+             other: wp.array(dtype=int), index: wp.array(dtype=int), rest_length: wp.array(dtype=float),
+             scale: wp.array(dtype=float), alpha_t: float, p_in: wp.array(dtype=wp.vec3),
+             lam_in: wp.array(dtype=float), lam_out: wp.array(dtype=float)):
+        acc = dp
+        for e in range(begin, end):
+            j = other[e]
+            s = index[e]
+            lam = lam_in[s]
+            dlam, g = term(p_i, w_i, p_in[j], inv_mass[j], rest_length[s], scale[s], lam, alpha_t)
+            acc += g
+            if i < j:
+                lam_out[s] = lam + dlam
+        return acc
+
+    return loop
 
 
-@wp.kernel
-def plain_pass(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), other: wp.array(dtype=int),
+def vertex_pass(term):
+    """One vertex's plain pass with `term` for each spring (p_out[i] = p_in[i] + its corrections)."""
+    loop = spring_loop(term)
+
+    @wp.func
+    def vertex(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), other: wp.array(dtype=int),
                index: wp.array(dtype=int), rest_length: wp.array(dtype=float), scale: wp.array(dtype=float),
                alpha_t: float, p_in: wp.array(dtype=wp.vec3), lam_in: wp.array(dtype=float),
-               p_out: wp.array(dtype=wp.vec3), lam_out: wp.array(dtype=float)):
-    plain_vertex(inv_mass, offsets, other, index, rest_length, scale, alpha_t, p_in, lam_in, p_out, lam_out, wp.tid())
+               p_out: wp.array(dtype=wp.vec3), lam_out: wp.array(dtype=float), i: int):
+        p_i = p_in[i]
+        p_out[i] = p_i + loop(i, offsets[i], offsets[i + 1], p_i, inv_mass[i], wp.vec3(0.0), inv_mass, other, index,
+                              rest_length, scale, alpha_t, p_in, lam_in, lam_out)
+
+    return vertex
+
+
+def pass_kernel(term, module: str = "unique"):
+    """The plain pass as a 1-D kernel with `term` for each spring."""
+    vertex = vertex_pass(term)
+
+    @wp.kernel(module=module)
+    def spring_pass(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), other: wp.array(dtype=int),
+                    index: wp.array(dtype=int), rest_length: wp.array(dtype=float), scale: wp.array(dtype=float),
+                    alpha_t: float, p_in: wp.array(dtype=wp.vec3), lam_in: wp.array(dtype=float),
+                    p_out: wp.array(dtype=wp.vec3), lam_out: wp.array(dtype=float)):
+        vertex(inv_mass, offsets, other, index, rest_length, scale, alpha_t, p_in, lam_in, p_out, lam_out, wp.tid())
+
+    return spring_pass
+
+
+plain_springs = spring_loop(plain_spring)
+plain_vertex = vertex_pass(plain_spring)
+plain_pass = pass_kernel(plain_spring, module=__name__)
 
 
 @wp.kernel
