@@ -20,6 +20,7 @@ in between. `apply_volume` applies the last pending correction.
 """
 import warp as wp
 
+from .approx import length_approx
 from .types import Body, Params
 
 # forward only: nothing differentiates through the solver (halves the kernels' compile time)
@@ -99,10 +100,10 @@ def project_spring(
 ):
     """Exact XPBD projection of spring s, in place; returns |C| / L0 before the projection."""
     ab = springs[s]
-    w_a = inv_mass_rest[ab[0]] / mass_scale
-    w_b = inv_mass_rest[ab[1]] / mass_scale
+    w_a = wp.div_approx(inv_mass_rest[ab[0]], mass_scale)  # solver.approx: no slow-path calls
+    w_b = wp.div_approx(inv_mass_rest[ab[1]], mass_scale)
     d = p[ab[0]] - p[ab[1]]
-    length = wp.length(d)
+    length = length_approx(d)
     rest = rest_length[s] * rest_scale
     alpha = params.bending_compliance
     if s < params.n_structural:
@@ -112,12 +113,12 @@ def project_spring(
     strain = float(0.0)
     if length > 1.0e-12 and denom > 0.0:
         c = length - rest
-        dlam = (-c - alpha_t * lam[s]) / denom
+        dlam = wp.div_approx(-c - alpha_t * lam[s], denom)
         lam[s] = lam[s] + dlam
-        n = d / length
+        n = wp.div_approx(d, length)
         p[ab[0]] = p[ab[0]] + (w_a * dlam) * n
         p[ab[1]] = p[ab[1]] - (w_b * dlam) * n
-        strain = wp.abs(c) / rest
+        strain = wp.div_approx(wp.abs(c), rest)
     return strain
 
 
@@ -265,7 +266,7 @@ def jacobi_term(params: Params, inv_dt2: float, p_i: wp.vec3, w_i: float, p_j: w
     `report`, else 0: it costs a division a spring). Both ends evaluate the same operands in the
     same order, so they agree on dlambda without atomics."""
     d = p_i - p_j
-    length = wp.length(d)
+    length = length_approx(d)  # solver.approx: no slow-path calls
     alpha = params.bending_compliance
     if s < params.n_structural:
         alpha = params.structural_compliance
@@ -276,10 +277,10 @@ def jacobi_term(params: Params, inv_dt2: float, p_i: wp.vec3, w_i: float, p_j: w
     strain = float(0.0)
     if length > 1.0e-12 and denom > 0.0:
         c = length - rest
-        dlam = (-c - alpha_t * lam) / denom * params.relaxation * scale
-        dp = (w_i * dlam / length) * d
+        dlam = wp.div_approx(-c - alpha_t * lam, denom) * params.relaxation * scale
+        dp = wp.div_approx(w_i * dlam, length) * d
         if report != 0:
-            strain = wp.abs(c) / rest
+            strain = wp.div_approx(wp.abs(c), rest)
     return dlam, dp, strain
 
 
@@ -299,7 +300,7 @@ def jacobi_vertex(
     against 0.45 ms at 100k, though the chain of dependent loads is not what bounds the pass:
     one load level costs ~0.15 us there, 24 of them 3.6 us of its 14 at 2.6k; bench.load_chain,
     session 7.)"""
-    w_i = inv_mass_rest[i] / mass_scale
+    w_i = wp.div_approx(inv_mass_rest[i], mass_scale)
     p_i = corrected(p_in, grad, inv_mass_rest, i, shift, pending)
     dp = wp.vec3(0.0)
     worst = float(0.0)
@@ -308,8 +309,8 @@ def jacobi_vertex(
         s = spring_index[e]
         lam = lambda_in[s]
         dlam, g, strain = jacobi_term(params, inv_dt2, p_i, w_i, corrected(p_in, grad, inv_mass_rest, j, shift, pending),
-                                      inv_mass_rest[j] / mass_scale, s, rest_length[s] * rest_scale, jacobi_scale[s],
-                                      lam, report)
+                                      wp.div_approx(inv_mass_rest[j], mass_scale), s, rest_length[s] * rest_scale,
+                                      jacobi_scale[s], lam, report)
         dp += g
         worst = wp.max(worst, strain)
         if i < j:
