@@ -6,6 +6,7 @@ same bit for bit on every run.
 import warp as wp
 
 from . import membrane
+from .approx import length_approx
 from .types import REACTION_GEODESIC, Body, Control, Params
 
 # forward only: nothing differentiates through the solver (halves the kernels' compile time)
@@ -91,20 +92,20 @@ def force_vertex(params: Params, dt: float, mass_rest: wp.array(dtype=float), fa
         jk = face_pair[s]
         xj = x[jk[0]]
         xk = x[jk[1]]
-        centre = (xi + xj + xk) / 3.0
-        vf = (v[i] + v[jk[0]] + v[jk[1]]) / 3.0 + wp.cross(omega, centre - com) - wind
-        speed = wp.length(vf)
+        centre = wp.div_approx(xi + xj + xk, 3.0)  # solver.approx: no slow-path calls in the loop
+        vf = wp.div_approx(v[i] + v[jk[0]] + v[jk[1]], 3.0) + wp.cross(omega, centre - com) - wind
+        speed = length_approx(vf)
         if speed > 0.0:
             area_normal = 0.5 * wp.cross(xj - xi, xk - xi)  # |.| = area
-            facing = wp.dot(area_normal, vf) / speed  # projected area of this face
+            facing = wp.div_approx(wp.dot(area_normal, vf), speed)  # projected area of this face
             if facing > 0.0:
-                f -= (half_rho_cd * facing * speed / 3.0) * vf
+                f -= wp.div_approx(half_rho_cd * facing * speed, 3.0) * vf
             # Skin friction: the tangential flow drags the surface along (what damps spin).
-            area = wp.length(area_normal)
+            area = length_approx(area_normal)
             if area > 0.0:
-                n = area_normal / area
+                n = wp.div_approx(area_normal, area)
                 vt = vf - wp.dot(vf, n) * n
-                f -= (half_rho_cf * area * wp.length(vt) / 3.0) * vt
+                f -= wp.div_approx(half_rho_cf * area * length_approx(vt), 3.0) * vt
 
     # Outlet reaction: translational part spread over vertices, normalised to the jet's total.
     thrust = wp.vec3(b.thrust)
