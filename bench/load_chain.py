@@ -26,6 +26,7 @@ spring's loads before it. Variants, each timed as a CUDA graph of back-to-back l
              corrections added by a tile sum over each vertex's K lanes: a K times shorter
              chain a thread, in another order of additions (max |diff| against plain reported;
              GPU and the CPU's fibers only)
+  approx_split_K  split_K with approx's arithmetic (K = 4, 8, 16)
 
 Measured on an H100 (session 7, bench/results/gpu/h100_run7), us a launch at 2.6k / 100k / 1M:
 chase_1 1.45 / 1.77 / 4.2, chase_24 5.0 / 16.4 / 174, plain 13.9 / 20.2 / 162, nostore 13.3 /
@@ -173,8 +174,8 @@ def plain_2d(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), othe
 SPLIT_WIDTH = 256  # threads a block of the split passes
 
 
-def split_pass_kernel(split: int):
-    """The pass with `split` threads a vertex (see split_K above)."""
+def split_pass_kernel(split: int, term=plain_spring):
+    """The pass with `split` threads a vertex (see split_K above), each spring by `term`."""
     vertices = SPLIT_WIDTH // split  # a block's vertices
 
     @wp.kernel(enable_backward=False, module="unique")
@@ -195,7 +196,7 @@ def split_pass_kernel(split: int):
                 j = other[e]
                 s = index[e]
                 lam = lam_in[s]
-                dlam, g = plain_spring(p_i, w_i, p_in[j], inv_mass[j], rest_length[s], scale[s], lam, alpha_t)
+                dlam, g = term(p_i, w_i, p_in[j], inv_mass[j], rest_length[s], scale[s], lam, alpha_t)
                 dp += g
                 if i < j:
                     lam_out[s] = lam + dlam
@@ -210,7 +211,8 @@ def split_pass_kernel(split: int):
     return split_pass
 
 
-SPLIT_PASSES = {k: split_pass_kernel(k) for k in (2, 4)}
+SPLIT_PASSES = {f"split_{k}": (k, split_pass_kernel(k)) for k in (2, 4)}
+SPLIT_PASSES.update({f"approx_split_{k}": (k, split_pass_kernel(k, approx_spring)) for k in (4, 8, 16)})
 
 
 def measure(mesh: str, device: str) -> dict:
@@ -249,9 +251,9 @@ def measure(mesh: str, device: str) -> dict:
     timed("tid2d", lambda: wp.launch(plain_2d, ((n + w - 1) // w, w), block_dim=w, inputs=model + [w, p_in, l_in],
                                      outputs=[p_out, l_out], device=device))
     if not wp.get_device(device).is_cpu or wp.config.enable_cpu_blocks:  # (tile sums over real blocks)
-        for k, kernel in SPLIT_PASSES.items():
+        for name, (k, kernel) in SPLIT_PASSES.items():
             blocks = (n * k + SPLIT_WIDTH - 1) // SPLIT_WIDTH
-            timed(f"split_{k}", lambda: wp.launch(kernel, (blocks, SPLIT_WIDTH), block_dim=SPLIT_WIDTH,
+            timed(name, lambda: wp.launch(kernel, (blocks, SPLIT_WIDTH), block_dim=SPLIT_WIDTH,
                                                   inputs=model + [p_in, l_in], outputs=[p_out, l_out], device=device))
     # positions and multipliers against plain's (nostore and cheap compute other things)
     diffs = {name: float(max(np.abs(p - outs["plain"][0]).max(), np.abs(lam - outs["plain"][1]).max()))

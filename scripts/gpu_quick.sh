@@ -30,7 +30,7 @@ if [ "${VARIANTS:-1}" != 0 ]; then
   grep "us/launch" "$OUT/variants.log"
 fi
 if [ "${LOAD_CHAIN:-1}" != 0 ]; then
-  timeout 120 python3 -m bench.load_chain --meshes icosphere:4,sphere:100000,sphere:1000000 --out "$OUT/r" \
+  timeout 120 python3 -m bench.load_chain --meshes ${LC_MESHES:-icosphere:4,sphere:100000,sphere:1000000} --out "$OUT/r" \
     > "$OUT/load_chain.log" 2>&1
   grep "us/launch" "$OUT/load_chain.log"
 fi
