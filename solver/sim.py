@@ -27,6 +27,9 @@ from .reduce import ColumnSum, block_width, n_blocks
 # see fold_volume_sums; H100 (bench/results/gpu/h100_run6b): folding was 2.5-4.6% faster at 11
 # blocks (2.6k vertices), 1.5-2.4% at 20 (5k), 3% slower for Jacobi at 41 (10k)
 FOLD_MAX_BLOCKS = 32
+# see jacobi_split; the split pass alone (bench.load_chain, H200, session 8): 4.2 against 6.7 us a
+# launch at 2.6k vertices, 4.8 / 7.0 at 10k, 8.7 / 8.9 at 41k, 15.3 / 11.2 (slower) at 100k
+JACOBI_SPLIT_MAX_VERTICES = 50_000
 from .types import (FLOW_BERNOULLI, FLOW_ISENTROPIC, MOMENT_COLUMNS, REACTION_GEODESIC,
                     REACTION_UNIFORM, VOLUME_COLUMNS, Body, Control, Params)
 
@@ -178,6 +181,9 @@ class BalloonSim(Commands):
         # width-1 blocks are one vertex each, so there only meshes of <= 32 vertices, which run
         # the block loop anyway unless a test turns it off)
         self.fold_volume_sums = self.blocks <= FOLD_MAX_BLOCKS
+        # Up to JACOBI_SPLIT_MAX_VERTICES a Jacobi pass takes constraints.SPLIT_LANES threads a
+        # vertex (project_springs_split: tile sums over a block, so GPUs and the CPU's fibers)
+        self.jacobi_split = self.width == reduce.TILE and n <= JACOBI_SPLIT_MAX_VERTICES
         self.volume_lambda = wp.zeros(2 * cfg.solver.iterations + 2, dtype=wp.float64, device=dev)
         # Fused iterations (constraints.py) save launches on a GPU (the default since session 5:
         # H200, bench/results/gpu/h200_run5); on the CPU launches are cheap and the fused kernels'
@@ -554,11 +560,16 @@ class BalloonSim(Commands):
     def _jacobi_pass(self, inv_h2, p_in, p_out, lam_in, lam_out, last, partials, count, k):
         """One Jacobi spring pass, applying first the volume step pending in `partials` (count 0: none)."""
         w = self.width
+        model = [self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
+                 self.d_spring_index, self.d_rest_length, self.d_jacobi_scale]
+        state = [self.body, p_in, self.grad, partials, count, self.volume_lambda, k, lam_in]
+        if self.jacobi_split:
+            blocks = n_blocks(self.n_vertices, constraints.SPLIT_VERTICES)
+            self._launch(constraints.project_springs_split, (blocks, w), block_dim=w, device=self.device,
+                         inputs=model + [int(last)] + state, outputs=[p_out, lam_out, self.residual])
+            return
         self._launch(constraints.project_springs_fused, (self.blocks, w), block_dim=w, device=self.device,
-                     inputs=[self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
-                             self.d_spring_index, self.d_rest_length, self.d_jacobi_scale, w, int(last),
-                             self.body, p_in, self.grad, partials, count, self.volume_lambda, k, lam_in],
-                     outputs=[p_out, lam_out, self.residual])
+                     inputs=model + [w, int(last)] + state, outputs=[p_out, lam_out, self.residual])
 
     def _apply_volume(self, inv_h2, partials, count, k, p):
         w = self.width

@@ -87,3 +87,47 @@ def test_colour_launches_sweep_what_the_serial_sweep_does():
     np.testing.assert_array_equal(p0, p1)
     np.testing.assert_array_equal(l0, l1)
     np.testing.assert_array_equal(r0, r1)
+
+
+@pytest.mark.parametrize("pending", [0, 1])
+def test_split_pass_matches_fused(pending, monkeypatch):
+    """The small-mesh Jacobi pass with constraints.SPLIT_LANES threads a vertex
+    (project_springs_split) against the one-thread-a-vertex pass on the same state, with and
+    without a pending volume step: each spring's multiplier step has the same operands in the
+    same order, so the multipliers and the residual agree bitwise; only the order in which a
+    vertex's corrections are added differs (positions to float32 rounding: a few ulp of the
+    largest correction). On the CPU: Warp's fibers (the tile sums need real blocks)."""
+    from solver import constraints
+    from solver.reduce import TILE, n_blocks
+
+    use_cpu_blocks(monkeypatch)
+    sim = make_sim(mesh={"path": "icosphere:4", "size": 0.2}, solver={"method": "jacobi", "guards": False})
+    inflate_then_release(sim, 0.2, 5, 3)
+    assert sim.jacobi_split  # small mesh, blocks of TILE: the sim's default pass
+    dev, n = sim.device, sim.n_vertices
+    rng = np.random.default_rng(3)
+    p_in = wp.array(sim.x.numpy() + rng.normal(0.0, 1e-4, (n, 3)).astype(np.float32), dtype=wp.vec3, device=dev)
+    lam_in = wp.array(rng.normal(0.0, 1e-6, sim.lam[0].shape[0]).astype(np.float32), device=dev)
+    sim._volume_partials(p_in)  # grad V at p_in, its sums condensed: a volume step to take
+    model = [sim.params, 3600.0, sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index,
+             sim.d_rest_length, sim.d_jacobi_scale]
+    outs = []
+    for split in (False, True):
+        p_out, lam_out = wp.zeros_like(p_in), wp.zeros_like(lam_in)
+        res, vol_lam = wp.zeros(1, dtype=float, device=dev), wp.zeros(4, dtype=wp.float64, device=dev)
+        state = [sim.body, p_in, sim.grad, sim.volume_sums2, pending, vol_lam, 0, lam_in]
+        if split:
+            wp.launch(constraints.project_springs_split, (n_blocks(n, constraints.SPLIT_VERTICES), TILE),
+                      block_dim=TILE, device=dev, inputs=model + [1] + state, outputs=[p_out, lam_out, res])
+        else:
+            wp.launch(constraints.project_springs_fused, (n_blocks(n, TILE), TILE), block_dim=TILE, device=dev,
+                      inputs=model + [TILE, 1] + state, outputs=[p_out, lam_out, res])
+        outs.append((p_out.numpy(), lam_out.numpy(), res.numpy(), vol_lam.numpy()))
+    (p0, l0, r0, v0), (p1, l1, r1, v1) = outs
+    moved = np.abs(p0 - p_in.numpy()).max()
+    assert np.count_nonzero(l0) > 0.9 * len(l0) and r0[0] > 0 and moved > 1e-6
+    assert (v0[1] != 0) == bool(pending)  # the volume step was taken (and recorded) only when pending
+    np.testing.assert_array_equal(l1, l0)
+    np.testing.assert_array_equal(r1, r0)
+    np.testing.assert_array_equal(v1, v0)
+    assert np.abs(p1 - p0).max() <= 8 * np.finfo(np.float32).eps * np.abs(p0).max()
