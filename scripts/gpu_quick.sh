@@ -14,7 +14,7 @@ if [ "${TESTS:-1}" != 0 ]; then
   tail -4 "$OUT/cuda_tests.log"
 fi
 if [ -n "${AB_MESHES:-}" ]; then  # the tree's solver against .carry_ab's (python -m bench.ab prepare REV), interleaved
-  timeout ${AB_S:-300} python3 -m bench.ab run --device cuda --meshes "$AB_MESHES" --rounds ${AB_ROUNDS:-2} \
+  timeout ${AB_S:-300} python3 -m bench.ab run --device cuda --meshes "$AB_MESHES" --methods ${AB_METHODS:-jacobi,gauss_seidel} --rounds ${AB_ROUNDS:-2} \
     --timeout ${AB_ROUND_S:-120} --out "$OUT/r" > "$OUT/ab.log" 2>&1
   tail -${AB_TAIL:-30} "$OUT/ab.log"
 fi
