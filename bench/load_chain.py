@@ -51,6 +51,8 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
+from solver.approx import sqrt_approx
+
 from .common import REPO, log, make_sim, metadata, write_json
 from .scenes import timing_cfg
 from .spring_variants import graph_time, pass_kernel, plain_pass, plain_spring, plain_springs, plain_vertex
@@ -124,20 +126,6 @@ def deferred_pass(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int),
         if owned[k] >= 0:
             lam_out[owned[k]] = value[k]
     p_out[i] = p_i + dp
-
-
-@wp.func_native("""
-#if defined(__CUDA_ARCH__)
-    float r;
-    asm("sqrt.approx.ftz.f32 %0, %1;" : "=f"(r) : "f"(x));
-    return r;
-#else
-    return sqrtf(x);
-#endif
-""")
-def sqrt_approx(x: float) -> float:
-    """sqrt: approximate on a GPU (no slow path for denormals), exact on the CPU."""
-    ...
 
 
 @wp.func
