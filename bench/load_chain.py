@@ -35,10 +35,10 @@ chase_1 1.45 / 1.77 / 4.2, chase_24 5.0 / 16.4 / 174, plain 13.9 / 20.2 / 162, n
 bounds it. The deferred pass, in the sim, made Jacobi frames slower (0.70 against 0.45 ms at
 100k) and was not kept.
 
-Session 8 (H100 and H200 alike, bench/results/gpu/h100_run8, h200_run8), us a launch at 2.6k /
-100k: plain 10.1 / 15.2, approx 6.6 / 11.2, fast_math 6.4 / 11.0, cheap 7.0 / 12.1: the IEEE
-slow paths were the cost, and with approx the pass is bound by its loads (now solver.approx).
-approx_split_4 4.2 at 2.6k, 4.8 at 10k, 8.7 at 41k (approx 8.9), 15.3 at 100k: the sim's
+Session 8 (H100 and H200 within 3% of each other, bench/results/gpu/h100_run8, h200_run8), us a
+launch at 2.6k / 100k (H200): plain 10.2 / 15.2, approx 6.7 / 11.2, fast_math 6.5 / 11.0, cheap
+7.2 / 12.1: the IEEE slow paths were the cost, and with approx the pass is bound by its loads
+(now solver.approx). H200 only: approx_split_4 4.2 at 2.6k, 4.8 at 10k, 8.7 at 41k (approx 8.9), 15.3 at 100k: the sim's
 split pass up to 50k vertices (constraints.project_springs_split).
 
     python -m bench.load_chain [--device cuda] [--meshes icosphere:4,sphere:100000] [--out DIR]

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One short device call (when little device time is left): the CUDA solver tests (TESTS=0: not),
 # with AB_MESHES the A/B of bench.ab (the tree against .carry_ab's solvers), our default
-# path (SIZES=0: not) at each size, Newton's XPBD and the plain-PBD probe on the same icospheres (ratios from one
+# path (SIZES=0: not) at each size, Newton's XPBD and the plain-PBD probe (PROBES=0: not) on the same icospheres (ratios from one
 # run), then the spring-pass variants (VARIANTS=0: not), the spring pass's load chain and arithmetic (LOAD_CHAIN=0: not), the block loop by width (BLOCK_WIDTH=0: not) (and with CROSSOVER=1 the block-loop crossover). After the wheels are installed in /tmp/site
 # (../shared/device/README.md); results under $OUT, most important first.
 set -uo pipefail
@@ -20,10 +20,10 @@ if [ -n "${AB_MESHES:-}" ]; then  # the tree's solver against .carry_ab's (pytho
 fi
 [ "${SIZES:-}" = 0 ] || timeout ${SIZES_S:-150} python3 -m bench.block_crossover --default-path --block-max ${BLOCK_MAX:-1024} --frames 200 --out "$OUT/r" \
   --meshes ${SIZES:-icosphere:4,icosphere:5,icosphere:6,sphere:100000,icosphere:7,icosphere:8,sphere:1000000} > "$OUT/sizes.log" 2>&1
-grep "ms/frame" "$OUT/sizes.log"
+grep -s "ms/frame" "$OUT/sizes.log"
 [ "${PROBES:-1}" = 0 ] || (cd .baselines && timeout ${NEWTON_S:-150} python3 newton_probe.py cuda ${PROBE_SUBS:-4 5 6 7}; timeout 40 python3 pbd_probe.py cuda 4 5 6 7 8) \
   > "$OUT/probes.log" 2>&1
-grep "ms/frame" "$OUT/probes.log"
+grep -s "ms/frame" "$OUT/probes.log"
 if [ "${VARIANTS:-1}" != 0 ]; then
   timeout 90 python3 -m bench.spring_variants --meshes icosphere:4,sphere:100000,sphere:1000000 --out "$OUT/r" \
     > "$OUT/variants.log" 2>&1

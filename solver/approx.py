@@ -7,7 +7,9 @@ over a vertex's springs reads its operands in rounds, one per call (scripts/sass
 (relative error ~2^-23) have no call, and the whole loop's loads can be issued together.
 Warp has the division (`wp.div_approx`, a builtin of kernels only); this adds the square root.
 On the CPU both fall back to the exact operation, so CPU trajectories are bitwise unchanged.
-Used only where the operands are normal numbers of moderate size (lengths, masses, compliances).
+Used where the operands are lengths, masses and compliance sums: a divisor above 2^126 (which
+no sane compliance gives) would make div.approx return 0, a length below ~1e-19 m flushes to 0
+(below the solver's 1e-12 guards either way).
 """
 import warp as wp
 

@@ -1,7 +1,8 @@
 """Constraint projection (METHOD.md §1-2): distance springs and the global volume, XPBD.
 
 Springs: Jacobi over vertices (`project_springs_fused`; with no volume step pending it is the plain
-Jacobi pass). Each vertex gathers its springs (CSR) and evaluates every one of
+Jacobi pass; `project_springs_split` the same with four threads a vertex, for small meshes in
+blocks of TILE threads). Each vertex gathers its springs (CSR) and evaluates every one of
 them exactly as its other end does (same operands, same order), so both ends agree on the
 multiplier without atomics. A spring's multiplier step is scaled by relaxation / max(degree of
 its ends); both ends move by equal and opposite mass-weighted amounts, so the corrections conserve
@@ -405,8 +406,8 @@ def project_springs_split(
     lambda_out: wp.array(dtype=float),
     residual: wp.array(dtype=float),
 ):
-    """project_springs_fused with SPLIT_LANES threads a vertex (a small mesh on a GPU, launched as
-    blocks of TILE): each takes every SPLIT_LANES-th spring of the vertex's row, and a tile sum
+    """project_springs_fused with SPLIT_LANES threads a vertex (a small mesh on a GPU or the CPU's
+    fibers; launch it as (blocks, TILE) with block_dim TILE, which its lane arithmetic assumes): each takes every SPLIT_LANES-th spring of the vertex's row, and a tile sum
     over the vertex's lanes adds their corrections. A thread's chain of dependent loads is a
     quarter as long, and a small mesh fills more of the GPU (2.6k vertices: 2.6k threads against
     ~270k the GPU holds). The same springs and multipliers as the fused pass; only the order in

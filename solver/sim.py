@@ -29,7 +29,8 @@ from .reduce import ColumnSum, block_width, n_blocks
 FOLD_MAX_BLOCKS = 32
 # see jacobi_split; the split pass alone (bench.load_chain, H200, session 8): 4.2 against 6.7 us a
 # launch at 2.6k vertices, 4.8 / 7.0 at 10k, 8.7 / 8.9 at 41k, 15.3 / 11.2 (slower) at 100k; in the
-# sim (bench.ab) Jacobi frames 1.24x / 1.26x / 1.02x faster at 2.6k / 10k / 41k
+# sim (bench.ab, H200) Jacobi frames 1.24x / 1.26x / 1.02x faster at 2.6k / 10k / 41k than with the
+# one-thread pass (both with solver.approx)
 JACOBI_SPLIT_MAX_VERTICES = 50_000
 from .types import (FLOW_BERNOULLI, FLOW_ISENTROPIC, MOMENT_COLUMNS, REACTION_GEODESIC,
                     REACTION_UNIFORM, VOLUME_COLUMNS, Body, Control, Params)

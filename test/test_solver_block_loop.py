@@ -5,8 +5,9 @@ volume gradient, its column sum, the multiplier and the projection), which the G
 solver.block_loop_max_vertices. The block loop runs the same wp.funcs per element in the same
 order, so on the CPU (one thread) the two are bitwise equal; with 256 threads a block (the
 GPU's code path: strided loops, block barriers, tile sums; on the CPU as Warp's cooperative
-fibers) and on a GPU only the order of the volume sums differs, so positions agree to float32
-rounding accumulated over the run. Scene: inflate (the volume target rising) then release.
+fibers) and on a GPU the order of the volume sums differs, and up to 50k vertices the
+multi-launch Jacobi pass adds a vertex's spring corrections in another order (four lanes a vertex,
+constraints.project_springs_split), so positions agree to float32 rounding accumulated over the run. Scene: inflate (the volume target rising) then release.
 """
 import numpy as np
 import pytest
