@@ -551,6 +551,10 @@ def test_commander_plays_a_scenario_at_sim_times(client, client_factory):
     from balloon_sim_ros.commander import make_commander, parse_scenario, play
     scenario = parse_scenario('- {t: 0.0, inflate: 0.2}\n- {t: 0.5, inflate: 0.0}\n'
                               '- {t: 0.6, outlet_direction: [0, 0, 0]}\n- {t: 0.7, end: true}\n')
+    # Paced at real time: as fast as possible (the fixture's 0) on a busy host, this process saw
+    # /clock so late that the sim took the inflate and its stop back to back (CI, session 8)
+    res = client.call(client.set_params, SetParameters.Request(parameters=[_param('real_time_factor', 1.0)]))
+    assert res.results[0].successful, res.results[0].reason
     client.mark()
     node = make_commander('balloon_test_commander', context=client.node.context)
     client.executor.add_node(node)
@@ -560,10 +564,12 @@ def test_commander_plays_a_scenario_at_sim_times(client, client_factory):
     finally:
         client.executor.remove_node(node)
         node.destroy_node()
+        res = client.call(client.set_params, SetParameters.Request(parameters=[_param('real_time_factor', 0.0)]))
+        assert res.results[0].successful, res.results[0].reason
     assert end == 0.7 and len(played) == 5, played  # reset + 4 entries
     times = [float(s.split('t =')[1].split('s')[0]) for s in played[1:]]
-    # Sent once /clock (as seen here) reached the time; at real_time_factor 0 on a busy machine
-    # this process may see /clock late, so allow some lateness.
+    # Sent once /clock (as seen here) reached the time; on a busy machine this process may see
+    # /clock late, so allow some lateness.
     assert times == sorted(times)
     assert all(0 <= t - due < 1.0 for t, due in zip(times, (0.0, 0.5, 0.6, 0.7))), times
     t = client.applied(r's: inflate 0 ')
