@@ -12,10 +12,11 @@ import pytest
 
 import warp as wp
 
+from solver.reduce import TILE
 from solver_scenes import TEST_DEVICE, inflate_then_release, make_sim, mesh_volume
 
 
-def run(fused: bool, method: str, mesh: str, fold: bool | None = None):
+def run(fused: bool, method: str, mesh: str, fold: bool | None = None, split: bool | None = None):
     sim = make_sim(mesh={"path": mesh, "size": 0.2},
                    solver={"method": method, "iterations": 6, "substeps": 2, "guards": False})
     sim.fused = fused
@@ -24,6 +25,9 @@ def run(fused: bool, method: str, mesh: str, fold: bool | None = None):
 
         assert sim.fold_volume_sums == (sim.blocks <= FOLD_MAX_BLOCKS)  # on by default for small meshes
         sim.fold_volume_sums = fold
+    if split is not None:  # Jacobi: the pass with four threads a vertex (small meshes), or one
+        assert sim.jacobi_split == (sim.width == TILE)  # on by default for small meshes in blocks of TILE
+        sim.jacobi_split = split
     sim.block_loop = False  # the multi-launch paths (a small mesh takes the one-launch loop by default)
     inflate_then_release(sim, 0.2, 20, 20)
     return sim
@@ -40,13 +44,16 @@ CASES = [(method, mesh, False, None) for method in ("jacobi", "gauss_seidel") fo
 # icosphere:4: 11 blocks of 256, the last one partial (CPU fibers are slow: this mesh only), its
 # volume sums folded into the consumers (the default up to 32 blocks) and condensed first
 CASES += [(method, "icosphere:4", True, fold) for method in ("jacobi", "gauss_seidel") for fold in (True, False)]
+CASES = [case + (None,) for case in CASES]
+# Jacobi in blocks of 256 with one thread a vertex (what meshes above JACOBI_SPLIT_MAX_VERTICES run)
+CASES += [("jacobi", "icosphere:4", True, True, False)]
 
 
-@pytest.mark.parametrize("method, mesh, blocks_of_256, fold", CASES)
-def test_fused_matches_unfused(method, mesh, blocks_of_256, fold, monkeypatch):
+@pytest.mark.parametrize("method, mesh, blocks_of_256, fold, split", CASES)
+def test_fused_matches_unfused(method, mesh, blocks_of_256, fold, split, monkeypatch):
     if blocks_of_256:
         use_cpu_blocks(monkeypatch)
-    ref, fused = run(False, method, mesh), run(True, method, mesh, fold)
+    ref, fused = run(False, method, mesh), run(True, method, mesh, fold, split)
     a, b = ref.state(), fused.state()
     x_ref, x = ref.vertices(), fused.vertices()
     size = np.ptp(x_ref, axis=0).max()
@@ -89,16 +96,17 @@ def test_colour_launches_sweep_what_the_serial_sweep_does():
     np.testing.assert_array_equal(r0, r1)
 
 
-@pytest.mark.parametrize("pending", [0, 1])
+@pytest.mark.parametrize("pending", ["none", "condensed", "block partials"])
 def test_split_pass_matches_fused(pending, monkeypatch):
     """The small-mesh Jacobi pass with constraints.SPLIT_LANES threads a vertex
     (project_springs_split) against the one-thread-a-vertex pass on the same state, with and
-    without a pending volume step: each spring's multiplier step has the same operands in the
+    without a pending volume step (its sums condensed, or the block partials that every thread
+    adds itself): each spring's multiplier step has the same operands in the
     same order, so the multipliers and the residual agree bitwise; only the order in which a
-    vertex's corrections are added differs (positions to float32 rounding: a few ulp of the
-    largest correction). On the CPU: Warp's fibers (the tile sums need real blocks)."""
+    vertex's corrections are added differs, which moves a position by the rounding of p + dp:
+    within 2 ulp of the largest coordinate (measured: 1). On the CPU: Warp's fibers (the tile sums need real blocks)."""
     from solver import constraints
-    from solver.reduce import TILE, n_blocks
+    from solver.reduce import n_blocks
 
     use_cpu_blocks(monkeypatch)
     sim = make_sim(mesh={"path": "icosphere:4", "size": 0.2}, solver={"method": "jacobi", "guards": False})
@@ -108,14 +116,18 @@ def test_split_pass_matches_fused(pending, monkeypatch):
     rng = np.random.default_rng(3)
     p_in = wp.array(sim.x.numpy() + rng.normal(0.0, 1e-4, (n, 3)).astype(np.float32), dtype=wp.vec3, device=dev)
     lam_in = wp.array(rng.normal(0.0, 1e-6, sim.lam[0].shape[0]).astype(np.float32), device=dev)
-    sim._volume_partials(p_in)  # grad V at p_in, its sums condensed: a volume step to take
+    # grad V at p_in and its sums: a volume step to take
+    partials, count = sim._volume_partials(p_in, fold=pending == "block partials")
+    assert count == (sim.blocks if pending == "block partials" else 1)
+    if pending == "none":
+        count = 0
     model = [sim.params, 3600.0, sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index,
              sim.d_rest_length, sim.d_jacobi_scale]
     outs = []
     for split in (False, True):
         p_out, lam_out = wp.zeros_like(p_in), wp.zeros_like(lam_in)
         res, vol_lam = wp.zeros(1, dtype=float, device=dev), wp.zeros(4, dtype=wp.float64, device=dev)
-        state = [sim.body, p_in, sim.grad, sim.volume_sums2, pending, vol_lam, 0, lam_in]
+        state = [sim.body, p_in, sim.grad, partials, count, vol_lam, 0, lam_in]
         if split:
             wp.launch(constraints.project_springs_split, (n_blocks(n, constraints.SPLIT_VERTICES), TILE),
                       block_dim=TILE, device=dev, inputs=model + [1] + state, outputs=[p_out, lam_out, res])
@@ -126,8 +138,8 @@ def test_split_pass_matches_fused(pending, monkeypatch):
     (p0, l0, r0, v0), (p1, l1, r1, v1) = outs
     moved = np.abs(p0 - p_in.numpy()).max()
     assert np.count_nonzero(l0) > 0.9 * len(l0) and r0[0] > 0 and moved > 1e-6
-    assert (v0[1] != 0) == bool(pending)  # the volume step was taken (and recorded) only when pending
+    assert (v0[1] != 0) == (count > 0)  # the volume step was taken (and recorded) only when pending
     np.testing.assert_array_equal(l1, l0)
     np.testing.assert_array_equal(r1, r0)
     np.testing.assert_array_equal(v1, v0)
-    assert np.abs(p1 - p0).max() <= 8 * np.finfo(np.float32).eps * np.abs(p0).max()
+    assert np.abs(p1 - p0).max() <= 2 * np.finfo(np.float32).eps * np.abs(p0).max()  # (measured: 1 ulp)
