@@ -47,3 +47,28 @@ def test_approx_matches_ieee():
                      (length, np.linalg.norm(d.astype(np.float64), axis=1))):
         rel = np.abs(got - ref) / ref
         assert rel.max() < tol, rel.max()
+
+
+SPRING_KERNELS = ("project_springs_fused", "project_springs_split", "project_springs_colour",
+                  "project_springs_serial")
+
+
+def test_spring_kernels_compile_to_approximate_arithmetic(tmp_path):
+    """What the GPU runs, checked without one: solver.constraints compiled to PTX for sm_90 by
+    Warp's bundled NVRTC. Every spring kernel uses div.approx / sqrt.approx and no IEEE float32
+    division or square root (whose slow-path calls would keep each spring's loads waiting:
+    scripts/sass_report.py). The float64 divisions of the volume step stay exact."""
+    import re
+
+    import solver.constraints  # noqa: F401 (registers the module's kernels)
+
+    wp.compile_aot_module("solver.constraints", arch=90, module_dir=str(tmp_path), use_ptx=True)
+    (ptx,) = tmp_path.glob("*.ptx")
+    entries = {e.split("(", 1)[0].strip(): e for e in re.split(r"\.entry\s+", ptx.read_text(errors="replace"))[1:]}
+    for kernel in SPRING_KERNELS:
+        (body,) = [e for name, e in entries.items() if name.startswith(kernel + "_") and "forward" in name]
+        assert "div.approx.f32" in body and "sqrt.approx" in body, kernel
+        assert "div.rn.f32" not in body and "sqrt.rn.f32" not in body, kernel
+    # and the check can tell: a kernel that keeps IEEE float32 divisions (the area floor) shows them
+    (floor,) = [e for name, e in entries.items() if name.startswith("area_floor_") and "forward" in name]
+    assert "div.rn.f32" in floor
