@@ -248,7 +248,7 @@ def measure(mesh: str, device: str) -> dict:
         for name, (k, kernel) in SPLIT_PASSES.items():
             blocks = (n * k + SPLIT_WIDTH - 1) // SPLIT_WIDTH
             timed(name, lambda: wp.launch(kernel, (blocks, SPLIT_WIDTH), block_dim=SPLIT_WIDTH,
-                                                  inputs=model + [p_in, l_in], outputs=[p_out, l_out], device=device))
+                                          inputs=model + [p_in, l_in], outputs=[p_out, l_out], device=device))
     # positions and multipliers against plain's (nostore and cheap compute other things)
     diffs = {name: float(max(np.abs(p - outs["plain"][0]).max(), np.abs(lam - outs["plain"][1]).max()))
              for name, (p, lam) in outs.items() if name not in ("plain", "nostore", "cheap")}

@@ -37,11 +37,11 @@ def run(n: int = 4096):
 
 def test_approx_matches_ieee():
     a, b, d, (root, quotient, length) = run()
-    d2 = np.float32(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) + np.float32(d[:, 2] * d[:, 2])  # wp.dot's order
+    d2 = (d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) + d[:, 2] * d[:, 2]  # float32, wp.dot's order
     if TEST_DEVICE == "cpu":  # exact fallbacks: bitwise float32 IEEE
         np.testing.assert_array_equal(root, np.sqrt(a))
         np.testing.assert_array_equal(quotient, a / b)
-        np.testing.assert_array_equal(length, np.sqrt(d2.astype(np.float32)))
+        np.testing.assert_array_equal(length, np.sqrt(d2))
     tol = 2.0 ** -21
     for got, ref in ((root, np.sqrt(a.astype(np.float64))), (quotient, a.astype(np.float64) / b),
                      (length, np.linalg.norm(d.astype(np.float64), axis=1))):
