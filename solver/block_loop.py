@@ -142,10 +142,10 @@ def jacobi_phase(params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=f
     r = lane_span(0, p_in.shape[0], lane, team)
     i = r[0]
     while i < r[1]:
-        p_new, w = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
-                                 rest_length, jacobi_scale, mass_scale, rest_scale, p_in, grad, 0.0, 0,
-                                 lambda_in, lambda_out, report, i)
-        p_out[i] = p_new
+        p_i, dp, w = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                                   rest_length, jacobi_scale, mass_scale, rest_scale, p_in, grad, 0.0, 0,
+                                   lambda_in, lambda_out, report, i, 0, 1)
+        p_out[i] = p_i + dp
         worst = wp.max(worst, w)
         i += r[2]
     return worst

@@ -287,16 +287,24 @@ def jacobi_term(params: Params, inv_dt2: float, p_i: wp.vec3, w_i: float, p_j: w
 
 
 @wp.func
-def jacobi_springs(
+def jacobi_vertex(
     params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=float), spring_offsets: wp.array(dtype=int),
     spring_other: wp.array(dtype=int), spring_index: wp.array(dtype=int), rest_length: wp.array(dtype=float),
     jacobi_scale: wp.array(dtype=float), mass_scale: float, rest_scale: float, p_in: wp.array(dtype=wp.vec3),
     grad: wp.array(dtype=wp.vec3), shift: float, pending: int, lambda_in: wp.array(dtype=float),
-    lambda_out: wp.array(dtype=float), report: int, i: int, p_i: wp.vec3, w_i: float, first: int, step: int,
+    lambda_out: wp.array(dtype=float), report: int, i: int, first: int, step: int,
 ):
-    """Vertex i's ends of its springs first, first + step, ... (its CSR row): the sum of their
-    corrections and (when `report`) their largest |C| / L0; writes the multipliers of the springs
-    it owns (the lower-numbered end)."""
+    """Vertex i's Jacobi spring pass over its springs first, first + step, ... (its CSR row; 0, 1:
+    all of them), after the pending volume correction `shift` (pending 0: none): its position
+    p_i, the sum dp of those springs' corrections (the new position is p_i + dp) and (when
+    `report`) their largest |C| / L0; writes the multipliers of the springs it owns (the
+    lower-numbered end). (Taking four springs at a time, loads first, made the pass slower on an
+    H200: 0.63 against 0.50 ms a frame at 100k, 4.4 against 3.0 at 1M; session 4. Unrolling all
+    12 with the multiplier stores after the loop was slower too on an H100, 0.70 against 0.45 ms
+    at 100k; session 7. What held each spring's loads back was the IEEE division and square
+    root's slow-path calls: solver.approx.)"""
+    w_i = wp.div_approx(inv_mass_rest[i], mass_scale)
+    p_i = corrected(p_in, grad, inv_mass_rest, i, shift, pending)
     dp = wp.vec3(0.0)
     worst = float(0.0)
     for e in range(spring_offsets[i] + first, spring_offsets[i + 1], step):
@@ -310,29 +318,7 @@ def jacobi_springs(
         worst = wp.max(worst, strain)
         if i < j:
             lambda_out[s] = lam + dlam  # one writer per spring: the lower-numbered end
-    return dp, worst
-
-
-@wp.func
-def jacobi_vertex(
-    params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=float), spring_offsets: wp.array(dtype=int),
-    spring_other: wp.array(dtype=int), spring_index: wp.array(dtype=int), rest_length: wp.array(dtype=float),
-    jacobi_scale: wp.array(dtype=float), mass_scale: float, rest_scale: float, p_in: wp.array(dtype=wp.vec3),
-    grad: wp.array(dtype=wp.vec3), shift: float, pending: int, lambda_in: wp.array(dtype=float),
-    lambda_out: wp.array(dtype=float), report: int, i: int,
-):
-    """Vertex i's Jacobi spring pass (after the pending volume correction `shift`, pending 0: none):
-    its new position and (when `report`) the largest |C| / L0 of its springs. (Taking four springs
-    at a time, loads first, made the pass slower on an H200: 0.63 against 0.50 ms a frame at 100k,
-    4.4 against 3.0 at 1M; session 4. Unrolling all 12 with the multiplier stores after the loop
-    was slower too on an H100, 0.70 against 0.45 ms at 100k; session 7. What held each spring's
-    loads back was the IEEE division and square root's slow-path calls: solver.approx.)"""
-    w_i = wp.div_approx(inv_mass_rest[i], mass_scale)
-    p_i = corrected(p_in, grad, inv_mass_rest, i, shift, pending)
-    dp, worst = jacobi_springs(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index, rest_length,
-                               jacobi_scale, mass_scale, rest_scale, p_in, grad, shift, pending, lambda_in,
-                               lambda_out, report, i, p_i, w_i, 0, 1)
-    return p_i + dp, worst
+    return p_i, dp, worst
 
 
 @wp.kernel
@@ -368,10 +354,10 @@ def project_springs_fused(
     b = body[0]
     dlam_v = take_volume_step(params, inv_dt2, b, partials, count, volume_lambda, k, i)
     if i < p_in.shape[0]:
-        p_new, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
-                                     rest_length, jacobi_scale, float(b.mass_scale), float(b.rest_scale), p_in, grad,
-                                     float(dlam_v / b.mass_scale), count, lambda_in, lambda_out, report, i)
-        p_out[i] = p_new
+        p_i, dp, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                                       rest_length, jacobi_scale, float(b.mass_scale), float(b.rest_scale), p_in, grad,
+                                       float(dlam_v / b.mass_scale), count, lambda_in, lambda_out, report, i, 0, 1)
+        p_out[i] = p_i + dp
         if report != 0:
             wp.atomic_max(residual, 0, worst)  # max is order-independent: still deterministic
 
@@ -407,8 +393,9 @@ def project_springs_split(
     residual: wp.array(dtype=float),
 ):
     """project_springs_fused with SPLIT_LANES threads a vertex (a small mesh on a GPU or the CPU's
-    fibers; launch it as (blocks, TILE) with block_dim TILE, which its lane arithmetic assumes): each takes every SPLIT_LANES-th spring of the vertex's row, and a tile sum
-    over the vertex's lanes adds their corrections. A thread's chain of dependent loads is a
+    fibers; launch it as (blocks, TILE) with block_dim TILE, which its lane arithmetic assumes):
+    each takes every SPLIT_LANES-th spring of the vertex's row, and a tile sum over the vertex's
+    lanes adds their corrections. A thread's chain of dependent loads is a
     quarter as long, and a small mesh fills more of the GPU (2.6k vertices: 2.6k threads against
     ~270k the GPU holds). The same springs and multipliers as the fused pass; only the order in
     which a vertex's corrections are added differs."""
@@ -419,14 +406,10 @@ def project_springs_split(
     p_i = wp.vec3(0.0)
     dp = wp.vec3(0.0)
     if i < p_in.shape[0]:
-        mass_scale = float(b.mass_scale)
-        shift = float(dlam_v / b.mass_scale)
-        p_i = corrected(p_in, grad, inv_mass_rest, i, shift, count)
-        dp, worst = jacobi_springs(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
-                                   rest_length, jacobi_scale, mass_scale, float(b.rest_scale), p_in, grad, shift,
-                                   count, lambda_in, lambda_out, report, i, p_i,
-                                   wp.div_approx(inv_mass_rest[i], mass_scale), lane % wp.static(SPLIT_LANES),
-                                   wp.static(SPLIT_LANES))
+        p_i, dp, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                                       rest_length, jacobi_scale, float(b.mass_scale), float(b.rest_scale), p_in, grad,
+                                       float(dlam_v / b.mass_scale), count, lambda_in, lambda_out, report, i,
+                                       lane % wp.static(SPLIT_LANES), wp.static(SPLIT_LANES))
         if report != 0:
             wp.atomic_max(residual, 0, worst)
     # every thread of the block takes part in the tile ops (none returns early)
