@@ -55,7 +55,8 @@ from solver.approx import sqrt_approx
 
 from .common import REPO, log, make_sim, metadata, write_json
 from .scenes import timing_cfg
-from .spring_variants import graph_time, pass_kernel, plain_pass, plain_spring, plain_springs, plain_vertex
+from .spring_variants import (graph_time, pass_kernel, plain_pass, plain_spring, plain_springs, plain_vertex,
+                              spring_loop)
 
 UNROLL = 12  # springs unrolled (an icosphere vertex has 12: 6 structural, 6 bending)
 
@@ -171,6 +172,7 @@ SPLIT_WIDTH = 256  # threads a block of the split passes
 def split_pass_kernel(split: int, term=plain_spring):
     """The pass with `split` threads a vertex (see split_K above), each spring by `term`."""
     vertices = SPLIT_WIDTH // split  # a block's vertices
+    loop = spring_loop(term, split)
 
     @wp.kernel(enable_backward=False, module="unique")
     def split_pass(inv_mass: wp.array(dtype=float), offsets: wp.array(dtype=int), other: wp.array(dtype=int),
@@ -182,19 +184,9 @@ def split_pass_kernel(split: int, term=plain_spring):
         dp = wp.vec3(0.0)
         p_i = wp.vec3(0.0)
         if i < p_in.shape[0]:
-            w_i = inv_mass[i]
             p_i = p_in[i]
-            e = offsets[i] + t % wp.static(split)
-            end = offsets[i + 1]
-            while e < end:
-                j = other[e]
-                s = index[e]
-                lam = lam_in[s]
-                dlam, g = term(p_i, w_i, p_in[j], inv_mass[j], rest_length[s], scale[s], lam, alpha_t)
-                dp += g
-                if i < j:
-                    lam_out[s] = lam + dlam
-                e += wp.static(split)
+            dp = loop(i, offsets[i] + t % wp.static(split), offsets[i + 1], p_i, inv_mass[i], dp, inv_mass, other,
+                      index, rest_length, scale, alpha_t, p_in, lam_in, lam_out)
         lanes = wp.tile_zeros(shape=(wp.static(SPLIT_WIDTH),), dtype=wp.vec3, storage="shared")
         lanes[t] = dp
         total = wp.tile_extract(wp.tile_sum(wp.tile_reshape(lanes, shape=(wp.static(vertices), wp.static(split))),

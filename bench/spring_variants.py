@@ -60,10 +60,11 @@ def plain_spring(p_i: wp.vec3, w_i: float, p_j: wp.vec3, w_j: float, rest: float
     return dlam, (w_i * dlam / length) * d
 
 
-def spring_loop(term):
-    """The plain pass's loop over vertex i's CSR entries [begin, end), with `term` (a wp.func
-    with plain_spring's signature) for one spring's end: dp plus the corrections, added in entry
-    order; stores the multipliers of the springs vertex i owns (the lower-numbered end)."""
+def spring_loop(term, step: int = 1):
+    """The plain pass's loop over vertex i's CSR entries begin, begin + step, ... < end, with
+    `term` (a wp.func with plain_spring's signature) for one spring's end: dp plus the
+    corrections, added in entry order; stores the multipliers of the springs vertex i owns (the
+    lower-numbered end). `step` > 1: one of a vertex's `step` lanes (bench.load_chain's split_K)."""
 
     @wp.func
     def loop(i: int, begin: int, end: int, p_i: wp.vec3, w_i: float, dp: wp.vec3, inv_mass: wp.array(dtype=float),
@@ -71,7 +72,7 @@ def spring_loop(term):
              scale: wp.array(dtype=float), alpha_t: float, p_in: wp.array(dtype=wp.vec3),
              lam_in: wp.array(dtype=float), lam_out: wp.array(dtype=float)):
         acc = dp
-        for e in range(begin, end):
+        for e in range(begin, end, wp.static(step)):
             j = other[e]
             s = index[e]
             lam = lam_in[s]
