@@ -40,3 +40,23 @@ def test_auto_builds_the_chosen_simulator_and_says_why():
     sim.inflate(0.1)
     sim.step()
     assert sim.state().moles > 0
+
+
+def test_auto_on_cuda_reads_the_committed_gpu_table():
+    """The GPU's own table (bench/results/speed_accuracy_cuda-<card>.csv, measured on the device)
+    is what fidelity auto reads for a cuda config; no GPU is needed to choose."""
+    from solver.auto import resolve
+
+    tables = sorted(TABLES.glob("speed_accuracy_cuda-*.csv"))
+    assert tables, "the measured GPU table is committed in bench/results"
+    rows, meta = load_table(tables[0])
+    assert "H100" in meta["device_name"] or "H200" in meta["device_name"]
+    cfg = SimConfig.from_dict({"mesh": {"path": "icosphere:4", "size": 0.28},
+                               "solver": {"device": "cuda", "fidelity": "auto", "error_tolerance": 0.2,
+                                          "frame_budget_ms": 1.0}})
+    chosen, why = resolve(cfg, "cuda")
+    tol = 0.2 / cfg.solver.auto_margin  # the default margin keeps the table's error well inside
+    best = min((r for r in rows if r["error"] <= tol and r["ms"] <= 1.0), key=lambda r: r["ms"])
+    assert (chosen.solver.fidelity, chosen.solver.substeps) == (best["fidelity"], best["substeps"])
+    assert chosen.mesh.path == f"icosphere:{best['subdiv']}" and tables[0].name in why
+    assert meta["device_name"] in why
