@@ -117,10 +117,11 @@ class SolverConfig:
     fused_iterations: bool = True  # GPU: volume step fused into the spring pass (fewer launches;
     #                               matches the unfused sequence; H200: Jacobi 9-11% faster up to
     #                               100k vertices, 3% slower at 1M, Gauss-Seidel 2.5-3% faster)
-    block_loop_max_vertices: int = 1024  # CUDA: up to this many vertices a substep runs as one launch
-    #                                     of one block (block_loop.py; the CPU always). Measured on an
-    #                                     H200: 1.8x (GS) / 1.07x (Jacobi) faster at 642 vertices,
-    #                                     slower from 2.6k on (one multiprocessor does all the work)
+    block_loop_max_vertices: int = 1024  # CUDA, Gauss-Seidel: up to this many vertices a substep runs
+    #                                     as one launch of one block (block_loop.py; the CPU always, both
+    #                                     methods). H100: 1.56x faster at 642 vertices, slower from 2.6k on
+    #                                     (one multiprocessor does all the work); Jacobi's split pass
+    #                                     is faster without it (0.181 against 0.229 ms at 642)
     cpu_threads: int = 0  # CPU: threads that share each substep (the block loop); 0 = one per usable
     #                       core, at most 2 (what was measured: 2 cores), from 2000 vertices on. Sums
     #                       are added in an order that depends on the count: results agree to rounding

@@ -195,8 +195,12 @@ class BalloonSim(Commands):
         # A whole substep (forces, rigid step, predict, the constraint loop, area floor, finish,
         # volume and pressure) in one launch of one block (block_loop.py): on the CPU always
         # (bitwise the multi-launch sequence, ~60 launches fewer a substep); on a GPU while one
-        # multiprocessor outruns those launches. The tests set it False to run the multi-launch path.
-        self.block_loop = not self.rubber and (is_cpu or n <= cfg.solver.block_loop_max_vertices)
+        # multiprocessor outruns those launches, for Gauss-Seidel only: its colour sweeps are ~14
+        # launches an iteration, Jacobi's split pass one (H100, 642 vertices: block loop 0.229 ms a
+        # frame, multi-launch 0.181; Gauss-Seidel 0.317 / 0.495; bench/results/gpu/h100_run9).
+        # The tests set it False to run the multi-launch path.
+        gauss_seidel = cfg.solver.method == "gauss_seidel"
+        self.block_loop = not self.rubber and (is_cpu or (gauss_seidel and n <= cfg.solver.block_loop_max_vertices))
         # On the CPU the block loop's lanes can be OS threads, each launching the kernel once
         # (Warp runs a CPU launch on the calling thread, without the GIL): the second core.
         fibers = is_cpu and wp.config.enable_cpu_blocks  # (tests: the GPU's block code path)

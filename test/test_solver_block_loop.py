@@ -26,7 +26,8 @@ def run(block_loop: bool, method: str, iterations: int, mesh: str = "icosphere:3
               "block_loop_max_vertices": 100_000}
     solver.update(sections.pop("solver", {}))
     sim = make_sim(mesh={"path": mesh, "size": 0.2}, forces=forces, solver=solver, **sections)
-    assert sim.block_loop  # small mesh under the limit: the block loop on every device
+    # small mesh under the limit: the block loop on the CPU, and on a GPU for Gauss-Seidel
+    assert sim.block_loop == (TEST_DEVICE == "cpu" or method == "gauss_seidel")
     sim.block_loop = block_loop
     if spin:  # the rigid step's spin, drag and friction in a side wind, the uniform reaction
         sim.set_motion(linear=(0.3, 0.0, 0.0), angular=(0.0, 2.0, 5.0))
