@@ -1,17 +1,23 @@
 """The `rigid` fidelity level: no shell, one 6-DOF rigid body whose size follows the gas.
 
 Same gas (the very gas_step kernel of gas.py, one CPU thread), buoyancy, drag and thrust as the
-shell model; the
-shape is the rest mesh scaled uniformly by (V/V_rest)^(1/3), so volume, area and inertia follow
-the inflation analytically. Drag is summed over the scaled mesh's faces exactly as the shell
-does (projected area of each face meeting the flow, face velocity including spin), so the two
-agree wherever the shell keeps its shape. Everything is NumPy on the host: a few hundred
-microseconds a frame whatever the mesh size.
+shell model; the shape is the rest mesh scaled uniformly by (V/V_rest)^(1/3), so volume, area and
+inertia follow the inflation analytically. Drag is summed face by face on the scaled, rotated mesh
+as the shell does it (projected area of each face meeting the flow, skin friction, face velocity
+including spin), so the two agree wherever the shell keeps its shape; a mesh of more than
+DRAG_PATCHES faces sums it over that many patches of faces instead (drag_patches: its drag is
+within ~1e-3 of the face sum's). NumPy on the host, and nothing in a step is per vertex: 0.11 ms a
+frame at 642 vertices, 0.15 ms at 2562 and 0.14 ms at 10242 (1 substep, a 2-core host; 0.37,
+1.0 and 4.5 ms summing every face), after ~0.1 s at start to build 10242 vertices' patches.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import warp as wp
+from scipy.spatial import cKDTree
+from scipy.special import ndtr
 
 from . import gas
 from .config import GASES, R_GAS, SimConfig
@@ -19,6 +25,12 @@ from .mesh import ShellMesh, load_mesh, lumped_masses
 from .commands import CommandError, Commands, finite as _finite
 from .sim import BalloonState, make_params
 from .types import Body, Control
+
+# Meshes with more faces than this sum their drag over at most this many patches of faces
+# (drag_patches): _drag's cost grows with its terms (~45 us a substep for 1280 faces, ~65 us for
+# 1280 patches), and 1280 keeps icosphere:3 (642 vertices) face by face, exactly, while patches
+# on the fine meshes stay within ~1e-3 of the face sum's drag (test_solver_rigid).
+DRAG_PATCHES = 1280
 
 
 def _quat_mul(a, b):
@@ -35,6 +47,64 @@ def _quat_matrix(q):
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def _skew(w):
+    """The matrix of w x ."""
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def _sum_by(label, rows, n=0):
+    """Each of `rows` (d, F) summed by label: (d, max(n, max label + 1))."""
+    return np.array([np.bincount(label, row, n) for row in rows])
+
+
+_PAIRS = np.triu_indices(6)  # the 21 (i <= j) entries of a symmetric 6x6 matrix
+
+
+def drag_patches(centres, area_vectors, k, iterations=10, seed=0):
+    """The drag sum's terms for faces with these centres c and area vectors a (F, 3), as columns
+    (centres (3, n), g = (a, c x a) (6, n), areas (n,), spread (21, n)): the faces themselves
+    (spread None) if there are at most k, else n <= k patches of faces, with the sums of their g
+    and areas, the area-weighted mean of their c, and the scatter of a.v over their faces.
+
+    Patches are area-weighted k-means clusters of (c / l, 8 n), l the side of a patch of mean
+    area: faces near in place and in direction (~7 degrees count as l), so a patch is a near-flat
+    piece and the two sides of a thin part never share one. Deterministic (seeded).
+
+    A face meets the flow by a.v = g.u, u = (v, omega): linear, so a patch's sum of g gives its
+    faces' total a.v exactly, and `spread` (the area-weighted covariance of g / |a|, its 21
+    i <= j entries with the off-diagonal ones doubled: u^T C u = spread . u_i u_j) their scatter
+    about that. _drag takes a patch's sum of max(a.v, 0) as if a.v / |a| were normal with that
+    mean and scatter: exact for a patch wholly facing the flow or wholly behind it (or flat);
+    approximated across the silhouette, where the true scatter is not normal (the end-on
+    sausage's cylinder faces zig-zag about the grazing flow: 4% less drag than the face sum).
+    Also approximated: the force and its arm use the patch's centre and the velocity there (with
+    spin, ~pi/k of the spin's share of the drag), and skin friction's v_t the patch's normal."""
+    c, a = np.ascontiguousarray(centres.T), np.ascontiguousarray(area_vectors.T)
+    area = np.sqrt((a * a).sum(0))
+    g = np.vstack([a, np.cross(c, a, axis=0)])
+    if len(area) <= k:
+        return c, g, area, None
+    safe = np.maximum(area, 1e-300)  # (a degenerate face: no direction, no scatter)
+    x = np.vstack([c / np.sqrt(area.sum() / k), 8.0 * a / safe])
+    rng = np.random.default_rng(seed)
+    fit = rng.permutation(len(area))[:32 * k]  # enough faces to place the clusters; all are labelled
+    xf, wf = x[:, fit], area[fit]
+    means = xf[:, rng.choice(len(wf), k, replace=False, p=wf / wf.sum())]
+    for _ in range(iterations):  # Lloyd's
+        label = cKDTree(means.T).query(xf.T)[1]
+        w = np.bincount(label, wf, len(means.T))
+        means = (_sum_by(label, wf * xf, len(w)) / np.maximum(w, 1e-300))[:, w > 0]
+    label = np.unique(cKDTree(means.T).query(x.T)[1], return_inverse=True)[1]  # no empty patches
+    area_p = np.bincount(label, area)
+    g_p = _sum_by(label, g)
+    h = g / np.sqrt(safe)  # h_i h_j = g_i g_j / |a|
+    i, j = _PAIRS
+    mean = g_p / area_p
+    spread = _sum_by(label, (h[p] * h[q] for p, q in zip(i, j))) / area_p - mean[i] * mean[j]
+    spread[i != j] *= 2.0
+    return _sum_by(label, area * c) / area_p, g_p, area_p, spread
 
 
 class RigidBalloon(Commands):
@@ -56,7 +126,18 @@ class RigidBalloon(Commands):
         r = self.r_rest
         m = self.mass_rest
         self.inertia_rest = np.einsum("i,ij->", m, r * r) * np.eye(3) - np.einsum("i,ij,ik->jk", m, r, r)
+        self._inertia_rest_inv = np.linalg.inv(self.inertia_rest)
         self.normals_rest = self._vertex_normals(v, f)
+        # The drag's terms in the body frame of the rest shape (CoM-relative), as columns: centres
+        # with a row of ones (one product gives the face velocities, one the force and torque),
+        # (a, c x a) (one product gives a.v), unit normals, areas. Faces, or patches of them.
+        c, self._drag_g, self._drag_area, self._drag_spread = drag_patches(
+            (r[f[:, 0]] + r[f[:, 1]] + r[f[:, 2]]) / 3.0,
+            0.5 * np.cross(r[f[:, 1]] - r[f[:, 0]], r[f[:, 2]] - r[f[:, 0]]), DRAG_PATCHES)
+        self.n_drag_terms = len(self._drag_area)
+        self._drag_c1 = np.vstack([c, np.ones(self.n_drag_terms)])
+        a = self._drag_g[:3]
+        self._drag_n = a / np.maximum(np.sqrt((a * a).sum(0)), 1e-300)
         self.gas_preset = GASES[cfg.gas.species]
         wp.init()
         self.params = make_params(cfg, self.rest_volume0, 0)
@@ -134,9 +215,8 @@ class RigidBalloon(Commands):
         s = self._scale()
         R = _quat_matrix(self.q)
         # Outlet frame on the scaled, rotated rest shape.
-        r_o = R @ (s * self.r_rest[self.outlet_vertex])
+        r_o, self._o[1] = self._outlet_frame(R, s)
         self._o[0] = self.com + r_o
-        self._o[1] = R @ self.normals_rest[self.outlet_vertex]
         # Gas: the shell model's own gas_step kernel (moles in/out, V0, thrust vector).
         b, c = self._b[0], self._c[0]
         b["moles"], b["volume"], b["pressure"] = self.moles, self.volume, self.pressure
@@ -161,54 +241,72 @@ class RigidBalloon(Commands):
         f = mass * g
         if cfg.forces.buoyancy:
             f -= cfg.gas.ambient_density * self.volume * g
-        inertia = R @ (s * s * (mass / cfg.shell.mass) * self.inertia_rest) @ R.T
-        omega = np.linalg.solve(inertia, self.L)
+        k = s * s * (mass / cfg.shell.mass)  # inertia = R (k I_rest) R^T
+        inv_inertia = R @ ((1.0 / k) * self._inertia_rest_inv) @ R.T
+        omega = inv_inertia @ self.L
         fd, td = self._drag(R, s, omega)
-        self.torque = np.cross(r_o, self.thrust)
+        self.torque = _skew(r_o) @ self.thrust  # r_o x thrust (np.cross costs ~10 us on 3-vectors)
         self.vel = self.vel + h * (f + fd + self.thrust) / mass
         self.L = self.L + h * (self.torque + td)
-        omega = np.linalg.solve(inertia, self.L)
+        omega = inv_inertia @ self.L
         self.com = self.com + h * self.vel
-        angle = np.linalg.norm(omega) * h
-        if angle > 0:
-            axis = omega / np.linalg.norm(omega)
-            dq = np.concatenate([np.sin(angle / 2) * axis, [np.cos(angle / 2)]])
+        rate = math.sqrt(omega @ omega)
+        if rate * h > 0:
+            half = 0.5 * rate * h
+            dq = np.append((math.sin(half) / rate) * omega, math.cos(half))
             self.q = _quat_mul(dq, self.q)
-            self.q /= np.linalg.norm(self.q)
+            self.q /= math.sqrt(self.q @ self.q)
         # The shape follows the gas at once (no shell dynamics): V = V0.
         self.volume = self.rest_volume
         self.pressure = self.moles * rt / self.volume
-        self.omega, self.inertia, self.mass = omega, inertia, mass
+        self.omega, self.mass = omega, mass
+        self.inertia = R @ (k * self.inertia_rest) @ R.T
+
+    def _outlet_frame(self, R, s):
+        """The outlet's offset from the CoM and its normal on the scaled, rotated rest shape."""
+        i = self.outlet_vertex
+        return R @ (s * self.r_rest[i]), R @ self.normals_rest[i]
 
     def _drag(self, R, s, omega):
-        """Face-by-face drag exactly as the shell's kernel does it: force and torque."""
+        """Drag face by face (patch by patch on a fine mesh, drag_patches) as the shell's kernel
+        does it, on the rest shape scaled by s and rotated by R: force and torque about the CoM."""
         cd, cf = self.cfg.forces.drag_coefficient, self.cfg.forces.skin_friction
         if cd == 0 and cf == 0:
             return np.zeros(3), np.zeros(3)
-        if not hasattr(self, "_face_centres"):  # body-frame face data of the rest shape, once
-            v, f = self.r_rest, self.mesh.faces
-            self._face_centres = (v[f[:, 0]] + v[f[:, 1]] + v[f[:, 2]]) / 3.0
-            self._face_area_normals = 0.5 * np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-        # Work in the body frame: rotate the flow, not the mesh.
-        vel_b = R.T @ (self.vel - np.asarray(self._control["wind"]))
-        omega_b = R.T @ omega
-        c = self._face_centres * s
-        a = self._face_area_normals * (s * s)
-        vf = vel_b + np.cross(omega_b, c)
-        speed = np.sqrt((vf * vf).sum(1))
-        facing = (a * vf).sum(1) / np.maximum(speed, 1e-30)
-        k = (0.5 * self.cfg.gas.ambient_density * cd) * np.maximum(facing, 0.0) * speed
-        forces = -k[:, None] * vf
-        area = np.sqrt((a * a).sum(1))
-        n = a / area[:, None]
-        vt = vf - (vf * n).sum(1)[:, None] * n
-        forces -= ((0.5 * self.cfg.gas.ambient_density * cf) * area * np.sqrt((vt * vt).sum(1)))[:, None] * vt
-        return R @ forces.sum(0), R @ np.cross(c, forces).sum(0)
+        rho = self.cfg.gas.ambient_density
+        # Body frame at rest size: rotate the flow, not the faces; centres scale by s, areas by s^2.
+        vb = R.T @ (self.vel - np.asarray(self._control["wind"]))
+        u = np.append(vb, s * (R.T @ omega))
+        vf = np.hstack([_skew(u[3:]), vb[:, None]]) @ self._drag_c1  # v + omega x c
+        # Pressure, on faces meeting the flow: 0.5 rho Cd max(a.v^, 0) |v| v = 0.5 rho Cd max(a.v, 0) v.
+        av = u @ self._drag_g  # a.v = a.v_com + (c x a).omega
+        w = np.maximum(av, 0.0)
+        if self._drag_spread is not None:  # patches: E max(X, 0) over their faces, X ~ normal(av, sd)
+            sd = self._drag_area * np.sqrt(np.maximum((u[_PAIRS[0]] * u[_PAIRS[1]]) @ self._drag_spread, 0.0))
+            near = np.flatnonzero(np.abs(av) < 8.0 * sd)  # the rest wholly face the flow or away: exact
+            z = av[near] / sd[near]
+            w[near] = av[near] * ndtr(z) + sd[near] * (0.3989422804014327 * np.exp(-0.5 * z * z))
+        w *= 0.5 * rho * cd
+        # Skin friction: 0.5 rho Cf area |v_t| v_t, v_t = v - (v.n) n.
+        n = self._drag_n
+        vn = np.einsum("ij,ij->j", n, vf)
+        vt = np.sqrt(np.maximum(np.einsum("ij,ij->j", vf, vf) - vn * vn, 0.0))
+        kf = (0.5 * rho * cf) * self._drag_area * vt
+        forces = n * (kf * vn) - vf * (w + kf)  # per face, at rest size (x s^2)
+        # Rows 0-2 of sum(c1 f^T) are sum(c f^T), whose antisymmetric part is sum(c x f); row 3 is sum(f).
+        m = self._drag_c1 @ forces.T
+        torque = np.array([m[1, 2] - m[2, 1], m[2, 0] - m[0, 2], m[0, 1] - m[1, 0]])
+        return R @ ((s * s) * m[3]), R @ ((s * s * s) * torque)
 
     # ---- output -----------------------------------------------------------------------------
     def state(self) -> BalloonState:
         omega = getattr(self, "omega", np.zeros(3))
         rest = self.rest_volume
+        if hasattr(self, "outlet_position"):  # as the last substep's gas step left them
+            position, normal = self.outlet_position, self.outlet_normal
+        else:
+            r_o, normal = self._outlet_frame(_quat_matrix(self.q), self._scale())
+            position = self.com + r_o
         return BalloonState(
             time=self.time, com=self.com.copy(), orientation=self.q.copy(), linear_velocity=self.vel.copy(),
             angular_velocity=omega.copy(), angular_momentum=self.L.copy(),
@@ -217,18 +315,15 @@ class RigidBalloon(Commands):
             volume=self.volume, rest_volume=rest, pressure=self.pressure,
             excess_pressure=self.pressure - self.cfg.gas.ambient_pressure, thrust=self.thrust.copy(),
             torque=self.torque.copy(), mass_flow=self.mass_flow, jet_speed=self.jet_speed,
-            outlet_vertex=self.outlet_vertex,
-            outlet_position=getattr(self, "outlet_position", self.vertices()[self.outlet_vertex]),
-            outlet_normal=getattr(self, "outlet_normal", self.normals_rest[self.outlet_vertex]),
+            outlet_vertex=self.outlet_vertex, outlet_position=position, outlet_normal=normal,
             spring_residual=0.0, volume_residual=0.0)
 
     def vertices(self) -> np.ndarray:
-        R = _quat_matrix(self.q)
-        return self.com + (self._scale() * self.r_rest) @ R.T
+        return self.r_rest @ (self._scale() * _quat_matrix(self.q).T) + self.com
 
     def velocities(self) -> np.ndarray:
         omega = getattr(self, "omega", np.zeros(3))
-        return self.vel + np.cross(omega, self.vertices() - self.com)
+        return self.r_rest @ (self._scale() * _skew(omega) @ _quat_matrix(self.q)).T + self.vel
 
     def inertia_now(self) -> np.ndarray:
         return self.state().inertia
