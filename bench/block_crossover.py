@@ -22,7 +22,7 @@ FOLD_AB_MAX_BLOCKS = 64  # --default-path: fold against condense up to this many
 MESHES = "icosphere:3,icosphere:4,sphere:5000,sphere:8000,icosphere:5,sphere:20000,icosphere:6"
 
 
-def measure(mesh: str, method: str, device: str, frames: int, clusters=()) -> dict:
+def measure(mesh: str, method: str, device: str, frames: int) -> dict:
     from . import perf
 
     cfg = timing_cfg(mesh, method, "geodesic", device)
@@ -35,12 +35,6 @@ def measure(mesh: str, method: str, device: str, frames: int, clusters=()) -> di
         t = perf.time_frames(sim, device, frames, warmup=10, per_frame=False)
         out["ms_block" if block else "ms_multi"] = t["ms_mean"]
     out["multi_over_block"] = out["ms_multi"] / out["ms_block"]
-    sim.block_loop, width = True, sim.block_loop_width
-    for c in clusters:  # the block loop on one cluster of blocks ("16" or "16x256")
-        blocks, _, w = c.partition("x")
-        sim.block_loop_blocks, sim.block_loop_width = int(blocks), int(w or width)
-        out[f"ms_cluster{c}"] = perf.time_frames(sim, device, frames, warmup=10, per_frame=False)["ms_mean"]
-    sim.block_loop_blocks, sim.block_loop_width = 1, width
     return out
 
 
@@ -91,14 +85,12 @@ def main(argv=None) -> int:
     ap.add_argument("--default-path", action="store_true",
                     help="time only the default path of each mesh (a short scaling table)")
     ap.add_argument("--block-max", type=int, default=None, help="solver.block_loop_max_vertices for --default-path")
-    ap.add_argument("--clusters", default="", help="e.g. 8,16x256: also the block loop on one cluster of that many blocks")
     args = ap.parse_args(argv)
     import warp as wp
 
     wp.config.quiet = True
     wp.init()
     rows = []
-    clusters = [c for c in args.clusters.split(",") if c]
     for mesh in args.meshes.split(","):
         for method in ("jacobi", "gauss_seidel"):
             if args.default_path:
@@ -111,14 +103,13 @@ def main(argv=None) -> int:
                 log(f"{mesh} N={r['n_vertices']} {method}: {r['ms_default']:.3f} ms/frame "
                     f"(block loop {'on' if r['block_loop'] else 'off'}, strain {r['spring_residual_end']:.3g}){fused}")
             else:
-                r = measure(mesh, method, args.device, args.frames, clusters)
+                r = measure(mesh, method, args.device, args.frames)
                 log(f"{mesh} N={r['n_vertices']} {method}: block {r['ms_block']:.3f} ms, multi-launch "
-                    f"{r['ms_multi']:.3f} ms -> x{r['multi_over_block']:.2f}"
-                    + "".join(f", cluster of {c} {r[f'ms_cluster{c}']:.3f} ms" for c in clusters))
+                    f"{r['ms_multi']:.3f} ms -> x{r['multi_over_block']:.2f}")
             rows.append(r)
     cols = (["ms_default", "ms_fused", "ms_unfused", "ms_fused_fold", "ms_fused_condense", "block_loop",
              "spring_residual_end"] if args.default_path
-            else ["ms_block", "ms_multi", "multi_over_block"] + [f"ms_cluster{c}" for c in clusters])
+            else ["ms_block", "ms_multi", "multi_over_block"])
     print_table(rows, ["mesh", "n_vertices", "method"] + cols, "block loop:")
     meta = metadata(args.device, False)
     tag = args.device.split(":")[0] + ("_default" if args.default_path else "")

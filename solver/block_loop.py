@@ -32,10 +32,6 @@ from .rotation import finish_vertex, predict_vertex, rigid_update
 from .types import REACTION_GEODESIC, Body, Control, Params
 
 WIDTH = 1024  # threads of the block on a GPU
-# Up to this many blocks (one thread-block cluster: Hopper, sm_90+) can share the substep on a
-# GPU: the cluster's blocks are scheduled together, on as many multiprocessors, and one hardware
-# barrier (barrier.cluster) spans them. 16 is the hardware's non-portable cap (8 portable).
-MAX_CLUSTER = 16
 
 # no adjoint: nothing differentiates through a substep, and the kernel is large to compile
 wp.set_module_options({"enable_backward": False})
@@ -58,7 +54,6 @@ class Team:
     lane_base: int  # this launch's first lane (CPU threads: the thread's index)
     width: int  # lanes in all
     threads: int  # CPU threads sharing the substep (1: a block, the fibers or one thread)
-    blocks: int  # GPU blocks of one cluster sharing the substep (1: one block; width = blocks x block_dim)
     sync: wp.array(dtype=wp.int32)  # (3,) CPU threads' barrier: arrivals, generation, aborted
     scratch: wp.array(dtype=wp.float64)  # (rows x threads,) each thread's shares of the sums posted
     yield_fn: wp.uint64  # address of sched_yield (CPU threads), or 0
@@ -68,16 +63,7 @@ class Team:
 
 @wp.func_native("""
 #if defined(__CUDA_ARCH__)
-#if __CUDA_ARCH__ >= 900
-if (blocks > 1) {  // the cluster's blocks: release our writes, acquire theirs
-    asm volatile("barrier.cluster.arrive.release;" ::: "memory");
-    asm volatile("barrier.cluster.wait.acquire;" ::: "memory");
-} else {
-    WP_TILE_SYNC();
-}
-#else
 WP_TILE_SYNC();
-#endif
 #else
 if (threads > 1) {
     uint32_t* s = (uint32_t*)sync.data;  // unsigned: the generation wraps (defined) after 2^32 barriers
@@ -105,8 +91,8 @@ if (threads > 1) {
 }
 #endif
 """)
-def native_barrier(sync: wp.array(dtype=wp.int32), threads: int, blocks: int, yield_fn: wp.uint64,
-                   spins_before_yield: int, yields_before_abort: int):
+def native_barrier(sync: wp.array(dtype=wp.int32), threads: int, yield_fn: wp.uint64, spins_before_yield: int,
+                   yields_before_abort: int):
     """__syncthreads on a GPU (global writes before it are seen by the block after it); on the
     CPU the fibers' barrier of a cooperative block, nothing for one thread, and for CPU threads a
     spinning barrier (acquire/release: each thread's writes before it are seen by all after it).
@@ -117,7 +103,7 @@ def native_barrier(sync: wp.array(dtype=wp.int32), threads: int, blocks: int, yi
 
 @wp.func
 def block_barrier(team: Team):
-    native_barrier(team.sync, team.threads, team.blocks, team.yield_fn, SPINS_BEFORE_YIELD, team.patience)
+    native_barrier(team.sync, team.threads, team.yield_fn, SPINS_BEFORE_YIELD, team.patience)
 
 
 @wp.func
@@ -197,7 +183,7 @@ def finish_phase(inv_mass_rest: wp.array(dtype=float), face_offsets: wp.array(dt
         finish_all(h, b, p, p_pred, x, v, lane, team)
 
 
-def _substep_kernel(block_sums: bool, cluster: int = 1, width: int = WIDTH):
+def _substep_kernel(block_sums: bool):
     """solve_substep with its sums as tile sums over a block (block_sums: a GPU block, the CPU's
     fibers), or for CPU threads with no tile op at all: Warp allocates every tile of a function
     when it is entered, from CPU tile storage that is one per process (a static pointer), which
@@ -212,10 +198,6 @@ def _substep_kernel(block_sums: bool, cluster: int = 1, width: int = WIDTH):
         out = value
         if wp.static(block_sums):
             out = wp.tile_sum(wp.tile(value))[0]
-            if team.blocks > 1:  # a cluster: each block's total in scratch[row, block]
-                per_block = team.width // team.blocks
-                if lane % per_block == 0:
-                    team.scratch[row * team.blocks + lane // per_block] = out
         elif team.threads > 1:
             team.scratch[row * team.threads + lane] = value
         return out
@@ -230,16 +212,12 @@ def _substep_kernel(block_sums: bool, cluster: int = 1, width: int = WIDTH):
                 total = wp.float64(0.0)
                 for j in range(team.threads):
                     total += team.scratch[row * team.threads + j]
-        elif team.blocks > 1:
-            total = wp.float64(0.0)
-            for j in range(team.blocks):
-                total += team.scratch[row * team.blocks + j]
         return total
 
     @wp.func
     def posted_barrier(team: Team):
         """The barrier between post() and collect() (CPU threads only)."""
-        if team.threads > 1 or team.blocks > 1:
+        if team.threads > 1:
             block_barrier(team)
 
     @wp.func
@@ -287,7 +265,7 @@ def _substep_kernel(block_sums: bool, cluster: int = 1, width: int = WIDTH):
         return dlam
 
 
-    @wp.kernel(launch_bounds=width, module="unique", enable_backward=False, cluster_dim=cluster)
+    @wp.kernel(launch_bounds=WIDTH, module="unique", enable_backward=False)
     def solve_substep(
         # Model:
         params: Params,
@@ -346,7 +324,7 @@ def _substep_kernel(block_sums: bool, cluster: int = 1, width: int = WIDTH):
         Launched as one block: dim (1, width), block_dim width. The body is updated by lane 0 and
         read back by every thread after a barrier."""
         blk, lane_in_launch = wp.tid()
-        lane = team.lane_base + blk * wp.block_dim() + lane_in_launch
+        lane = team.lane_base + lane_in_launch
         n = x.shape[0]
         ctl = control[0]
         r = lane_span(0, n, lane, team)
@@ -460,14 +438,6 @@ def _substep_kernel(block_sums: bool, cluster: int = 1, width: int = WIDTH):
 
 solve_substep = _substep_kernel(block_sums=True)  # a GPU block, or the CPU's fibers
 solve_substep_threads = _substep_kernel(block_sums=False)  # one or more CPU threads (no tile op)
-_cluster_kernels = {}
-
-
-def solve_substep_cluster(blocks: int, width: int = WIDTH):
-    """solve_substep for one cluster of `blocks` GPU blocks (2..MAX_CLUSTER; sm_90+) of `width` threads."""
-    if (blocks, width) not in _cluster_kernels:
-        _cluster_kernels[blocks, width] = _substep_kernel(block_sums=True, cluster=blocks, width=width)
-    return _cluster_kernels[blocks, width]
 
 
 THREADS_FROM_VERTICES = 2000  # automatic: below this, one thread (2 cores, Gauss-Seidel: 0.84x the
@@ -502,12 +472,12 @@ def _sched_yield_address() -> int:
 _YIELD = None
 
 
-def make_team(lane_base: int, width: int, threads: int, sync, scratch, blocks: int = 1) -> Team:
+def make_team(lane_base: int, width: int, threads: int, sync, scratch) -> Team:
     global _YIELD
     if _YIELD is None and threads > 1:
         _YIELD = _sched_yield_address()
     t = Team()
-    t.lane_base, t.width, t.threads, t.blocks = lane_base, width, threads, blocks
+    t.lane_base, t.width, t.threads = lane_base, width, threads
     t.sync, t.scratch = sync, scratch
     t.yield_fn = wp.uint64(_YIELD if threads > 1 else 0)
     t.patience = YIELDS_BEFORE_ABORT

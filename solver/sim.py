@@ -210,9 +210,7 @@ class BalloonSim(Commands):
             else block_loop.WIDTH
         self._team_sync = wp.zeros(3, dtype=wp.int32, device=dev)
         # each thread's shares of up to MOMENT_COLUMNS sums posted at once (block_loop.post)
-        self.block_loop_blocks = 1  # GPU blocks of one cluster running the block loop (experiment)
-        self._team_scratch = wp.zeros(MOMENT_COLUMNS * max(self.cpu_threads, 1 if is_cpu else block_loop.MAX_CLUSTER),
-                                      dtype=wp.float64, device=dev)
+        self._team_scratch = wp.zeros(MOMENT_COLUMNS * max(self.cpu_threads, 1), dtype=wp.float64, device=dev)
         self._team_pool = None  # the threads after the caller's, made at the first threaded substep
         self.d_colour_offsets = arr(topo.colour_offsets.astype(np.int32), wp.vec2i)
         self.outlet_frame = wp.zeros(2, dtype=wp.vec3d, device=dev)
@@ -364,8 +362,7 @@ class BalloonSim(Commands):
 
     def _launch_frame(self, dt: float, substeps: int):
         # a graph / recording replays the path it captured
-        key = (dt, substeps, self.fused, self.block_loop, self.block_loop_blocks, self.block_loop_width,
-               self.fold_volume_sums)
+        key = (dt, substeps, self.fused, self.block_loop, self.fold_volume_sums)
         with wp.ScopedDevice(self.device):
             if self.cfg.solver.cuda_graph and wp.get_device(self.device).is_cuda:
                 if key not in self._graphs:
@@ -488,12 +485,6 @@ class BalloonSim(Commands):
 
             w, threads = self.block_loop_width, self.cpu_threads  # (1 off the CPU and for the fibers)
             kernel = block_loop.solve_substep_threads if self.cpu_lanes else block_loop.solve_substep
-            blocks = self.block_loop_blocks
-            if blocks > 1 and not self.cpu_lanes:  # one cluster of blocks of w lanes (a GPU, sm_90+)
-                team = block_loop.make_team(0, w * blocks, 1, self._team_sync, self._team_scratch, blocks)
-                self._launch(block_loop.solve_substep_cluster(blocks, w), (blocks, w), block_dim=w, device=dev,
-                             inputs=inputs(team))
-                return
             if threads <= 1:  # one block of w lanes (a GPU, the CPU's fibers) or one CPU thread
                 team = block_loop.make_team(0, w, 1, self._team_sync, self._team_scratch)
                 self._launch(kernel, (1, w), block_dim=w, device=dev, inputs=inputs(team))
