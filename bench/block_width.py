@@ -59,7 +59,7 @@ def measure(mesh: str, method: str, device: str, frames: int) -> list[dict]:
             cfg = timing_cfg(mesh, method, "geodesic", device)
             cfg["solver"]["block_loop_max_vertices"] = 10**9
             sim = make_sim(cfg)
-            sim.block_loop_width = width
+            sim.block_loop, sim.block_loop_width = True, width  # (on CUDA Jacobi's default is multi-launch)
             steady_scene(sim)
             t = perf.time_frames(sim, device, frames, warmup=10, per_frame=False)
             row = {"mesh": mesh, "n_vertices": sim.n_vertices, "method": method, "variant": name,
