@@ -31,8 +31,8 @@ def run(fidelity, frames=240, release_at=None):
 
 def test_rigid_and_shell_agree_through_inflate_and_hold(capsys):
     """A round balloon inflated for 3 s and held for 1 s rises ~5 m: both levels agree on the
-    CoM within 10 cm (2% of the rise; measured 7 cm in session 5, 4.0 cm in session 9: the shell flattens a little in the drag and
-    rises slightly slower) and on the volume within 1%. (On release they part: the shell's jet tilts
+    CoM within 10 cm (2% of the rise; measured 7 cm in session 5, 4.0 cm in session 9: the shell
+    flattens a little in the drag and rises slightly slower) and on the volume within 1%. (On release they part: the shell's jet tilts
     off the CoM as it deforms and the balloon tumbles, which a rigid body cannot do; bench
     charts that.)"""
     shell, a, ta = run("shell")
