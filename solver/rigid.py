@@ -5,8 +5,9 @@ shell model; the shape is the rest mesh scaled uniformly by (V/V_rest)^(1/3), so
 inertia follow the inflation analytically. Drag is summed face by face on the scaled, rotated mesh
 as the shell does it (projected area of each face meeting the flow, skin friction, face velocity
 including spin), so the two agree wherever the shell keeps its shape; a mesh of more than
-DRAG_PATCHES faces sums it over that many patches of faces instead (drag_patches: its drag is
-within ~1e-3 of the face sum's). NumPy on the host, and nothing in a step is per vertex: 0.11 ms a
+DRAG_PATCHES faces sums it over that many patches of faces instead (drag_patches: the drag of a
+translating balloon within ~3e-4 of the face sum's, the spin's skin-friction damping ~1% low,
+an end-on sausage 4-7% low). NumPy on the host, and nothing in a step is per vertex: 0.11 ms a
 frame at 642 vertices, 0.15 ms at 2562 and 0.14 ms at 10242 (1 substep, a 2-core host; 0.37,
 1.0 and 4.5 ms summing every face), after ~0.1 s at start to build 10242 vertices' patches.
 """
@@ -29,7 +30,9 @@ from .types import Body, Control
 # Meshes with more faces than this sum their drag over at most this many patches of faces
 # (drag_patches): _drag's cost grows with its terms (~45 us a substep for 1280 faces, ~65 us for
 # 1280 patches), and 1280 keeps icosphere:3 (642 vertices) face by face, exactly, while patches
-# on the fine meshes stay within ~1e-3 of the face sum's drag (test_solver_rigid).
+# on the fine meshes stay within ~3e-4 of the face sum's drag without spin, ~2e-3 with fast spin
+# (the friction torque of pure spin ~1% low: |v_t| v_t is quadratic over a patch), and an end-on
+# slender body's 4-7% (test_solver_rigid).
 DRAG_PATCHES = 1280
 
 
@@ -60,6 +63,7 @@ def _sum_by(label, rows, n=0):
 
 
 _PAIRS = np.triu_indices(6)  # the 21 (i <= j) entries of a symmetric 6x6 matrix
+_INV_SQRT_2PI = 0.3989422804014327
 
 
 def drag_patches(centres, area_vectors, k, iterations=10, seed=0):
@@ -80,7 +84,8 @@ def drag_patches(centres, area_vectors, k, iterations=10, seed=0):
     approximated across the silhouette, where the true scatter is not normal (the end-on
     sausage's cylinder faces zig-zag about the grazing flow: 4% less drag than the face sum).
     Also approximated: the force and its arm use the patch's centre and the velocity there (with
-    spin, ~pi/k of the spin's share of the drag), and skin friction's v_t the patch's normal."""
+    spin, ~pi/k of the spin's share of the drag), and skin friction's v_t the patch's normal (pure
+    spin: |v_t| v_t is quadratic over a patch, so its friction torque comes out ~4 pi/k, ~1%, low)."""
     c, a = np.ascontiguousarray(centres.T), np.ascontiguousarray(area_vectors.T)
     area = np.sqrt((a * a).sum(0))
     g = np.vstack([a, np.cross(c, a, axis=0)])
@@ -91,6 +96,7 @@ def drag_patches(centres, area_vectors, k, iterations=10, seed=0):
     rng = np.random.default_rng(seed)
     fit = rng.permutation(len(area))[:32 * k]  # enough faces to place the clusters; all are labelled
     xf, wf = x[:, fit], area[fit]
+    k = min(k, int(np.count_nonzero(wf)))  # (seeds among the faces that have an area)
     means = xf[:, rng.choice(len(wf), k, replace=False, p=wf / wf.sum())]
     for _ in range(iterations):  # Lloyd's
         label = cKDTree(means.T).query(xf.T)[1]
@@ -177,6 +183,10 @@ class RigidBalloon(Commands):
         self.torque = np.zeros(3)
         self.mass_flow = 0.0
         self.jet_speed = 0.0
+        self.omega = np.zeros(3)
+        self.inertia = self.inertia_rest.copy()
+        for stale in ("outlet_position", "outlet_normal"):  # the last step's; state() derives them until the next
+            self.__dict__.pop(stale, None)
         idx = cfg.outlet.vertex
         self._control = {"inflow": 0.0, "opening": 0.0, "wind": tuple(cfg.forces.wind), "hold_pressure": None,
                          "jet_direction": (0.0, 0.0, 0.0),
@@ -283,9 +293,10 @@ class RigidBalloon(Commands):
         w = np.maximum(av, 0.0)
         if self._drag_spread is not None:  # patches: E max(X, 0) over their faces, X ~ normal(av, sd)
             sd = self._drag_area * np.sqrt(np.maximum((u[_PAIRS[0]] * u[_PAIRS[1]]) @ self._drag_spread, 0.0))
-            near = np.flatnonzero(np.abs(av) < 8.0 * sd)  # the rest wholly face the flow or away: exact
+            # |mean| >= 8 sd: E max(X, 0) = max(mean, 0) to ~1e-15 under the normal model
+            near = np.flatnonzero(np.abs(av) < 8.0 * sd)
             z = av[near] / sd[near]
-            w[near] = av[near] * ndtr(z) + sd[near] * (0.3989422804014327 * np.exp(-0.5 * z * z))
+            w[near] = av[near] * ndtr(z) + sd[near] * (_INV_SQRT_2PI * np.exp(-0.5 * z * z))
         w *= 0.5 * rho * cd
         # Skin friction: 0.5 rho Cf area |v_t| v_t, v_t = v - (v.n) n.
         n = self._drag_n
@@ -300,7 +311,7 @@ class RigidBalloon(Commands):
 
     # ---- output -----------------------------------------------------------------------------
     def state(self) -> BalloonState:
-        omega = getattr(self, "omega", np.zeros(3))
+        omega = self.omega
         rest = self.rest_volume
         if hasattr(self, "outlet_position"):  # as the last substep's gas step left them
             position, normal = self.outlet_position, self.outlet_normal
@@ -310,7 +321,7 @@ class RigidBalloon(Commands):
         return BalloonState(
             time=self.time, com=self.com.copy(), orientation=self.q.copy(), linear_velocity=self.vel.copy(),
             angular_velocity=omega.copy(), angular_momentum=self.L.copy(),
-            inertia=getattr(self, "inertia", self.inertia_rest).copy(),
+            inertia=self.inertia.copy(),
             mass=self.cfg.shell.mass + self.moles * self.gas_preset.molar_mass, moles=self.moles,
             volume=self.volume, rest_volume=rest, pressure=self.pressure,
             excess_pressure=self.pressure - self.cfg.gas.ambient_pressure, thrust=self.thrust.copy(),
@@ -322,8 +333,7 @@ class RigidBalloon(Commands):
         return self.r_rest @ (self._scale() * _quat_matrix(self.q).T) + self.com
 
     def velocities(self) -> np.ndarray:
-        omega = getattr(self, "omega", np.zeros(3))
-        return self.r_rest @ (self._scale() * _skew(omega) @ _quat_matrix(self.q)).T + self.vel
+        return self.r_rest @ (self._scale() * _skew(self.omega) @ _quat_matrix(self.q)).T + self.vel
 
     def inertia_now(self) -> np.ndarray:
         return self.state().inertia

@@ -153,19 +153,59 @@ def test_drag_proxy_matches_the_face_sum(path, capsys):
               f"{worst[0.5][0]:.1e} / {worst[0.5][1]:.1e} with (tolerance {np.pi / DRAG_PATCHES:.1e} x (1 + spin))")
 
 
-def test_drag_proxy_on_the_end_on_sausage():
-    """The proxy's worst case: the sausage flying end-on. Its cylinder's faces zig-zag about the
+@pytest.mark.parametrize("mesh, bound", [("sausage_8k3.obj", 0.06), ("sausage_2k5.obj", 0.08)])
+def test_drag_proxy_on_the_end_on_sausage(mesh, bound):
+    """The proxy's worst case: a sausage flying end-on. Its cylinder's faces zig-zag about the
     grazing flow and the face sum counts the forward-tilted ones: 45% more drag than the end cap's
     pi r^2 alone. A patch's a.v scatter is modelled as normal, a zig-zag's is two-valued: 4.4%
-    less drag than the face sum (measured; a patch's plain max(sum a.v, 0) would be 29% less)."""
-    sim = rigid_sim(str(MESHES / "sausage_8k3.obj"))
+    (8.3k faces) and 7.1% (2.5k) less drag than the face sum (measured; a patch's plain
+    max(sum a.v, 0) would be 29% less). A few degrees off the axis it is below 1%."""
+    sim = rigid_sim(str(MESHES / mesh))
     for d in ([0, 0, 1], [0, 0, -1], [0, 0.03, 1]):
         vel = np.array(d, float) / np.linalg.norm(d)
         sim.vel = vel
         sim.set_wind((0.0, 0.0, 0.0))
         force, _ = sim._drag(np.eye(3), 1.0, np.zeros(3))
         f_ref, _, _ = face_sum_drag(sim, np.eye(3), 1.0, vel, np.zeros(3), np.zeros(3))
-        assert np.linalg.norm(force - f_ref) < 0.06 * np.linalg.norm(f_ref)
+        assert np.linalg.norm(force - f_ref) < bound * np.linalg.norm(f_ref)
+
+
+@pytest.mark.parametrize("path", FINE)
+def test_drag_proxy_damps_a_pure_spin_like_the_face_sum(path):
+    """A balloon spinning in still air (no pressure drag: cd 0): skin friction's torque against the
+    spin. |v_t| v_t is quadratic across a patch, whose centre sits inside the surface, so the
+    patches' damping comes out low by ~(patch size / radius)^2 ~ 4 pi / K (~1%: measured 0.1-1.3%
+    on these meshes and a star); within 1.5%."""
+    sim = rigid_sim(path, drag_coefficient=0.0)
+    rng = np.random.default_rng(3)
+    for _ in range(4):
+        omega = rng.normal(size=3)
+        omega *= 3.0 / np.linalg.norm(omega)
+        sim.vel = np.zeros(3)
+        sim.set_wind((0.0, 0.0, 0.0))
+        _, torque = sim._drag(np.eye(3), 1.0, omega)
+        _, t_ref, _ = face_sum_drag(sim, np.eye(3), 1.0, np.zeros(3), np.zeros(3), omega)
+        along, along_ref = torque @ omega, t_ref @ omega
+        assert along_ref < 0 and abs(along - along_ref) < 0.015 * abs(along_ref)
+        assert np.linalg.norm(torque - t_ref) < 0.02 * np.linalg.norm(t_ref)
+
+
+def test_reset_clears_the_motion_state():
+    """After a spinning, drifting run, reset() gives back the state of a new balloon: no spin, the
+    rest inertia, the outlet where the rest shape has it (not where the last step left it)."""
+    sim = rigid_sim("icosphere:3")
+    fresh = sim.state()
+    sim.vel, sim.L = np.array([0.5, 0.0, 1.0]), sim.inertia_rest @ np.array([0.0, 1.0, 4.0])
+    sim.inflate(0.3)
+    for _ in range(30):
+        sim.step()
+    assert np.linalg.norm(sim.state().angular_velocity) > 0.01  # (slowed by the gas taken in)
+    sim.reset()
+    st = sim.state()
+    assert np.array_equal(st.angular_velocity, np.zeros(3)) and np.array_equal(st.angular_momentum, np.zeros(3))
+    np.testing.assert_allclose(st.inertia, fresh.inertia, rtol=1e-12)
+    np.testing.assert_allclose(st.outlet_position, fresh.outlet_position, atol=1e-12)
+    np.testing.assert_allclose(sim.velocities(), 0.0, atol=1e-15)
 
 
 def rise(path, frames=240):
@@ -195,11 +235,9 @@ def test_drag_proxy_keeps_the_trajectory(path, monkeypatch):
     assert np.linalg.norm(a - b, axis=1).max() < 0.5 * np.pi / DRAG_PATCHES * travel
 
 
-def test_rigid_step_has_no_per_vertex_work_on_a_fine_mesh():
+def test_fine_mesh_drag_has_at_most_DRAG_PATCHES_terms():
     """The drag runs over at most DRAG_PATCHES terms (so a step's cost does not grow with the
     mesh: timed in the accuracy benchmark's rigid rows, not here); a coarse mesh keeps its faces."""
-    from solver.rigid import DRAG_PATCHES
-
     fine, coarse = rigid_sim("icosphere:5"), rigid_sim("icosphere:3")
     assert fine.n_faces > 10 * DRAG_PATCHES and 0.9 * DRAG_PATCHES <= fine.n_drag_terms <= DRAG_PATCHES
     assert coarse.n_drag_terms == coarse.n_faces <= DRAG_PATCHES
