@@ -11,11 +11,13 @@ def make_simulator(cfg: SimConfig, mesh: ShellMesh | None = None):
     'auto' first picks one from the measured table (the simulator's `auto_reason` says why)."""
     reason = ""
     if cfg.solver.fidelity == "auto":
-        from .auto import resolve
+        import warp as wp
+
+        from .auto import device_kind, resolve
         from .sim import pick_device
 
-        kind = "cuda" if pick_device(cfg.solver.device).startswith("cuda") else "cpu"
-        cfg, reason = resolve(cfg, kind)
+        device = pick_device(cfg.solver.device)
+        cfg, reason = resolve(cfg, device_kind(wp.get_device(device).name if device.startswith("cuda") else None))
         mesh = None  # the resolution may have changed
     sim = RigidBalloon(cfg, mesh) if cfg.solver.fidelity == "rigid" else BalloonSim(cfg, mesh)
     sim.auto_reason = reason

@@ -9,6 +9,7 @@ as a sentence for the log.
 from __future__ import annotations
 
 import csv
+import re
 from pathlib import Path
 
 from .config import ConfigError, SimConfig
@@ -52,16 +53,27 @@ def choose(rows: list[dict], tolerance: float, budget_ms: float, shape_needed: b
     return min(rows, key=lambda r: r["ms"]), f"nothing measured fits {budget_ms:g} ms; the cheapest there is"
 
 
+def device_kind(device_name: str | None) -> str:
+    """The table tag of a device: 'cpu', or 'cuda-<card slug>' for a GPU's name (the benchmark's
+    file names, bench.common.device_tag)."""
+    if device_name is None:
+        return "cpu"
+    return "cuda-" + re.sub(r"[^a-z0-9]+", "-", device_name.lower()).strip("-")
+
+
 def resolve(cfg: SimConfig, device_kind: str) -> tuple[SimConfig, str]:
-    """A concrete config (fidelity shell or rigid) for cfg.solver.fidelity == 'auto', and why."""
+    """A concrete config (fidelity shell or rigid) for cfg.solver.fidelity == 'auto', and why.
+    `device_kind`: 'cpu', 'cuda' or 'cuda-<card>' (device_kind()); a GPU without a table of its
+    own uses another card's, and the reason says so."""
     s = cfg.solver
+    family = device_kind.split("-")[0]
     path = Path(s.auto_table) if s.auto_table else TABLES / f"speed_accuracy_{device_kind}.csv"
     if not s.auto_table and not path.is_file():  # GPU tables carry the card: speed_accuracy_cuda-<card>.csv
-        tagged = sorted(TABLES.glob(f"speed_accuracy_{device_kind}-*.csv"))
+        tagged = sorted(TABLES.glob(f"speed_accuracy_{family}-*.csv"))
         path = tagged[0] if tagged else path
     if not path.is_file():
         raise ConfigError(f"fidelity auto needs a measured speed/accuracy table, '{path}' is missing: "
-                          f"run `python -m bench accuracy --device {device_kind}` or set solver.auto_table")
+                          f"run `python -m bench accuracy --device {family}` or set solver.auto_table")
     rows, meta = load_table(path)
     row, why = choose(rows, s.error_tolerance / s.auto_margin, s.frame_budget_ms, s.auto_shape_needed)
     if s.auto_margin != 1.0:
@@ -75,6 +87,8 @@ def resolve(cfg: SimConfig, device_kind: str) -> tuple[SimConfig, str]:
         changes["mesh"] = {"path": f"icosphere:{row['subdiv']}"}
     else:
         mesh_note = f" (mesh '{cfg.mesh.path}' kept: the table is measured on icospheres)"
+    if family == "cuda" and device_kind != "cuda" and path.name != f"speed_accuracy_{device_kind}.csv":
+        mesh_note += " (measured on another GPU: this one has no table of its own)"
     chosen = cfg.replace(**changes)
     text = (f"fidelity auto chose {row['fidelity']}"
             + (f" {row['method']} icosphere:{row['subdiv']}" if row["fidelity"] == "shell" else "")

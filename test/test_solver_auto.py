@@ -45,7 +45,7 @@ def test_auto_builds_the_chosen_simulator_and_says_why():
 def test_auto_on_cuda_reads_the_committed_gpu_table():
     """The GPU's own table (bench/results/speed_accuracy_cuda-<card>.csv, measured on the device)
     is what fidelity auto reads for a cuda config; no GPU is needed to choose."""
-    from solver.auto import resolve
+    from solver.auto import device_kind, resolve
 
     tables = sorted(TABLES.glob("speed_accuracy_cuda-*.csv"))
     assert tables, "the measured GPU table is committed in bench/results"
@@ -54,9 +54,13 @@ def test_auto_on_cuda_reads_the_committed_gpu_table():
     cfg = SimConfig.from_dict({"mesh": {"path": "icosphere:4", "size": 0.28},
                                "solver": {"device": "cuda", "fidelity": "auto", "error_tolerance": 0.2,
                                           "frame_budget_ms": 1.0}})
-    chosen, why = resolve(cfg, "cuda")
+    chosen, why = resolve(cfg, device_kind(meta["device_name"]))  # that card: its own table
     tol = 0.2 / cfg.solver.auto_margin  # the default margin keeps the table's error well inside
     best = min((r for r in rows if r["error"] <= tol and r["ms"] <= 1.0), key=lambda r: r["ms"])
     assert (chosen.solver.fidelity, chosen.solver.substeps) == (best["fidelity"], best["substeps"])
     assert chosen.mesh.path == f"icosphere:{best['subdiv']}" and tables[0].name in why
     assert meta["device_name"] in why
+    assert "another GPU" not in why
+    other, why_other = resolve(cfg, device_kind("NVIDIA B200"))  # a card with no table: another's, said so
+    assert other == chosen and "measured on another GPU" in why_other and tables[0].name in why_other
+    assert device_kind("NVIDIA H100 80GB HBM3") == "cuda-nvidia-h100-80gb-hbm3" and device_kind(None) == "cpu"
