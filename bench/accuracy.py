@@ -49,7 +49,7 @@ BUDGETS_MS = (1.0, 5.0, 16.0)
 
 
 def scene_cfg(device: str, subdiv: int, iterations: int, substeps: int, method: str = "gauss_seidel",
-              reaction: str = "geodesic", fidelity: str = "shell") -> dict:
+              reaction: str = "geodesic", fidelity: str = "shell", pbd: bool = False) -> dict:
     from .common import geodesic_method
 
     n = 10 * 4 ** subdiv + 2
@@ -61,12 +61,14 @@ def scene_cfg(device: str, subdiv: int, iterations: int, substeps: int, method: 
     }, False)
     if fidelity != "shell":
         cfg["solver"]["fidelity"] = fidelity
+    if pbd:  # the PBD limit of the same solver: every compliance 0 (the multipliers then only accumulate)
+        cfg["shell"] = {"structural_compliance": 0.0, "bending_compliance": 0.0, "volume_compliance": 0.0}
     return cfg
 
 
 def run_scene(device: str, subdiv: int, iterations: int, substeps: int, method: str = "gauss_seidel",
-              reaction: str = "geodesic", frames: int = FRAMES, fidelity: str = "shell") -> dict:
-    sim = make_sim(scene_cfg(device, subdiv, iterations, substeps, method, reaction, fidelity))
+              reaction: str = "geodesic", frames: int = FRAMES, fidelity: str = "shell", pbd: bool = False) -> dict:
+    sim = make_sim(scene_cfg(device, subdiv, iterations, substeps, method, reaction, fidelity, pbd))
     x = sim.mesh.vertices
     target = OUTLET_DIR * 0.5 * SIZE
     outlet = int(np.argmin(np.linalg.norm(x - target, axis=1)))
@@ -142,8 +144,8 @@ def pareto(points: list[dict]) -> None:
 def label(p: dict) -> str:
     if p.get("fidelity", "shell") != "shell":
         return f"{p['fidelity']} body (no shell) icosphere:{p['subdiv']} substeps {p['substeps']}"
-    return (f"{'GS' if p['method'] == 'gauss_seidel' else 'Jacobi'} {p['reaction']} icosphere:{p['subdiv']} "
-            f"substeps {p['substeps']} x iterations {p['iterations']}")
+    return (f"{'GS' if p['method'] == 'gauss_seidel' else 'Jacobi'}{' PBD' if p.get('pbd') else ''} {p['reaction']} "
+            f"icosphere:{p['subdiv']} substeps {p['substeps']} x iterations {p['iterations']}")
 
 
 def recommend(points: list[dict], device_name: str) -> str:
@@ -217,6 +219,8 @@ def sweep_plan(ctx, base_sub: int, resolutions: list[int]) -> list[dict]:
                              iterations=i, substeps=s))
             plan.append(dict(series="uniform", subdiv=base_sub, method="gauss_seidel", reaction="uniform",
                              iterations=i, substeps=s))
+            plan.append(dict(series="pbd", subdiv=base_sub, method="gauss_seidel", reaction="geodesic",
+                             iterations=i, substeps=s, pbd=True))
     if solver_has("fidelity"):  # the solver's rigid-body fidelity: no shell at all
         for s in subs_all:
             plan.append(dict(series="rigid", subdiv=base_sub, method="-", reaction="uniform", iterations=1,
@@ -230,7 +234,7 @@ def sweep_plan(ctx, base_sub: int, resolutions: list[int]) -> list[dict]:
                                  iterations=i, substeps=s))
     # base grid first, then the other series, then other resolutions; cheap first within each, so
     # a tight budget drops the costliest points of the least central series
-    prio = {"base": 0, "rigid": 1, "jacobi": 2, "uniform": 3}
+    prio = {"base": 0, "rigid": 1, "jacobi": 2, "uniform": 3, "pbd": 3}
     plan.sort(key=lambda p: (prio.get(p["series"], 4), p["iterations"] * p["substeps"] * 4 ** p["subdiv"]))
     return plan
 
@@ -299,7 +303,7 @@ def run(ctx) -> dict:
         try:
             out = run_scene(dev, p["subdiv"], p["iterations"], p["substeps"],
                             p["method"] if p["method"] != "-" else "gauss_seidel", p["reaction"],
-                            fidelity=p.get("fidelity", "shell"))
+                            fidelity=p.get("fidelity", "shell"), pbd=p.get("pbd", False))
         except Exception as exc:  # keep the sweep going; the point is reported as failed
             log(f"  {label(p)} failed: {type(exc).__name__}: {exc}")
             points.append({**p, "stable": False, "error": math.inf, "failure": f"{type(exc).__name__}: {exc}"[:200]})

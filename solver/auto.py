@@ -31,6 +31,7 @@ def load_table(path: Path) -> tuple[list[dict], dict]:
         if row.get("stable") != "True":
             continue
         rows.append({"fidelity": "rigid" if row["series"] == "rigid" else "shell",
+                     "pbd": row.get("pbd") == "True",  # the PBD limit: every compliance 0
                      "subdiv": int(row["subdiv"]), "method": row["method"], "reaction": row["reaction"],
                      "iterations": int(row["iterations"]), "substeps": int(row["substeps"]),
                      "ms": float(row["ms_frame"]), "error": float(row["error"])})
@@ -79,9 +80,12 @@ def resolve(cfg: SimConfig, device_kind: str) -> tuple[SimConfig, str]:
     if s.auto_margin != 1.0:
         why += f" (tolerance {s.error_tolerance:g} / margin {s.auto_margin:g})"
     solver = {"fidelity": row["fidelity"], "substeps": row["substeps"]}
-    if row["fidelity"] == "shell":
-        solver.update(method=row["method"], iterations=row["iterations"])
     changes = {"solver": solver}
+    if row["fidelity"] == "shell":  # the row's whole setting: method, counts, reaction, compliances
+        solver.update(method=row["method"], iterations=row["iterations"])
+        changes["forces"] = {"reaction_distribution": row["reaction"]}
+        if row.get("pbd"):
+            changes["shell"] = {"structural_compliance": 0.0, "bending_compliance": 0.0, "volume_compliance": 0.0}
     mesh_note = ""
     if cfg.mesh.path.startswith("icosphere:"):
         changes["mesh"] = {"path": f"icosphere:{row['subdiv']}"}
@@ -91,7 +95,8 @@ def resolve(cfg: SimConfig, device_kind: str) -> tuple[SimConfig, str]:
         mesh_note += " (measured on another GPU: this one has no table of its own)"
     chosen = cfg.replace(**changes)
     text = (f"fidelity auto chose {row['fidelity']}"
-            + (f" {row['method']} icosphere:{row['subdiv']}" if row["fidelity"] == "shell" else "")
+            + (f" {row['method']}{' (PBD limit)' if row.get('pbd') else ''} {row['reaction']} reaction "
+               f"icosphere:{row['subdiv']}" if row["fidelity"] == "shell" else "")
             + f", {row['substeps']} substeps" + (f" x {row['iterations']} iterations" if row["fidelity"] == "shell" else "")
             + f": {row['ms']:.3g} ms/frame, error {row['error']:.3g} on {meta.get('device_name', '?')}"
             + f" - {why}{mesh_note} [{path.name}]")

@@ -64,3 +64,30 @@ def test_auto_on_cuda_reads_the_committed_gpu_table():
     other, why_other = resolve(cfg, device_kind("NVIDIA B200"))  # a card with no table: another's, said so
     assert other == chosen and "measured on another GPU" in why_other and tables[0].name in why_other
     assert device_kind("NVIDIA H100 80GB HBM3") == "cuda-nvidia-h100-80gb-hbm3" and device_kind(None) == "cpu"
+
+
+def test_auto_applies_the_whole_measured_setting(tmp_path):
+    """The chosen row's reaction distribution and PBD limit (compliances 0) are part of its
+    setting: the simulator auto builds is the one that was measured."""
+    from solver.auto import resolve
+
+    table = tmp_path / "t.csv"
+    table.write_text(
+        "# device_name: test\n"
+        "series,subdiv,method,reaction,iterations,substeps,n_vertices,ms_frame,stable,error,pbd,fidelity\n"
+        "base,3,gauss_seidel,geodesic,3,4,642,4.0,True,0.05,,\n"
+        "uniform,3,gauss_seidel,uniform,3,4,642,3.0,True,0.05,,\n"
+        "pbd,3,gauss_seidel,geodesic,2,4,642,2.0,True,0.05,True,\n"
+        "pbd,3,gauss_seidel,geodesic,1,1,642,0.5,False,inf,True,\n")
+    base = {"mesh": {"path": "icosphere:2", "size": 0.2},
+            "solver": {"fidelity": "auto", "error_tolerance": 0.1, "auto_margin": 1.0, "frame_budget_ms": 3.5,
+                       "auto_table": str(table)}}
+    chosen, why = resolve(SimConfig.from_dict(base), "cpu")  # the PBD row: cheapest within 0.1
+    assert chosen.shell.structural_compliance == chosen.shell.bending_compliance == chosen.shell.volume_compliance == 0
+    assert chosen.solver.iterations == 2 and "PBD limit" in why
+    base["shell"] = {"structural_compliance": 1e-4}
+    lines = table.read_text().splitlines()
+    table.write_text("\n".join(lines[:4]) + "\n")  # no PBD rows: the uniform reaction is the cheapest
+    chosen, why = resolve(SimConfig.from_dict(base), "cpu")
+    assert chosen.forces.reaction_distribution == "uniform" and chosen.shell.structural_compliance == 1e-4
+    assert "uniform reaction" in why
