@@ -19,8 +19,9 @@ One block lives on one multiprocessor, so on a GPU this pays only while the mesh
 H200 1.81x (Gauss-Seidel) / 1.07x (Jacobi) faster at 642 vertices, 1.4-14x slower from 2.6k to
 20k (bench/block_crossover.py). Since the split spring pass, Jacobi's multi-launch frame wins at
 642 too (H100: 0.181 against 0.229 ms), so on CUDA the sim uses it for Gauss-Seidel up to
-solver.block_loop_max_vertices (H100 at 642: 0.317 against 0.495 ms), and always on the CPU (6-11% less frame time there with one thread: ~60 launch replays fewer a
-substep; two threads on 2 cores: 1.3-1.9x less from 2.6k vertices, bench/cpu_threads.py).
+solver.block_loop_max_vertices (H100 at 642: 0.317 against 0.495 ms), and always on the CPU
+(6-11% less frame time there with one thread: ~60 launch replays fewer a substep; two threads on
+2 cores: 1.3-1.9x less from 2.6k vertices, bench/cpu_threads.py).
 """
 import warp as wp
 

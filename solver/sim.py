@@ -23,6 +23,8 @@ from .geodesic import equivalent_radius, geodesic_distances, geodesic_factor
 from .mesh import ShellMesh, build_topology, load_mesh, lumped_masses
 from .commands import CommandError, Commands, finite as _finite
 from .reduce import ColumnSum, block_width, n_blocks
+from .types import (FLOW_BERNOULLI, FLOW_ISENTROPIC, MOMENT_COLUMNS, REACTION_GEODESIC,
+                    REACTION_UNIFORM, VOLUME_COLUMNS, Body, Control, Params)
 
 # see fold_volume_sums; H100 (bench/results/gpu/h100_run6b): folding was 2.5-4.6% faster at 11
 # blocks (2.6k vertices), 1.5-2.4% at 20 (5k), 3% slower for Jacobi at 41 (10k)
@@ -32,8 +34,6 @@ FOLD_MAX_BLOCKS = 32
 # sim (bench.ab, H200) Jacobi frames 1.24x / 1.26x / 1.02x faster at 2.6k / 10k / 41k than with the
 # one-thread pass (both with solver.approx)
 JACOBI_SPLIT_MAX_VERTICES = 50_000
-from .types import (FLOW_BERNOULLI, FLOW_ISENTROPIC, MOMENT_COLUMNS, REACTION_GEODESIC,
-                    REACTION_UNIFORM, VOLUME_COLUMNS, Body, Control, Params)
 
 
 @dataclass
