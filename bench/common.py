@@ -13,7 +13,6 @@ import json
 import math
 import os
 import platform
-import re
 import subprocess
 import sys
 import time
@@ -92,11 +91,10 @@ def device_tag(device: str) -> str:
     """Short file-name tag: 'cpu' or 'cuda-<gpu slug>' (e.g. cuda-nvidia-h100-80gb-hbm3)."""
     import warp as wp
 
+    from solver.auto import device_kind  # the tag fidelity auto looks its table up by
+
     d = wp.get_device(device)
-    if d.is_cpu:
-        return "cpu"
-    slug = re.sub(r"[^a-z0-9]+", "-", d.name.lower()).strip("-")
-    return f"cuda-{slug}"
+    return device_kind(None if d.is_cpu else d.name)
 
 
 _META: dict | None = None
