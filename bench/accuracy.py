@@ -33,6 +33,8 @@ import time
 
 import numpy as np
 
+from solver.config import PBD_LIMIT
+
 from . import physics
 from .common import log, make_sim, positions_finite, print_table, set_guards, solver_has, write_csv, write_json
 from .perf import sync
@@ -61,8 +63,8 @@ def scene_cfg(device: str, subdiv: int, iterations: int, substeps: int, method: 
     }, False)
     if fidelity != "shell":
         cfg["solver"]["fidelity"] = fidelity
-    if pbd:  # the PBD limit of the same solver: every compliance 0 (the multipliers then only accumulate)
-        cfg["shell"] = {"structural_compliance": 0.0, "bending_compliance": 0.0, "volume_compliance": 0.0}
+    if pbd:  # the PBD limit of the same solver
+        cfg["shell"] = dict(PBD_LIMIT)
     return cfg
 
 

@@ -64,6 +64,8 @@ from pathlib import Path
 
 import numpy as np
 
+from solver.config import PBD_LIMIT
+
 from .common import REPO, log, meta_line, metadata, still_air, write_csv, write_json
 
 # ---- tolerances (see the module docstring) ------------------------------------------------------
@@ -110,8 +112,7 @@ def variant_cfg(cfg: dict, v: dict) -> dict:
     cfg = _deep(cfg)
     cfg.setdefault("solver", {}).update({"method": v["method"], "substeps": v["substeps"], "guards": v["guards"]})
     if v["kind"] == "pbd":
-        cfg.setdefault("shell", {}).update({"structural_compliance": 0.0, "bending_compliance": 0.0,
-                                            "volume_compliance": 0.0})
+        cfg.setdefault("shell", {}).update(PBD_LIMIT)
     return cfg
 
 

@@ -12,7 +12,7 @@ import csv
 import re
 from pathlib import Path
 
-from .config import ConfigError, SimConfig
+from .config import PBD_LIMIT, ConfigError, SimConfig
 
 TABLES = Path(__file__).resolve().parents[1] / "bench" / "results"
 
@@ -85,7 +85,7 @@ def resolve(cfg: SimConfig, device_kind: str) -> tuple[SimConfig, str]:
         solver.update(method=row["method"], iterations=row["iterations"])
         changes["forces"] = {"reaction_distribution": row["reaction"]}
         if row.get("pbd"):
-            changes["shell"] = {"structural_compliance": 0.0, "bending_compliance": 0.0, "volume_compliance": 0.0}
+            changes["shell"] = dict(PBD_LIMIT)
     mesh_note = ""
     if cfg.mesh.path.startswith("icosphere:"):
         changes["mesh"] = {"path": f"icosphere:{row['subdiv']}"}

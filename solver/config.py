@@ -14,6 +14,9 @@ from typing import Any
 import yaml
 
 R_GAS = 8.314462618  # J/(mol K)
+# The shell section of the PBD limit of the XPBD solver: every compliance 0 (the multipliers then
+# only accumulate); the benchmarks' PBD variants and fidelity auto's PBD rows
+PBD_LIMIT = {"structural_compliance": 0.0, "bending_compliance": 0.0, "volume_compliance": 0.0}
 P_ATM = 101325.0  # Pa
 
 
