@@ -187,11 +187,19 @@ class BalloonSim(Commands):
         # vertex (project_springs_split: tile sums over a block, so GPUs and the CPU's fibers)
         self.jacobi_split = self.width == reduce.TILE and n <= JACOBI_SPLIT_MAX_VERTICES
         self.volume_lambda = wp.zeros(2 * cfg.solver.iterations + 2, dtype=wp.float64, device=dev)
+        # The one-pass Jacobi iteration (solver.jacobi_one_pass): each pass reads one gradient and
+        # writes the other, and its blocks' volume shares are added by its last block
+        self.one_pass = bool(cfg.solver.jacobi_one_pass) and cfg.solver.method == "jacobi" and not self.rubber
+        self.grad_pass = [self.grad, wp.zeros_like(self.grad)]
+        self.pass_totals = [wp.zeros((VOLUME_COLUMNS, 1), dtype=wp.float64, device=dev) for _ in range(2)]
+        self.pass_partials = wp.zeros((VOLUME_COLUMNS, max(self.blocks, n_blocks(n, constraints.SPLIT_VERTICES))),
+                                      dtype=wp.float64, device=dev)
+        self.pass_arrived = wp.zeros(1, dtype=wp.int32, device=dev)
         # Fused iterations (constraints.py) save launches on a GPU (the default since session 5:
         # H200, bench/results/gpu/h200_run5); on the CPU launches are cheap and the fused kernels'
         # extra gathers are not. The tests run both paths.
         is_cpu = wp.get_device(dev).is_cpu
-        self.fused = bool(cfg.solver.fused_iterations) and not is_cpu
+        self.fused = (bool(cfg.solver.fused_iterations) and not is_cpu) or self.one_pass
         # A whole substep (forces, rigid step, predict, the constraint loop, area floor, finish,
         # volume and pressure) in one launch of one block (block_loop.py): on the CPU always
         # (bitwise the multi-launch sequence, ~60 launches fewer a substep); on a GPU while one
@@ -200,7 +208,8 @@ class BalloonSim(Commands):
         # frame, multi-launch 0.181; Gauss-Seidel 0.317 / 0.495; bench/results/gpu/h100_run9).
         # The tests set it False to run the multi-launch path.
         gauss_seidel = cfg.solver.method == "gauss_seidel"
-        self.block_loop = not self.rubber and (is_cpu or (gauss_seidel and n <= cfg.solver.block_loop_max_vertices))
+        self.block_loop = not self.rubber and not self.one_pass and \
+            (is_cpu or (gauss_seidel and n <= cfg.solver.block_loop_max_vertices))
         # On the CPU the block loop's lanes can be OS threads, each launching the kernel once
         # (Warp runs a CPU launch on the calling thread, without the GIL): the second core.
         fibers = is_cpu and wp.config.enable_cpu_blocks  # (tests: the GPU's block code path)
@@ -362,7 +371,7 @@ class BalloonSim(Commands):
 
     def _launch_frame(self, dt: float, substeps: int):
         # a graph / recording replays the path it captured
-        key = (dt, substeps, self.fused, self.block_loop, self.fold_volume_sums)
+        key = (dt, substeps, self.fused, self.block_loop, self.fold_volume_sums, self.one_pass, self.jacobi_split)
         with wp.ScopedDevice(self.device):
             if self.cfg.solver.cuda_graph and wp.get_device(self.device).is_cuda:
                 if key not in self._graphs:
@@ -470,7 +479,7 @@ class BalloonSim(Commands):
         inv_h2 = 1.0 / (h * h)
         p_a, p_b = self.p
         l_a, l_b = self.lam
-        if self.block_loop:  # the whole substep in one launch (block_loop.py)
+        if self.block_loop and not self.one_pass:  # the whole substep in one launch (block_loop.py)
             def inputs(team):
                 return [prm, h, h, inv_h2, inv_h2, self.cfg.solver.damping, self.d_rest_offset,
                         self.d_inv_mass, self.d_spring_offsets, self.d_spring_other, self.d_spring_index,
@@ -577,17 +586,43 @@ class BalloonSim(Commands):
         self._launch(constraints.project_springs_fused, (self.blocks, w), block_dim=w, device=self.device,
                      inputs=model + [w, int(last)] + state, outputs=[p_out, lam_out, self.residual])
 
-    def _apply_volume(self, inv_h2, partials, count, k, p):
+    def _apply_volume(self, inv_h2, partials, count, k, p, grad=None):
         w = self.width
         self._launch(constraints.apply_volume, (self.blocks, w), block_dim=w, device=self.device,
-                     inputs=[self.params, inv_h2, self.d_inv_mass, w, self.body, self.grad, partials, count,
-                             self.volume_lambda, k, p])
+                     inputs=[self.params, inv_h2, self.d_inv_mass, w, self.body, self.grad if grad is None else grad,
+                             partials, count, self.volume_lambda, k, p])
+
+    def _iterate_one_pass(self, inv_h2, p_a, p_b, l_a, l_b):
+        """solver.iterations one-pass Jacobi iterations (constraints.project_springs_one_pass),
+        then the last pending volume step; returns the array holding the result."""
+        split = self.jacobi_split
+        kernel = constraints.project_springs_one_pass_split if split else constraints.project_springs_one_pass
+        w = reduce.TILE if split else self.width
+        blocks = n_blocks(self.n_vertices, constraints.SPLIT_VERTICES if split else w)
+        partials = self.pass_partials[:, :blocks]
+        model = [self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
+                 self.d_spring_index, self.d_rest_length, self.d_jacobi_scale, self.d_face_offsets, self.d_face_pair, w]
+        (g_a, g_b), (t_a, t_b) = self.grad_pass, self.pass_totals
+        self._call(self.volume_lambda.zero_)
+        iterations = self.cfg.solver.iterations
+        for it in range(iterations):
+            last = it == iterations - 1
+            if last:
+                self._call(self.residual.zero_)
+            self._launch(kernel, (blocks, w), block_dim=w, device=self.device,
+                         inputs=model + [int(last), self.body, p_a, g_a, t_a, int(it > 0), self.volume_lambda, it, l_a],
+                         outputs=[p_b, l_b, self.residual, g_b, partials, self.pass_arrived, t_b])
+            p_a, p_b, l_a, l_b, g_a, g_b, t_a, t_b = p_b, p_a, l_b, l_a, g_b, g_a, t_b, t_a
+        self._apply_volume(inv_h2, t_a, 1, iterations, p_a, g_a)
+        return p_a
 
     def _iterate(self, inv_h2, p_a, p_b, l_a, l_b):
         """solver.iterations constraint passes; returns the array holding the result.
         Fused (constraints.py): each volume step is formed from block sums and, for Jacobi,
         applied inside the next spring pass (3 launches an iteration). Unfused: the reference
         sequence springs -> volume gradient / sum / multiplier / apply."""
+        if self.one_pass:
+            return self._iterate_one_pass(inv_h2, p_a, p_b, l_a, l_b)
         fused, jacobi = self.fused, self.cfg.solver.method == "jacobi"
         volume = not self.rubber  # rubber: the gas is a pressure force, not a volume target
         iterations = self.cfg.solver.iterations
