@@ -29,7 +29,7 @@ order in dp), and the same once the passes converge.
 import warp as wp
 
 from .approx import length_approx
-from .reduce import TILE
+from .reduce import TILE, last_block_condense
 from .types import Body, Params
 
 # forward only: nothing differentiates through the solver (halves the kernels' compile time)
@@ -430,29 +430,6 @@ def project_springs_split(
 
 
 # ---- one-pass Jacobi iteration -----------------------------------------------------------------
-@wp.func_native("""
-#if defined(__CUDA_ARCH__)
-__threadfence();
-#endif
-""")
-def device_fence():
-    """__threadfence on a GPU (this thread's global writes are seen by every block before any
-    later write of its is); nothing on the CPU, where a launch's blocks run one after another."""
-    ...
-
-
-@wp.func
-def lane_share_atomic(partials: wp.array2d(dtype=wp.float64), row: int, count: int, lane: int, width: int):
-    """reduce.lane_share through atomic reads (adding 0 returns the value from L2): other blocks of
-    the same launch wrote these partials, which a plain load could miss in a stale L1 line."""
-    acc = wp.float64(0.0)
-    c = lane
-    while c < count:
-        acc += wp.atomic_add(partials, row, c, wp.float64(0.0))
-        c += width
-    return acc
-
-
 def _one_pass_kernel(lanes: int):
     """project_springs_one_pass with `lanes` threads a vertex (1: blocks of `width` threads, as
     project_springs_fused; SPLIT_LANES: blocks of TILE threads, as project_springs_split)."""
@@ -537,27 +514,13 @@ def _one_pass_kernel(lanes: int):
             grad_out[i] = g
             share = wp.float64(wp.dot(p_i, g)) / wp.float64(3.0) + wp.float64(wp.dot(g, dp))
             weight = wp.float64(inv_mass_rest[i] * wp.dot(g, g)) / b.mass_scale
-        # this block's shares (each total read before the next tile op), then its ticket
-        block_share = wp.tile_extract(wp.tile_sum(wp.tile(share)), 0)
-        block_weight = wp.tile_extract(wp.tile_sum(wp.tile(weight)), 0)
-        ticket = int(0)
+        # this block's shares (each total read before the next tile op); the last block adds them all
+        block_share = wp.tile_sum(wp.tile(share))[0]
+        block_weight = wp.tile_sum(wp.tile(weight))[0]
         if lane == 0:
             partials[0, blk] = block_share
             partials[1, blk] = block_weight
-            device_fence()  # the shares are out before the ticket is taken
-            ticket = wp.atomic_add(arrived, 0, 1)
-        blocks = partials.shape[1]
-        flag = int(0)
-        if lane == 0 and ticket == blocks - 1:
-            flag = 1
-        last = wp.tile_extract(wp.tile_sum(wp.tile(flag)), 0)
-        if last != 0:  # the last block: all shares are out; add them in block order
-            volume = wp.tile_extract(wp.tile_sum(wp.tile(lane_share_atomic(partials, 0, blocks, lane, width))), 0)
-            weights = wp.tile_extract(wp.tile_sum(wp.tile(lane_share_atomic(partials, 1, blocks, lane, width))), 0)
-            if lane == 0:
-                totals_out[0, 0] = volume
-                totals_out[1, 0] = weights
-                arrived[0] = 0
+        last_block_condense(partials, arrived, partials.shape[1], lane, width, totals_out)
 
     return one_pass
 

@@ -37,6 +37,72 @@ def sum_partials(partials: wp.array2d(dtype=wp.float64), row: int, count: int, l
     return wp.tile_sum(wp.tile(lane_share(partials, row, count, lane, width)))[0]
 
 
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+__threadfence();
+#endif
+""")
+def device_fence():
+    """__threadfence on a GPU (this thread's global writes are seen by every block before any
+    later write of its is); nothing on the CPU, where a launch's blocks run one after another."""
+    ...
+
+
+@wp.func
+def lane_share_atomic(partials: wp.array2d(dtype=wp.float64), row: int, count: int, lane: int, width: int):
+    """lane_share through atomic reads (adding 0 returns the value from L2): other blocks of the
+    same launch wrote these partials, which a plain load could miss in a stale L1 line."""
+    acc = wp.float64(0.0)
+    c = lane
+    while c < count:
+        acc += wp.atomic_add(partials, row, c, wp.float64(0.0))
+        c += width
+    return acc
+
+
+@wp.func
+def last_block_condense(partials: wp.array2d(dtype=wp.float64), arrived: wp.array(dtype=wp.int32), blocks: int,
+                        lane: int, width: int, out: wp.array2d(dtype=wp.float64)):
+    """The one-launch sum: call it after this block's lane 0 has written its partials. Lane 0
+    takes a ticket (after a fence, so the partials are out first); the last of `blocks` blocks
+    to arrive adds every row of `partials` in column order, as `condense` does (the same bits),
+    into out[:, 0], and resets the counter for the next launch. Returns 1 in every lane of the
+    last block, else 0. Every lane of every block must call it."""
+    ticket = int(-1)
+    if lane == 0:
+        device_fence()
+        ticket = wp.atomic_add(arrived, 0, 1)
+    flag = int(0)
+    if ticket == blocks - 1:
+        flag = 1
+    last = wp.tile_extract(wp.tile_sum(wp.tile(flag)), 0)
+    if last != 0:
+        for row in range(partials.shape[0]):
+            # each total is written before the next tile op (no shared result is overwritten unread)
+            total = wp.tile_sum(wp.tile(lane_share_atomic(partials, row, partials.shape[1], lane, width)))[0]
+            if lane == 0:
+                out[row, 0] = total
+        if lane == 0:
+            arrived[0] = 0
+    return last
+
+
+@wp.func
+def column_sums_last_block(values: wp.array2d(dtype=wp.float64), width: int, partials: wp.array2d(dtype=wp.float64),
+                           arrived: wp.array(dtype=wp.int32), out: wp.array2d(dtype=wp.float64), k: int, b: int,
+                           lane: int):
+    """block_sums and condense in one launch of (K, blocks, width): returns 1 in the last block,
+    whose lane 0 may then read out[:, 0] (the same bits as the two launches)."""
+    i = b * width + lane
+    v = wp.float64(0.0)
+    if i < values.shape[1]:
+        v = values[k, i]
+    s = wp.tile_sum(wp.tile(v))[0]
+    if lane == 0:
+        partials[k, b] = s
+    return last_block_condense(partials, arrived, partials.shape[0] * partials.shape[1], lane, width, out)
+
+
 @wp.kernel
 def block_sums(
     # In:

@@ -34,6 +34,9 @@ FOLD_MAX_BLOCKS = 32
 # sim (bench.ab, H200) Jacobi frames 1.24x / 1.26x / 1.02x faster at 2.6k / 10k / 41k than with the
 # one-thread pass (both with solver.approx)
 JACOBI_SPLIT_MAX_VERTICES = 50_000
+# see last_block_sums: a sum's last stage in its producer's last block while its rows x blocks
+# partials are at most this many (one block adds them all, 16 a thread)
+LAST_BLOCK_MAX_PARTIALS = 4096
 
 
 @dataclass
@@ -233,6 +236,12 @@ class BalloonSim(Commands):
         self._sum_weights = ColumnSum(1, n, dev)
         self._sum_moments = ColumnSum(MOMENT_COLUMNS, n, dev)
         self._sum_volume = ColumnSum(VOLUME_COLUMNS, n, dev)
+        # Sums whose result one thread uses at once (the weights -> gas step, the moments -> rigid
+        # step, the closing volume -> gas finish) end in their producer's last block, which then
+        # takes the step (reduce.last_block_condense): two launches fewer each, the same bits.
+        # Blocks of threads only (a GPU, the CPU's fibers); the tests turn it off.
+        self.last_block_sums = block_width(dev) > 1
+        self._arrived = [wp.zeros(1, dtype=wp.int32, device=dev) for _ in range(3)]
 
     # ---- state ------------------------------------------------------------------------------
     def reset(self):
@@ -371,7 +380,8 @@ class BalloonSim(Commands):
 
     def _launch_frame(self, dt: float, substeps: int):
         # a graph / recording replays the path it captured
-        key = (dt, substeps, self.fused, self.block_loop, self.fold_volume_sums, self.one_pass, self.jacobi_split)
+        key = (dt, substeps, self.fused, self.block_loop, self.fold_volume_sums, self.one_pass, self.jacobi_split,
+               self.last_block_sums)
         with wp.ScopedDevice(self.device):
             if self.cfg.solver.cuda_graph and wp.get_device(self.device).is_cuda:
                 if key not in self._graphs:
@@ -507,16 +517,28 @@ class BalloonSim(Commands):
         self._launch(forces.surface_pass, n, device=dev,
                   inputs=[self.d_face_offsets, self.d_face_pair, self.d_geo, self.control, self.x],
                   outputs=[self.normal, self.weight_cols, self.outlet_frame])
-        if prm.reaction_mode == REACTION_GEODESIC:
-            self._sum_weights(self.weight_cols, self.weight_sum2, self._launch)
-        self._launch(gas.gas_step, 1, device=dev,
-                  inputs=[prm, h, self.control, self.outlet_frame, self.body, self.weight_sum])
+        weights = self._sum_weights
+        if prm.reaction_mode == REACTION_GEODESIC and self._sum_in_last_block(weights, 1):
+            self._launch(gas.weights_then_gas_step, (1, weights.blocks, weights.width), block_dim=weights.width,
+                         device=dev, inputs=[prm, h, weights.width, self.control, self.weight_cols, self.outlet_frame],
+                         outputs=[weights.partial, self._arrived[0], self.weight_sum2, self.body])
+        else:
+            if prm.reaction_mode == REACTION_GEODESIC:
+                weights(self.weight_cols, self.weight_sum2, self._launch)
+            self._launch(gas.gas_step, 1, device=dev,
+                         inputs=[prm, h, self.control, self.outlet_frame, self.body, self.weight_sum])
         self._launch(forces.apply_forces, n, device=dev,
                   inputs=[prm, h, self.d_mass, self.d_face_offsets, self.d_face_pair, self.control,
                           self.body, self.x, self.weight_cols, self.grad, self.d_corner_dm_inv,
                           self.d_corner_area0, self.v], outputs=[self.v_forced, self.moment_cols])
-        self._sum_moments(self.moment_cols, self.moment_sums2, self._launch)
-        self._launch(rotation.rigid_step, 1, device=dev, inputs=[h, self.moment_sums, self.body])
+        moments = self._sum_moments
+        if self._sum_in_last_block(moments, MOMENT_COLUMNS):
+            self._launch(rotation.moments_then_rigid_step, (MOMENT_COLUMNS, moments.blocks, moments.width),
+                         block_dim=moments.width, device=dev, inputs=[h, moments.width, self.moment_cols],
+                         outputs=[moments.partial, self._arrived[1], self.moment_sums2, self.moment_sums, self.body])
+        else:
+            moments(self.moment_cols, self.moment_sums2, self._launch)
+            self._launch(rotation.rigid_step, 1, device=dev, inputs=[h, self.moment_sums, self.body])
         self._launch(rotation.predict, n, device=dev,
                   inputs=[prm, h, self.cfg.solver.damping, self.d_rest_offset, self.body, self.x, self.v_forced],
                   outputs=[self.v, p_a, self.p_pred])
@@ -529,8 +551,18 @@ class BalloonSim(Commands):
                               self.cfg.shell.min_area_fraction, self.body, p_a], outputs=[p_b])
             p_a = p_b
         self._launch(rotation.finish, n, device=dev, inputs=[h, self.body, p_a, self.p_pred, self.x, self.v])
+        if self.fused and self.last_block_sums and VOLUME_COLUMNS * self.blocks <= LAST_BLOCK_MAX_PARTIALS:
+            w = self.width
+            self._launch(gas.volume_then_gas_finish, (self.blocks, w), block_dim=w, device=dev,
+                         inputs=[prm, h, self.d_inv_mass, self.d_face_offsets, self.d_face_pair, w, self.x],
+                         outputs=[self.grad, self.volume_partials, self._arrived[2], self.volume_sums2, self.body])
+            return
         self._volume_sums(self.x)
         self._launch(gas.gas_finish, 1, device=dev, inputs=[prm, h, self.volume_sums, self.body])
+
+    def _sum_in_last_block(self, colsum: ColumnSum, rows: int) -> bool:
+        """Whether a column sum ends in its producer's last block (see last_block_sums)."""
+        return self.last_block_sums and colsum.width > 1 and rows * colsum.blocks <= LAST_BLOCK_MAX_PARTIALS
 
     def _gauss_seidel_sweep(self, inv_h2, p, lam, last):
         """One coloured sweep over the springs, in place (rubber: no springs to sweep)."""
