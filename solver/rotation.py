@@ -139,9 +139,21 @@ def predict(
     v: wp.array(dtype=wp.vec3),
     p: wp.array(dtype=wp.vec3),
     p_pred: wp.array(dtype=wp.vec3),
+    lam: wp.array(dtype=float),  # the springs' multipliers: zeroed
+    volume_lambda: wp.array(dtype=wp.float64),  # the volume multiplier before the first step: zeroed
+    residual: wp.array(dtype=float),  # the last iteration's largest strain: zeroed
 ):
-    """predict_vertex over the vertices."""
-    predict_vertex(params, dt, damping, rest_offset, body[0], x, v_in, v, p, p_pred, wp.tid())
+    """predict_vertex over the vertices; and the constraint solve that follows starts from zero
+    multipliers and no strain recorded (here rather than three memsets: three graph nodes fewer)."""
+    i = wp.tid()
+    predict_vertex(params, dt, damping, rest_offset, body[0], x, v_in, v, p, p_pred, i)
+    e = i
+    while e < lam.shape[0]:
+        lam[e] = 0.0
+        e += x.shape[0]
+    if i == 0:
+        volume_lambda[0] = wp.float64(0.0)
+        residual[0] = 0.0
 
 
 @wp.func

@@ -541,8 +541,7 @@ class BalloonSim(Commands):
             self._launch(rotation.rigid_step, 1, device=dev, inputs=[h, self.moment_sums, self.body])
         self._launch(rotation.predict, n, device=dev,
                   inputs=[prm, h, self.cfg.solver.damping, self.d_rest_offset, self.body, self.x, self.v_forced],
-                  outputs=[self.v, p_a, self.p_pred])
-        self._call(l_a.zero_)
+                  outputs=[self.v, p_a, self.p_pred, l_a, self.volume_lambda, self.residual])
         p_a = self._iterate(inv_h2, p_a, p_b, l_a, l_b)
         if self.cfg.shell.min_area_fraction > 0 and not self.rubber:
             p_b = self.p[1] if p_a is self.p[0] else self.p[0]
@@ -635,12 +634,9 @@ class BalloonSim(Commands):
         model = [self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
                  self.d_spring_index, self.d_rest_length, self.d_jacobi_scale, self.d_face_offsets, self.d_face_pair, w]
         (g_a, g_b), (t_a, t_b) = self.grad_pass, self.pass_totals
-        self._call(self.volume_lambda.zero_)
-        iterations = self.cfg.solver.iterations
+        iterations = self.cfg.solver.iterations  # (predict zeroed the multipliers and the residual)
         for it in range(iterations):
             last = it == iterations - 1
-            if last:
-                self._call(self.residual.zero_)
             self._launch(kernel, (blocks, w), block_dim=w, device=self.device,
                          inputs=model + [int(last), self.body, p_a, g_a, t_a, int(it > 0), self.volume_lambda, it, l_a],
                          outputs=[p_b, l_b, self.residual, g_b, partials, self.pass_arrived, t_b])
@@ -658,13 +654,10 @@ class BalloonSim(Commands):
         fused, jacobi = self.fused, self.cfg.solver.method == "jacobi"
         volume = not self.rubber  # rubber: the gas is a pressure force, not a volume target
         iterations = self.cfg.solver.iterations
-        if fused:
-            self._call(self.volume_lambda.zero_)
-        k, partials, count = 0, self.volume_partials, 0  # volume steps taken; none pending
+        # volume steps taken; none pending (predict zeroed the multipliers and the residual)
+        k, partials, count = 0, self.volume_partials, 0
         for it in range(iterations):
             last = it == iterations - 1
-            if last:
-                self._call(self.residual.zero_)
             if jacobi:
                 pending = (partials, count, k) if fused else (self.volume_partials, 0, 0)
                 self._jacobi_pass(inv_h2, p_a, p_b, l_a, l_b, last, *pending)
