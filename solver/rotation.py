@@ -9,6 +9,7 @@ PBD's artificial spin decay (the (omega dt)^2 / 2 per step loss of predict-then-
 """
 import warp as wp
 
+from .constraints import area_floor_vertex
 from .reduce import column_sums_last_block
 from .types import Body, Params
 
@@ -201,3 +202,30 @@ def rebase_body(body: wp.array(dtype=Body), shift: wp.array(dtype=wp.vec3)):
 def rebase_vertices(shift: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3)):
     i = wp.tid()
     x[i] = x[i] - shift[0]
+
+
+@wp.kernel
+def finish_with_area_floor(
+    # Model:
+    dt: float,
+    inv_mass_rest: wp.array(dtype=float),
+    face_offsets: wp.array(dtype=int),
+    face_pair: wp.array(dtype=wp.vec2i),
+    area_rest: wp.array(dtype=float),
+    min_fraction: float,
+    # State in:
+    body: wp.array(dtype=Body),
+    p_in: wp.array(dtype=wp.vec3),
+    p_pred: wp.array(dtype=wp.vec3),
+    # State out:
+    p_out: wp.array(dtype=wp.vec3),
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+):
+    """constraints.area_floor then finish in one launch (a vertex's finish reads only its own
+    floored position; the floor reads p_in, which finish does not write): one graph node fewer."""
+    i = wp.tid()
+    b = body[0]
+    area_floor_vertex(inv_mass_rest, face_offsets, face_pair, area_rest, min_fraction, float(b.rest_scale),
+                      p_in, p_out, i)
+    finish_vertex(dt, b, p_out, p_pred, x, v, i)

@@ -543,13 +543,14 @@ class BalloonSim(Commands):
                   inputs=[prm, h, self.cfg.solver.damping, self.d_rest_offset, self.body, self.x, self.v_forced],
                   outputs=[self.v, p_a, self.p_pred, l_a, self.volume_lambda, self.residual])
         p_a = self._iterate(inv_h2, p_a, p_b, l_a, l_b)
-        if self.cfg.shell.min_area_fraction > 0 and not self.rubber:
+        if self.cfg.shell.min_area_fraction > 0 and not self.rubber:  # the floor and the finish in one launch
             p_b = self.p[1] if p_a is self.p[0] else self.p[0]
-            self._launch(constraints.area_floor, n, device=dev,
-                      inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.d_pair_area,
-                              self.cfg.shell.min_area_fraction, self.body, p_a], outputs=[p_b])
-            p_a = p_b
-        self._launch(rotation.finish, n, device=dev, inputs=[h, self.body, p_a, self.p_pred, self.x, self.v])
+            self._launch(rotation.finish_with_area_floor, n, device=dev,
+                         inputs=[h, self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.d_pair_area,
+                                 self.cfg.shell.min_area_fraction, self.body, p_a, self.p_pred],
+                         outputs=[p_b, self.x, self.v])
+        else:
+            self._launch(rotation.finish, n, device=dev, inputs=[h, self.body, p_a, self.p_pred, self.x, self.v])
         if self.fused and self.last_block_sums and VOLUME_COLUMNS * self.blocks <= LAST_BLOCK_MAX_PARTIALS:
             w = self.width
             self._launch(gas.volume_then_gas_finish, (self.blocks, w), block_dim=w, device=dev,
