@@ -176,7 +176,7 @@ def finish_phase(inv_mass_rest: wp.array(dtype=float), face_offsets: wp.array(dt
         i = r[0]
         while i < r[1]:
             area_floor_vertex(inv_mass_rest, face_offsets, face_pair, area_rest, min_fraction,
-                              float(b.rest_scale), p, p_other, i)
+                              float(b.rest_scale), p, p, 0.0, 0, p_other, i)
             i += r[2]
         block_barrier(team)
         finish_all(h, b, p_other, p_pred, x, v, lane, team)

@@ -559,7 +559,8 @@ def apply_volume(
 @wp.func
 def area_floor_vertex(inv_mass_rest: wp.array(dtype=float), face_offsets: wp.array(dtype=int),
                       face_pair: wp.array(dtype=wp.vec2i), area_rest: wp.array(dtype=float), min_fraction: float,
-                      rest_scale: float, p_in: wp.array(dtype=wp.vec3), p_out: wp.array(dtype=wp.vec3), i: int):
+                      rest_scale: float, p_in: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3), shift: float,
+                      pending: int, p_out: wp.array(dtype=wp.vec3), i: int):
     """Unilateral PBD constraint A_f >= min_fraction * A_rest * rest_scale^2 on every triangle
     (issue: stability): a collapsing triangle is pushed back open in its own plane instead of
     passing through zero area and inverting. Jacobi: each vertex evaluates its incident faces
@@ -567,15 +568,16 @@ def area_floor_vertex(inv_mass_rest: wp.array(dtype=float), face_offsets: wp.arr
     correction. The gradients of a triangle's area sum to zero, so each face's correction, and
     the whole pass, keeps the centre of mass and the momentum. (Averaging a vertex's shares
     would not: its corners' counts differ. A vertex between two collapsing faces may overshoot
-    a little, which a one-sided floor tolerates.)"""
+    a little, which a one-sided floor tolerates.) The positions are p_in after the pending volume
+    correction (`corrected`; pending 0: p_in itself)."""
     rs = rest_scale
-    p_i = p_in[i]
+    p_i = corrected(p_in, grad, inv_mass_rest, i, shift, pending)
     w_i = inv_mass_rest[i]
     dp = wp.vec3(0.0)
     for s in range(face_offsets[i], face_offsets[i + 1]):
         jk = face_pair[s]
-        p_j = p_in[jk[0]]
-        p_k = p_in[jk[1]]
+        p_j = corrected(p_in, grad, inv_mass_rest, jk[0], shift, pending)
+        p_k = corrected(p_in, grad, inv_mass_rest, jk[1], shift, pending)
         c = wp.cross(p_j - p_i, p_k - p_i)
         twice = wp.length(c)
         floor = 2.0 * min_fraction * area_rest[s] * rs * rs
@@ -607,4 +609,4 @@ def area_floor(
 ):
     """area_floor_vertex over the vertices."""
     area_floor_vertex(inv_mass_rest, face_offsets, face_pair, area_rest, min_fraction, float(body[0].rest_scale),
-                      p_in, p_out, wp.tid())
+                      p_in, p_in, 0.0, 0, p_out, wp.tid())

@@ -9,7 +9,7 @@ PBD's artificial spin decay (the (omega dt)^2 / 2 per step loss of predict-then-
 """
 import warp as wp
 
-from .constraints import area_floor_vertex
+from .constraints import area_floor_vertex, corrected, take_volume_step
 from .reduce import column_sums_last_block
 from .types import Body, Params
 
@@ -170,21 +170,6 @@ def finish_vertex(dt: float, b: Body, p: wp.array(dtype=wp.vec3), p_pred: wp.arr
 
 
 @wp.kernel
-def finish(
-    dt: float,
-    # State in:
-    body: wp.array(dtype=Body),
-    p: wp.array(dtype=wp.vec3),
-    p_pred: wp.array(dtype=wp.vec3),
-    # State in / out:
-    x: wp.array(dtype=wp.vec3),
-    v: wp.array(dtype=wp.vec3),
-):
-    """finish_vertex over the vertices."""
-    finish_vertex(dt, body[0], p, p_pred, x, v, wp.tid())
-
-
-@wp.kernel
 def rebase_body(body: wp.array(dtype=Body), shift: wp.array(dtype=wp.vec3)):
     """Floating origin: move the storage frame to the CoM once a frame, so float32 vertex
     positions keep ~1e-8 m resolution however far the balloon flies (world = origin + x)."""
@@ -205,27 +190,41 @@ def rebase_vertices(shift: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3)):
 
 
 @wp.kernel
-def finish_with_area_floor(
+def close_substep(
     # Model:
+    params: Params,
+    inv_dt2: float,
     dt: float,
     inv_mass_rest: wp.array(dtype=float),
     face_offsets: wp.array(dtype=int),
     face_pair: wp.array(dtype=wp.vec2i),
     area_rest: wp.array(dtype=float),
-    min_fraction: float,
+    min_fraction: float,  # 0: no area floor
     # State in:
     body: wp.array(dtype=Body),
     p_in: wp.array(dtype=wp.vec3),
+    grad: wp.array(dtype=wp.vec3),  # the pending volume step's gradient (constraints.apply_volume's)
+    partials: wp.array2d(dtype=wp.float64),
+    count: int,  # 0: no volume step pending
+    volume_lambda: wp.array(dtype=wp.float64),
+    k: int,
     p_pred: wp.array(dtype=wp.vec3),
     # State out:
     p_out: wp.array(dtype=wp.vec3),
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
 ):
-    """constraints.area_floor then finish in one launch (a vertex's finish reads only its own
-    floored position; the floor reads p_in, which finish does not write): one graph node fewer."""
+    """The end of a substep in one launch: the pending volume step (constraints.apply_volume), the
+    area floor (constraints.area_floor, on the corrected positions) and finish, the same
+    expressions as the three launches (each vertex's finish reads only its own position; the
+    floor reads p_in, which nothing here writes): two graph nodes fewer."""
     i = wp.tid()
     b = body[0]
-    area_floor_vertex(inv_mass_rest, face_offsets, face_pair, area_rest, min_fraction, float(b.rest_scale),
-                      p_in, p_out, i)
+    dlam_v = take_volume_step(params, inv_dt2, b, partials, count, volume_lambda, k, i)
+    shift = float(dlam_v / b.mass_scale)
+    if min_fraction > 0.0:
+        area_floor_vertex(inv_mass_rest, face_offsets, face_pair, area_rest, min_fraction, float(b.rest_scale),
+                          p_in, grad, shift, count, p_out, i)
+    else:
+        p_out[i] = corrected(p_in, grad, inv_mass_rest, i, shift, count)
     finish_vertex(dt, b, p_out, p_pred, x, v, i)

@@ -542,15 +542,13 @@ class BalloonSim(Commands):
         self._launch(rotation.predict, n, device=dev,
                   inputs=[prm, h, self.cfg.solver.damping, self.d_rest_offset, self.body, self.x, self.v_forced],
                   outputs=[self.v, p_a, self.p_pred, l_a, self.volume_lambda, self.residual])
-        p_a = self._iterate(inv_h2, p_a, p_b, l_a, l_b)
-        if self.cfg.shell.min_area_fraction > 0 and not self.rubber:  # the floor and the finish in one launch
-            p_b = self.p[1] if p_a is self.p[0] else self.p[0]
-            self._launch(rotation.finish_with_area_floor, n, device=dev,
-                         inputs=[h, self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.d_pair_area,
-                                 self.cfg.shell.min_area_fraction, self.body, p_a, self.p_pred],
-                         outputs=[p_b, self.x, self.v])
-        else:
-            self._launch(rotation.finish, n, device=dev, inputs=[h, self.body, p_a, self.p_pred, self.x, self.v])
+        p_a, (grad, partials, count, k) = self._iterate(inv_h2, p_a, p_b, l_a, l_b)
+        # the last volume step, the area floor and finish in one launch
+        floor = self.cfg.shell.min_area_fraction if not self.rubber else 0.0
+        self._launch(rotation.close_substep, n, device=dev,
+                     inputs=[prm, inv_h2, h, self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.d_pair_area,
+                             floor, self.body, p_a, grad, partials, count, self.volume_lambda, k, self.p_pred],
+                     outputs=[self.p[1] if p_a is self.p[0] else self.p[0], self.x, self.v])
         if self.fused and self.last_block_sums and VOLUME_COLUMNS * self.blocks <= LAST_BLOCK_MAX_PARTIALS:
             w = self.width
             self._launch(gas.volume_then_gas_finish, (self.blocks, w), block_dim=w, device=dev,
@@ -625,8 +623,8 @@ class BalloonSim(Commands):
                              partials, count, self.volume_lambda, k, p])
 
     def _iterate_one_pass(self, inv_h2, p_a, p_b, l_a, l_b):
-        """solver.iterations one-pass Jacobi iterations (constraints.project_springs_one_pass),
-        then the last pending volume step; returns the array holding the result."""
+        """solver.iterations one-pass Jacobi iterations (constraints.project_springs_one_pass);
+        returns what _iterate does."""
         split = self.jacobi_split
         kernel = constraints.project_springs_one_pass_split if split else constraints.project_springs_one_pass
         w = reduce.TILE if split else self.width
@@ -642,11 +640,11 @@ class BalloonSim(Commands):
                          inputs=model + [int(last), self.body, p_a, g_a, t_a, int(it > 0), self.volume_lambda, it, l_a],
                          outputs=[p_b, l_b, self.residual, g_b, partials, self.pass_arrived, t_b])
             p_a, p_b, l_a, l_b, g_a, g_b, t_a, t_b = p_b, p_a, l_b, l_a, g_b, g_a, t_b, t_a
-        self._apply_volume(inv_h2, t_a, 1, iterations, p_a, g_a)
-        return p_a
+        return p_a, (g_a, t_a, 1, iterations)
 
     def _iterate(self, inv_h2, p_a, p_b, l_a, l_b):
-        """solver.iterations constraint passes; returns the array holding the result.
+        """solver.iterations constraint passes; returns the array holding the result and the
+        volume step still pending, (grad, sums, count, k) (count 0: none), for close_substep.
         Fused (constraints.py): each volume step is formed from block sums and, for Jacobi,
         applied inside the next spring pass (3 launches an iteration). Unfused: the reference
         sequence springs -> volume gradient / sum / multiplier / apply."""
@@ -672,12 +670,12 @@ class BalloonSim(Commands):
                 self._project_volume(p_a, inv_h2)
                 continue
             partials, count = self._volume_partials(p_a, fold=True)
-            if not jacobi:  # (Jacobi: the next pass applies it)
+            if not jacobi and not last:  # (Jacobi: the next pass applies it; the last: close_substep)
                 self._apply_volume(inv_h2, partials, count, k, p_a)
                 k += 1
-        if fused and jacobi and volume:
-            self._apply_volume(inv_h2, partials, count, k, p_a)
-        return p_a
+        if fused and volume:
+            return p_a, (self.grad, partials, count, k)
+        return p_a, (self.grad, self.volume_partials, 0, 0)
 
     def _project_volume(self, p, inv_h2):
         dev, n = self.device, self.n_vertices
