@@ -123,8 +123,8 @@ class SolverConfig:
     jacobi_one_pass: bool = False  # Jacobi: each pass also gathers the volume gradient and its sums
     #                              (constraints.project_springs_one_pass): one launch an iteration
     #                              instead of 2-3, the volume step one pass behind (its gradient at
-    #                              the last pass's shape, its volume to first order). Both devices
-    #                              (the CPU then runs the multi-launch path, not the block loop)
+    #                              the last pass's shape, its volume to first order); the same on
+    #                              both devices and in the block loop
     block_loop_max_vertices: int = 1024  # CUDA, Gauss-Seidel: up to this many vertices a substep runs
     #                                     as one launch of one block (block_loop.py; the CPU always, both
     #                                     methods). H100: 1.56x faster at 642 vertices, slower from 2.6k on

@@ -430,6 +430,14 @@ def project_springs_split(
 
 
 # ---- one-pass Jacobi iteration -----------------------------------------------------------------
+@wp.func
+def one_pass_terms(p_i: wp.vec3, dp: wp.vec3, g: wp.vec3, inv_mass: float, mass_scale: wp.float64):
+    """Vertex i's shares of V(q + dp) ~ V(q) + sum grad V(q) . dp (q_i = p_i) and of sum w |grad V(q)|^2."""
+    share = wp.float64(wp.dot(p_i, g)) / wp.float64(3.0) + wp.float64(wp.dot(g, dp))
+    weight = wp.float64(inv_mass * wp.dot(g, g)) / mass_scale
+    return share, weight
+
+
 def _one_pass_kernel(lanes: int):
     """project_springs_one_pass with `lanes` threads a vertex (1: blocks of `width` threads, as
     project_springs_fused; SPLIT_LANES: blocks of TILE threads, as project_springs_split)."""
@@ -512,8 +520,7 @@ def _one_pass_kernel(lanes: int):
         if i < p_in.shape[0] and sub == 0:
             p_out[i] = p_i + dp
             grad_out[i] = g
-            share = wp.float64(wp.dot(p_i, g)) / wp.float64(3.0) + wp.float64(wp.dot(g, dp))
-            weight = wp.float64(inv_mass_rest[i] * wp.dot(g, g)) / b.mass_scale
+            share, weight = one_pass_terms(p_i, dp, g, inv_mass_rest[i], b.mass_scale)
         # this block's shares (each total read before the next tile op); the last block adds them all
         block_share = wp.tile_sum(wp.tile(share))[0]
         block_weight = wp.tile_sum(wp.tile(weight))[0]

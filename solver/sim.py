@@ -211,8 +211,7 @@ class BalloonSim(Commands):
         # frame, multi-launch 0.181; Gauss-Seidel 0.317 / 0.495; bench/results/gpu/h100_run9).
         # The tests set it False to run the multi-launch path.
         gauss_seidel = cfg.solver.method == "gauss_seidel"
-        self.block_loop = not self.rubber and not self.one_pass and \
-            (is_cpu or (gauss_seidel and n <= cfg.solver.block_loop_max_vertices))
+        self.block_loop = not self.rubber and (is_cpu or (gauss_seidel and n <= cfg.solver.block_loop_max_vertices))
         # On the CPU the block loop's lanes can be OS threads, each launching the kernel once
         # (Warp runs a CPU launch on the calling thread, without the GIL): the second core.
         fibers = is_cpu and wp.config.enable_cpu_blocks  # (tests: the GPU's block code path)
@@ -489,18 +488,18 @@ class BalloonSim(Commands):
         inv_h2 = 1.0 / (h * h)
         p_a, p_b = self.p
         l_a, l_b = self.lam
-        if self.block_loop and not self.one_pass:  # the whole substep in one launch (block_loop.py)
+        if self.block_loop:  # the whole substep in one launch (block_loop.py)
             def inputs(team):
                 return [prm, h, h, inv_h2, inv_h2, self.cfg.solver.damping, self.d_rest_offset,
                         self.d_inv_mass, self.d_spring_offsets, self.d_spring_other, self.d_spring_index,
                         self.d_rest_length, self.d_jacobi_scale, self.d_springs, self.d_colour_offsets,
                         self.d_face_offsets, self.d_face_pair, self.d_pair_area,
                         self.cfg.shell.min_area_fraction, self.cfg.solver.iterations,
-                        int(self.cfg.solver.method == "jacobi"), team, self.d_mass, self.d_geo,
+                        int(self.cfg.solver.method == "jacobi"), int(self.one_pass), team, self.d_mass, self.d_geo,
                         self.d_corner_dm_inv, self.d_corner_area0, self.control, self.body, self.x, self.v,
                         self.normal, self.weight_cols, self.weight_sum, self.outlet_frame, self.moment_cols,
                         self.moment_sums, self.v_forced, p_a, p_b, self.p_pred, l_a, l_b, self.grad,
-                        self.volume_sums, self.residual]
+                        self.grad_pass[1], self.volume_sums, self.residual]
 
             w, threads = self.block_loop_width, self.cpu_threads  # (1 off the CPU and for the fibers)
             kernel = block_loop.solve_substep_threads if self.cpu_lanes else block_loop.solve_substep

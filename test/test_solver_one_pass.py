@@ -129,7 +129,7 @@ def test_same_scene_as_two_pass():
         inflate_then_release(sim, 0.2, 20, 20)
         runs.append(sim)
     a, b = runs
-    assert b.one_pass and not b.block_loop and not a.one_pass
+    assert b.one_pass and not a.one_pass
     sa, sb = a.state(), b.state()
     xa, xb = a.vertices(), b.vertices()
     size = np.ptp(xa, axis=0).max()
@@ -138,3 +138,29 @@ def test_same_scene_as_two_pass():
     assert sb.volume_residual < 1e-5
     assert abs(mesh_volume(xb - sb.com, b.mesh.faces) - sb.volume) < 1e-5 * sb.volume
 
+
+
+def test_block_loop_runs_the_same_one_pass():
+    """The one-launch substep (block_loop.py, the CPU's default) runs the one-pass iteration too:
+    against the multi-launch sequence, bitwise on one CPU thread (the same additions in the same
+    order: each block of the multi-launch pass is one vertex there); within float32 rounding of the
+    changing shape on a GPU block."""
+    sims = []
+    for block in (True, False):
+        sim = make_sim(mesh={"path": "icosphere:3", "size": 0.2},
+                       solver={"method": "jacobi", "iterations": 5, "substeps": 2, "guards": False,
+                               "jacobi_one_pass": True, "block_loop_max_vertices": 10**6, "cpu_threads": 1})
+        sim.block_loop = block
+        inflate_then_release(sim, 0.2, 15, 15)
+        sims.append(sim)
+    a, b = sims
+    if TEST_DEVICE == "cpu":
+        np.testing.assert_array_equal(a.vertices(), b.vertices())
+        ba, bb = a.body.numpy()[0], b.body.numpy()[0]
+        for field in ba.dtype.names:  # (the multi-launch passes keep the volume multiplier in an array)
+            if field not in ("volume_lambda", "volume_dlambda"):
+                np.testing.assert_array_equal(ba[field], bb[field], err_msg=field)
+    else:
+        size = np.ptp(b.vertices(), axis=0).max()
+        assert np.abs(a.vertices() - b.vertices()).max() < 1e-5 * size
+        assert abs(a.state().volume - b.state().volume) < 1e-6 * b.state().volume
