@@ -2,9 +2,11 @@
 one, side by side in interleaved rounds (A B C A B C ...: the host's drift hits all alike), on
 the timed scene (bench/scenes.py: 10 iterations, 1 substep, full model, CUDA graph on):
 
-  base       the session-9 sequence: each sum a block-sums launch and a condense launch, then a
-             one-thread launch for the gas / rigid step; Jacobi two passes an iteration (the
-             spring pass, then the volume gradient and its sums)
+  base       each sum a block-sums launch and a condense launch, then a one-thread launch for the
+             gas / rigid step; Jacobi two passes an iteration (the spring pass, then the volume
+             gradient and its sums). (What session 10 also merged is in all three: predict zeroes
+             the multipliers, close_substep ends the substep. Against session 9's whole
+             sequence: bench.ab with its commit.)
   sums       + the sums that one thread uses ended in their producer's last block, which takes the
              step (BalloonSim.last_block_sums: the same bits)
   one_pass   + Jacobi's one-pass iteration (solver.jacobi_one_pass: one launch an iteration, the
