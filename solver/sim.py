@@ -37,6 +37,10 @@ JACOBI_SPLIT_MAX_VERTICES = 50_000
 # see last_block_sums: a sum's last stage in its producer's last block while its rows x blocks
 # partials are at most this many (one block adds them all, 16 a thread)
 LAST_BLOCK_MAX_PARTIALS = 4096
+# last_block_sums on CUDA devices: off until the ticket-and-fence sums have run on a GPU (session 10
+# had none; the CPU's fiber blocks run them one block after another). bench.phase_count and the
+# tests turn them on per sim.
+LAST_BLOCK_SUMS_ON_CUDA = False
 
 
 @dataclass
@@ -238,8 +242,8 @@ class BalloonSim(Commands):
         # Sums whose result one thread uses at once (the weights -> gas step, the moments -> rigid
         # step, the closing volume -> gas finish) end in their producer's last block, which then
         # takes the step (reduce.last_block_condense): two launches fewer each, the same bits.
-        # Blocks of threads only (a GPU, the CPU's fibers); the tests turn it off.
-        self.last_block_sums = block_width(dev) > 1
+        # Blocks of threads only (the CPU's fibers, and a GPU once LAST_BLOCK_SUMS_ON_CUDA); tests toggle it.
+        self.last_block_sums = block_width(dev) > 1 and (wp.get_device(dev).is_cpu or LAST_BLOCK_SUMS_ON_CUDA)
         self._arrived = [wp.zeros(1, dtype=wp.int32, device=dev) for _ in range(3)]
 
     # ---- state ------------------------------------------------------------------------------

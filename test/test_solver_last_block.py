@@ -20,7 +20,7 @@ def run(last_block: bool, method: str, one_pass: bool):
                            "jacobi_one_pass": one_pass})
     sim.block_loop = False
     sim.fused = True
-    assert sim.width > 1 and sim.last_block_sums  # blocks of threads: on by default
+    assert sim.width > 1
     sim.last_block_sums = last_block
     sim.set_wind((1.0, 0.5, 0.0))
     inflate_then_release(sim, 0.2, 8, 8)
