@@ -51,8 +51,7 @@ BUDGETS_MS = (1.0, 5.0, 16.0)
 
 
 def scene_cfg(device: str, subdiv: int, iterations: int, substeps: int, method: str = "gauss_seidel",
-              reaction: str = "geodesic", fidelity: str = "shell", pbd: bool = False,
-              one_pass: bool = False) -> dict:
+              reaction: str = "geodesic", fidelity: str = "shell", pbd: bool = False) -> dict:
     from .common import geodesic_method
 
     n = 10 * 4 ** subdiv + 2
@@ -66,15 +65,12 @@ def scene_cfg(device: str, subdiv: int, iterations: int, substeps: int, method: 
         cfg["solver"]["fidelity"] = fidelity
     if pbd:  # the PBD limit of the same solver
         cfg["shell"] = dict(PBD_LIMIT)
-    if one_pass:  # Jacobi, one launch an iteration (the volume step one pass behind)
-        cfg["solver"]["jacobi_one_pass"] = True
     return cfg
 
 
 def run_scene(device: str, subdiv: int, iterations: int, substeps: int, method: str = "gauss_seidel",
-              reaction: str = "geodesic", frames: int = FRAMES, fidelity: str = "shell", pbd: bool = False,
-              one_pass: bool = False) -> dict:
-    sim = make_sim(scene_cfg(device, subdiv, iterations, substeps, method, reaction, fidelity, pbd, one_pass))
+              reaction: str = "geodesic", frames: int = FRAMES, fidelity: str = "shell", pbd: bool = False) -> dict:
+    sim = make_sim(scene_cfg(device, subdiv, iterations, substeps, method, reaction, fidelity, pbd))
     x = sim.mesh.vertices
     target = OUTLET_DIR * 0.5 * SIZE
     outlet = int(np.argmin(np.linalg.norm(x - target, axis=1)))
@@ -150,8 +146,7 @@ def pareto(points: list[dict]) -> None:
 def label(p: dict) -> str:
     if p.get("fidelity", "shell") != "shell":
         return f"{p['fidelity']} body (no shell) icosphere:{p['subdiv']} substeps {p['substeps']}"
-    return (f"{'GS' if p['method'] == 'gauss_seidel' else 'Jacobi'}{' 1-pass' if p.get('one_pass') else ''}"
-            f"{' PBD' if p.get('pbd') else ''} {p['reaction']} "
+    return (f"{'GS' if p['method'] == 'gauss_seidel' else 'Jacobi'}{' PBD' if p.get('pbd') else ''} {p['reaction']} "
             f"icosphere:{p['subdiv']} substeps {p['substeps']} x iterations {p['iterations']}")
 
 
@@ -228,8 +223,6 @@ def sweep_plan(ctx, base_sub: int, resolutions: list[int]) -> list[dict]:
                              iterations=i, substeps=s))
             plan.append(dict(series="pbd", subdiv=base_sub, method="gauss_seidel", reaction="geodesic",
                              iterations=i, substeps=s, pbd=True))
-            plan.append(dict(series="jacobi_1pass", subdiv=base_sub, method="jacobi", reaction="geodesic",
-                             iterations=i, substeps=s, one_pass=True))
     if solver_has("fidelity"):  # the solver's rigid-body fidelity: no shell at all
         for s in subs_all:
             plan.append(dict(series="rigid", subdiv=base_sub, method="-", reaction="uniform", iterations=1,
@@ -243,7 +236,7 @@ def sweep_plan(ctx, base_sub: int, resolutions: list[int]) -> list[dict]:
                                  iterations=i, substeps=s))
     # base grid first, then the other series, then other resolutions; cheap first within each, so
     # a tight budget drops the costliest points of the least central series
-    prio = {"base": 0, "rigid": 1, "jacobi": 2, "jacobi_1pass": 2, "uniform": 3, "pbd": 3}
+    prio = {"base": 0, "rigid": 1, "jacobi": 2, "uniform": 3, "pbd": 3}
     plan.sort(key=lambda p: (prio.get(p["series"], 4), p["iterations"] * p["substeps"] * 4 ** p["subdiv"]))
     return plan
 
@@ -312,8 +305,7 @@ def run(ctx) -> dict:
         try:
             out = run_scene(dev, p["subdiv"], p["iterations"], p["substeps"],
                             p["method"] if p["method"] != "-" else "gauss_seidel", p["reaction"],
-                            fidelity=p.get("fidelity", "shell"), pbd=p.get("pbd", False),
-                            one_pass=p.get("one_pass", False))
+                            fidelity=p.get("fidelity", "shell"), pbd=p.get("pbd", False))
         except Exception as exc:  # keep the sweep going; the point is reported as failed
             log(f"  {label(p)} failed: {type(exc).__name__}: {exc}")
             points.append({**p, "stable": False, "error": math.inf, "failure": f"{type(exc).__name__}: {exc}"[:200]})

@@ -137,7 +137,6 @@ def speed_accuracy_chart(data: dict, path: Path) -> Path:
         name = {"base": f"GS geodesic icosphere:{sel[0]['subdiv']}" if sel else "base",
                 "jacobi": "Jacobi geodesic", "uniform": "GS uniform (simple PBD)",
                 "pbd": "GS geodesic, PBD limit (compliance 0)",
-                "jacobi_1pass": "Jacobi geodesic, one pass an iteration (solver.jacobi_one_pass)",
                 "rigid": "rigid body, no shell (solver.fidelity rigid)"}.get(s, f"GS geodesic {s}")
         ax.scatter([p["ms_frame"] for p in sel], [p["error"] for p in sel], s=[8 + 4 * math.log2(p["substeps"] * 2) ** 2
                                                                               for p in sel],

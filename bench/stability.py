@@ -8,8 +8,6 @@ Method variants (solver.method x solver.substeps x solver.guards):
                 infinitely stiff limit, i.e. PBD whose effective stiffness is set by the iteration
                 count and step. The solver has no separate PBD-k (stiffness per iteration) mode.
   XPBD-Jacobi   solver.method "jacobi" (over-relaxed 1.5, scaled by 1/max degree), default compliances
-  XPBD-Jacobi-1pass  the same with solver.jacobi_one_pass (one launch an iteration, the volume
-                step one pass behind)
   XPBD-GS       solver.method "gauss_seidel" (graph-coloured on CUDA; on the CPU the same sweep runs
                 serially in colour order, which gives the coloured result), default compliances
   each with substeps 1 or 4 and guards off or on. In the time step x compliance map the compliance
@@ -89,7 +87,7 @@ STATUS_RANK = {"stable": 0, "saved": 1, "degraded": 2, "failed": 3, "skipped": -
 # ---- variants -----------------------------------------------------------------------------------
 def all_variants() -> list[dict]:
     out = []
-    for kind in ("pbd", "jacobi", "jacobi_1pass", "gauss_seidel"):
+    for kind in ("pbd", "jacobi", "gauss_seidel"):
         for sub in (1, 4):
             for guards in (False, True):
                 out.append(variant(kind, sub, guards))
@@ -98,14 +96,12 @@ def all_variants() -> list[dict]:
 
 def map_variants() -> list[dict]:
     """The map's compliance axis holds the PBD limit (0), so its panels are the two XPBD methods."""
-    return [variant(k, s, g) for k in ("jacobi", "jacobi_1pass", "gauss_seidel") for s in (1, 4)
-            for g in (False, True)]
+    return [variant(k, s, g) for k in ("jacobi", "gauss_seidel") for s in (1, 4) for g in (False, True)]
 
 
 def variant(kind: str, substeps: int, guards: bool) -> dict:
-    label = {"pbd": "PBD-like", "jacobi": "XPBD-Jacobi", "jacobi_1pass": "XPBD-Jacobi-1pass",
-             "gauss_seidel": "XPBD-GS"}[kind]
-    return {"kind": kind, "method": "jacobi" if kind.startswith("jacobi") else "gauss_seidel", "substeps": substeps,
+    label = {"pbd": "PBD-like", "jacobi": "XPBD-Jacobi", "gauss_seidel": "XPBD-GS"}[kind]
+    return {"kind": kind, "method": "jacobi" if kind == "jacobi" else "gauss_seidel", "substeps": substeps,
             "guards": guards, "name": f"{label} s{substeps} g{'on' if guards else 'off'}"}
 
 
@@ -115,8 +111,6 @@ DEFAULT_VARIANT = "XPBD-GS s4 gon"  # the SimConfig defaults: gauss_seidel, subs
 def variant_cfg(cfg: dict, v: dict) -> dict:
     cfg = _deep(cfg)
     cfg.setdefault("solver", {}).update({"method": v["method"], "substeps": v["substeps"], "guards": v["guards"]})
-    if v["kind"] == "jacobi_1pass":
-        cfg["solver"]["jacobi_one_pass"] = True
     if v["kind"] == "pbd":
         cfg.setdefault("shell", {}).update(PBD_LIMIT)
     return cfg

@@ -1,6 +1,5 @@
 #!/usr/bin/env bash
 # One short device call (when little device time is left): the CUDA solver tests (TESTS=0: not),
-# with ONE_PASS the launch-saving A/B (bench.phase_count: base / last-block sums / one-pass Jacobi),
 # with AB_MESHES the A/B of bench.ab (the tree against .carry_ab's solvers), our default
 # path (SIZES=0: not) at each size, Newton's XPBD and the plain-PBD probe (PROBES=0: not) on the same icospheres (ratios from one
 # run), then the spring-pass variants (VARIANTS=0: not), the spring pass's load chain and arithmetic (LOAD_CHAIN=0: not), the block loop by width (BLOCK_WIDTH=0: not) (and with CROSSOVER=1 the block-loop crossover). After the wheels are installed in /tmp/site
@@ -13,11 +12,6 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/gpu
 if [ "${TESTS:-1}" != 0 ]; then
   BALLOON_TEST_DEVICE=cuda timeout ${TEST_S:-120} python3 -m pytest -q -rfEs test/test_solver_*.py > "$OUT/cuda_tests.log" 2>&1
   tail -4 "$OUT/cuda_tests.log"
-fi
-if [ -n "${ONE_PASS:-}" ]; then  # the launches saved, side by side (ONE_PASS=1: bench.phase_count.s meshes)
-  timeout ${ONE_PASS_S:-240} python3 -m bench.phase_count --device cuda $([ "$ONE_PASS" = 1 ] || echo --meshes "$ONE_PASS") \
-    --out "$OUT/r" > "$OUT/one_pass.log" 2>&1
-  grep "ms/frame" "$OUT/one_pass.log"
 fi
 if [ -n "${AB_MESHES:-}" ]; then  # the tree's solver against .carry_ab's (python -m bench.ab prepare REV), interleaved
   timeout ${AB_S:-300} python3 -m bench.ab run --device cuda --meshes "$AB_MESHES" --methods ${AB_METHODS:-jacobi,gauss_seidel} --rounds ${AB_ROUNDS:-2} \

@@ -25,8 +25,7 @@ solver.block_loop_max_vertices (H100 at 642: 0.317 against 0.495 ms), and always
 """
 import warp as wp
 
-from .constraints import (area_floor_vertex, corrected, jacobi_vertex, one_pass_terms, project_spring, volume_dlambda,
-                          volume_terms)
+from .constraints import area_floor_vertex, jacobi_vertex, project_spring, volume_dlambda, volume_terms
 from .forces import force_vertex, surface_vertex
 from .gas import finish_gas, gas_update
 from .reduce import lane_share
@@ -152,54 +151,6 @@ def jacobi_phase(params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=f
         worst = wp.max(worst, w)
         i += r[2]
     return worst
-
-
-@wp.func
-def one_pass_phase(params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=float),
-                   spring_offsets: wp.array(dtype=int), spring_other: wp.array(dtype=int),
-                   spring_index: wp.array(dtype=int), rest_length: wp.array(dtype=float),
-                   jacobi_scale: wp.array(dtype=float), face_offsets: wp.array(dtype=int),
-                   face_pair: wp.array(dtype=wp.vec2i), mass_scale_64: wp.float64, rest_scale: float,
-                   p_in: wp.array(dtype=wp.vec3), grad_in: wp.array(dtype=wp.vec3), shift: float, pending: int,
-                   lambda_in: wp.array(dtype=float), p_out: wp.array(dtype=wp.vec3), grad_out: wp.array(dtype=wp.vec3),
-                   lambda_out: wp.array(dtype=float), report: int, lane: int, team: Team):
-    """constraints.project_springs_one_pass over this lane's vertices: returns (worst strain, the
-    lane's shares of V(q + dp) and of sum w |grad V(q)|^2)."""
-    mass_scale = float(mass_scale_64)
-    worst = float(0.0)
-    share = wp.float64(0.0)
-    weight = wp.float64(0.0)
-    r = lane_span(0, p_in.shape[0], lane, team)
-    i = r[0]
-    while i < r[1]:
-        p_i, dp, w = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
-                                   rest_length, jacobi_scale, mass_scale, rest_scale, p_in, grad_in, shift, pending,
-                                   lambda_in, lambda_out, report, i, 0, 1)
-        g = wp.vec3(0.0)
-        for f in range(face_offsets[i], face_offsets[i + 1]):
-            jk = face_pair[f]
-            g += wp.cross(corrected(p_in, grad_in, inv_mass_rest, jk[0], shift, pending),
-                          corrected(p_in, grad_in, inv_mass_rest, jk[1], shift, pending))
-        g = g / 6.0
-        p_out[i] = p_i + dp
-        grad_out[i] = g
-        a, c = one_pass_terms(p_i, dp, g, inv_mass_rest[i], mass_scale_64)
-        share += a
-        weight += c
-        worst = wp.max(worst, w)
-        i += r[2]
-    return worst, share, weight
-
-
-@wp.func
-def apply_pending(inv_mass_rest: wp.array(dtype=float), grad: wp.array(dtype=wp.vec3), shift: float,
-                  p: wp.array(dtype=wp.vec3), lane: int, team: Team):
-    """The pending volume step, in place (constraints.apply_volume's expression)."""
-    r = lane_span(0, p.shape[0], lane, team)
-    i = r[0]
-    while i < r[1]:
-        p[i] = corrected(p, grad, inv_mass_rest, i, shift, 1)
-        i += r[2]
 
 
 @wp.func
@@ -339,7 +290,6 @@ def _substep_kernel(block_sums: bool):
         min_area_fraction: float,  # 0: no area floor
         iterations: int,
         jacobi: int,  # 1: Jacobi passes p_a -> p_b -> p_a ...; 0: coloured Gauss-Seidel in p_a
-        one_pass: int,  # Jacobi: solver.jacobi_one_pass (the volume gradient and sums inside each pass)
         team: Team,
         mass_rest: wp.array(dtype=float),
         geodesic_factor: wp.array(dtype=float),
@@ -366,7 +316,6 @@ def _substep_kernel(block_sums: bool):
         lambda_a: wp.array(dtype=float),
         lambda_b: wp.array(dtype=float),
         grad: wp.array(dtype=wp.vec3),  # out: grad V at the new x
-        grad_b: wp.array(dtype=wp.vec3),  # one-pass Jacobi: the other pass's gradient
         sums: wp.array(dtype=wp.float64),  # (2,) V and sum w |grad V|^2, the sim's volume_sums
         residual: wp.array(dtype=float),
     ):
@@ -436,32 +385,7 @@ def _substep_kernel(block_sums: bool):
             worst = float(0.0)
             odd = it % 2
             last = int(it == iterations - 1)  # only the last iteration's strain is reported
-            if jacobi != 0 and one_pass != 0:  # the step pending from the last pass's sums, then a pass
-                dlam = wp.float64(0.0)
-                if it > 0:
-                    dlam = volume_dlambda(params, inv_dt2_64, sums[0], sums[1], b.rest_volume, lam_v)
-                lam_v = lam_v + dlam
-                shift = float(dlam / b.mass_scale)
-                share = wp.float64(0.0)
-                weight = wp.float64(0.0)
-                if odd == 0:
-                    worst, share, weight = one_pass_phase(
-                        params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index, rest_length,
-                        jacobi_scale, face_offsets, face_pair, b.mass_scale, rest_scale, p_a, grad_b, shift,
-                        int(it > 0), lambda_a, p_b, grad, lambda_b, last, lane, team)
-                else:
-                    worst, share, weight = one_pass_phase(
-                        params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index, rest_length,
-                        jacobi_scale, face_offsets, face_pair, b.mass_scale, rest_scale, p_b, grad, shift,
-                        int(it > 0), lambda_b, p_a, grad_b, lambda_a, last, lane, team)
-                vs = post(share, 0, lane, team)  # every lane reads sums before its first tile op here
-                ws = post(weight, 1, lane, team)
-                posted_barrier(team)
-                if lane == 0:
-                    sums[0] = collect(vs, 0, team)
-                    sums[1] = collect(ws, 1, team)
-                block_barrier(team)
-            elif jacobi != 0:
+            if jacobi != 0:
                 if odd == 0:
                     worst = jacobi_phase(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
                                          rest_length, jacobi_scale, mass_scale, rest_scale, p_a, grad, lambda_a,
@@ -482,9 +406,7 @@ def _substep_kernel(block_sums: bool):
                             worst = wp.max(worst, strain)
                             s += r[2]
                     block_barrier(team)
-            if jacobi != 0 and one_pass != 0:
-                pass  # (its volume sums are the pass's)
-            elif jacobi != 0 and odd == 0:
+            if jacobi != 0 and odd == 0:
                 dlam = volume_phase(params, inv_dt2_64, inv_mass_rest, face_offsets, face_pair, b, lam_v, p_b, grad,
                                     sums, lane, team)
             else:
@@ -498,14 +420,6 @@ def _substep_kernel(block_sums: bool):
                         residual[0] = wp.max(residual[0], top)
                 else:
                     wp.atomic_max(residual, 0, worst)
-        if jacobi != 0 and one_pass != 0:  # the last pending step (its gradient: the last pass's output)
-            dlam = volume_dlambda(params, inv_dt2_64, sums[0], sums[1], b.rest_volume, lam_v)
-            lam_v = lam_v + dlam
-            if iterations % 2 == 1:
-                apply_pending(inv_mass_rest, grad, float(dlam / b.mass_scale), p_b, lane, team)
-            else:
-                apply_pending(inv_mass_rest, grad_b, float(dlam / b.mass_scale), p_a, lane, team)
-            block_barrier(team)
         if jacobi != 0 and iterations % 2 == 1:  # the result is in p_b
             finish_phase(inv_mass_rest, face_offsets, face_pair, area_rest, min_area_fraction, h, b, p_b, p_a, p_pred,
                          x, v, lane, team)

@@ -120,11 +120,6 @@ class SolverConfig:
     fused_iterations: bool = True  # GPU: volume step fused into the spring pass (fewer launches;
     #                               matches the unfused sequence; H200: Jacobi 9-11% faster up to
     #                               100k vertices, 3% slower at 1M, Gauss-Seidel 2.5-3% faster)
-    jacobi_one_pass: bool = False  # Jacobi: each pass also gathers the volume gradient and its sums
-    #                              (constraints.project_springs_one_pass): one launch an iteration
-    #                              instead of 2-3, the volume step one pass behind (its gradient at
-    #                              the last pass's shape, its volume to first order); the same on
-    #                              both devices and in the block loop
     block_loop_max_vertices: int = 1024  # CUDA, Gauss-Seidel: up to this many vertices a substep runs
     #                                     as one launch of one block (block_loop.py; the CPU always, both
     #                                     methods). H100: 1.56x faster at 642 vertices, slower from 2.6k on

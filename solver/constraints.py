@@ -18,18 +18,11 @@ forms the multiplier step from the two totals and applies the volume correction 
 each position it reads (its own and its neighbours') before projecting the springs. The result
 is the unfused sequence springs -> volume -> springs ..., without the multiplier/apply launches
 in between. `apply_volume` applies the last pending correction.
-
-One-pass Jacobi iteration (solver.jacobi_one_pass, 1 launch an iteration): the spring pass also
-gathers the vertex's triangles, so it writes grad V of the shape q it projected and its shares of
-V(q + dp) ~ V(q) + sum grad V(q) . dp; the last block to finish adds the blocks' shares (a ticket
-counter after a fence), and the next pass takes the volume step from those totals along grad V(q).
-The step is one pass behind the two-pass iteration's (its gradient at q, not at q + dp; its V first
-order in dp), and the same once the passes converge.
 """
 import warp as wp
 
 from .approx import length_approx
-from .reduce import TILE, last_block_condense
+from .reduce import TILE
 from .types import Body, Params
 
 # forward only: nothing differentiates through the solver (halves the kernels' compile time)
@@ -427,113 +420,6 @@ def project_springs_split(
                             lane // wp.static(SPLIT_LANES))
     if i < p_in.shape[0] and lane % wp.static(SPLIT_LANES) == 0:
         p_out[i] = p_i + total
-
-
-# ---- one-pass Jacobi iteration -----------------------------------------------------------------
-@wp.func
-def one_pass_terms(p_i: wp.vec3, dp: wp.vec3, g: wp.vec3, inv_mass: float, mass_scale: wp.float64):
-    """Vertex i's shares of V(q + dp) ~ V(q) + sum grad V(q) . dp (q_i = p_i) and of sum w |grad V(q)|^2."""
-    share = wp.float64(wp.dot(p_i, g)) / wp.float64(3.0) + wp.float64(wp.dot(g, dp))
-    weight = wp.float64(inv_mass * wp.dot(g, g)) / mass_scale
-    return share, weight
-
-
-def _one_pass_kernel(lanes: int):
-    """project_springs_one_pass with `lanes` threads a vertex (1: blocks of `width` threads, as
-    project_springs_fused; SPLIT_LANES: blocks of TILE threads, as project_springs_split)."""
-
-    @wp.kernel
-    def one_pass(
-        # Model:
-        params: Params,
-        inv_dt2: float,
-        inv_mass_rest: wp.array(dtype=float),
-        spring_offsets: wp.array(dtype=int),
-        spring_other: wp.array(dtype=int),
-        spring_index: wp.array(dtype=int),
-        rest_length: wp.array(dtype=float),
-        jacobi_scale: wp.array(dtype=float),
-        face_offsets: wp.array(dtype=int),
-        face_pair: wp.array(dtype=wp.vec2i),
-        width: int,
-        report: int,
-        # State in:
-        body: wp.array(dtype=Body),
-        p_in: wp.array(dtype=wp.vec3),
-        grad_in: wp.array(dtype=wp.vec3),  # grad V at the shape the last pass projected
-        totals_in: wp.array2d(dtype=wp.float64),  # (2, 1): that shape's V after its springs, sum w |grad V|^2
-        pending: int,  # 0: no volume step pending (the first pass of a substep)
-        volume_lambda: wp.array(dtype=wp.float64),  # [k] before this step; [k + 1] written here
-        k: int,
-        lambda_in: wp.array(dtype=float),
-        # State out:
-        p_out: wp.array(dtype=wp.vec3),
-        lambda_out: wp.array(dtype=float),
-        residual: wp.array(dtype=float),
-        grad_out: wp.array(dtype=wp.vec3),  # grad V at this pass's shape q
-        partials: wp.array2d(dtype=wp.float64),  # (2, blocks) scratch: the blocks' shares
-        arrived: wp.array(dtype=wp.int32),  # (1,) blocks done (0 between launches: the last resets it)
-        totals_out: wp.array2d(dtype=wp.float64),  # (2, 1): V(q + dp) to first order, sum w |grad V(q)|^2
-    ):
-        """A whole Jacobi iteration in one launch: the pending volume step (from the last pass's
-        totals, along its gradient), the springs on the corrected shape q, and grad V(q) from
-        the vertex's triangles with its shares of V(q + dp) ~ V(q) + sum grad V(q) . dp and of
-        sum w |grad V(q)|^2. The blocks' shares are added by the last block to finish (a ticket
-        counter after a fence: the classic one-launch reduction), in block order, so the next
-        pass reads two totals. Against the two-pass iteration (project_springs_fused +
-        volume_partials, exact V and gradient at the shape the step is applied to) the step is
-        one pass behind: its gradient is at q, not at q + dp, and its V is first order in dp."""
-        blk, lane = wp.tid()
-        i = blk * (width // wp.static(lanes)) + lane // wp.static(lanes)
-        sub = lane % wp.static(lanes)
-        b = body[0]
-        mass_scale = float(b.mass_scale)
-        dlam_v = take_volume_step(params, inv_dt2, b, totals_in, pending, volume_lambda, k, blk * width + lane)
-        shift = float(dlam_v / b.mass_scale)
-        p_i = wp.vec3(0.0)
-        dp = wp.vec3(0.0)
-        g = wp.vec3(0.0)
-        if i < p_in.shape[0]:
-            p_i, dp, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
-                                           rest_length, jacobi_scale, mass_scale, float(b.rest_scale), p_in, grad_in,
-                                           shift, pending, lambda_in, lambda_out, report, i, sub, wp.static(lanes))
-            for s in range(face_offsets[i] + sub, face_offsets[i + 1], wp.static(lanes)):
-                jk = face_pair[s]
-                g += wp.cross(corrected(p_in, grad_in, inv_mass_rest, jk[0], shift, pending),
-                              corrected(p_in, grad_in, inv_mass_rest, jk[1], shift, pending))
-            if report != 0:
-                wp.atomic_max(residual, 0, worst)
-        if wp.static(lanes > 1):  # the vertex's lanes' corrections and gradient terms added
-            lanes_dp = wp.tile_zeros(shape=(wp.static(TILE),), dtype=wp.vec3, storage="shared")
-            lanes_dp[lane] = dp
-            dp = wp.tile_extract(wp.tile_sum(wp.tile_reshape(lanes_dp, shape=(wp.static(TILE // lanes),
-                                                                              wp.static(lanes))), axis=1),
-                                 lane // wp.static(lanes))
-            lanes_g = wp.tile_zeros(shape=(wp.static(TILE),), dtype=wp.vec3, storage="shared")
-            lanes_g[lane] = g
-            g = wp.tile_extract(wp.tile_sum(wp.tile_reshape(lanes_g, shape=(wp.static(TILE // lanes),
-                                                                             wp.static(lanes))), axis=1),
-                                lane // wp.static(lanes))
-        g = g / 6.0
-        share = wp.float64(0.0)
-        weight = wp.float64(0.0)
-        if i < p_in.shape[0] and sub == 0:
-            p_out[i] = p_i + dp
-            grad_out[i] = g
-            share, weight = one_pass_terms(p_i, dp, g, inv_mass_rest[i], b.mass_scale)
-        # this block's shares (each total read before the next tile op); the last block adds them all
-        block_share = wp.tile_sum(wp.tile(share))[0]
-        block_weight = wp.tile_sum(wp.tile(weight))[0]
-        if lane == 0:
-            partials[0, blk] = block_share
-            partials[1, blk] = block_weight
-        last_block_condense(partials, arrived, partials.shape[1], lane, width, totals_out)
-
-    return one_pass
-
-
-project_springs_one_pass = _one_pass_kernel(1)  # blocks of `width` threads, a thread a vertex
-project_springs_one_pass_split = _one_pass_kernel(SPLIT_LANES)  # blocks of TILE, SPLIT_LANES threads a vertex
 
 
 @wp.kernel

@@ -4,8 +4,6 @@ One thread per substep does this bookkeeping on the device, so a frame needs no 
 """
 import warp as wp
 
-from .constraints import volume_terms
-from .reduce import column_sums_last_block, last_block_condense
 from .types import FLOW_BERNOULLI, Body, Control, Params
 
 # forward only: nothing differentiates through the solver (halves the kernels' compile time)
@@ -129,66 +127,3 @@ def finish_gas(params: Params, dt: wp.float64, volume: wp.float64, b: Body):
 def gas_finish(params: Params, dt: wp.float64, volume_sums: wp.array(dtype=wp.float64),
                body: wp.array(dtype=Body)):
     body[0] = finish_gas(params, dt, volume_sums[0], body[0])
-
-
-# ---- the sums and the gas step in one launch (GPU, small meshes: see BalloonSim.last_block_sums) --
-@wp.kernel
-def weights_then_gas_step(
-    # Model:
-    params: Params,
-    dt: wp.float64,
-    width: int,
-    # Control:
-    control: wp.array(dtype=Control),
-    # State in:
-    weight_cols: wp.array2d(dtype=wp.float64),  # (1, N) the surface pass's reaction weights
-    outlet_frame: wp.array(dtype=wp.vec3d),
-    # State out:
-    partials: wp.array2d(dtype=wp.float64),  # (1, blocks) scratch
-    arrived: wp.array(dtype=wp.int32),
-    weight_total: wp.array2d(dtype=wp.float64),  # (1, 1)
-    body: wp.array(dtype=Body),
-):
-    """reduce.block_sums + condense of the weights, then gas_step, in one launch of (1, blocks,
-    width): the last block to finish does the sum's last stage and the step (the same bits)."""
-    k, b, lane = wp.tid()
-    if column_sums_last_block(weight_cols, width, partials, arrived, weight_total, k, b, lane) != 0:
-        if lane == 0:
-            body[0] = gas_update(params, dt, control[0], outlet_frame, body[0], weight_total[0, 0])
-
-
-@wp.kernel
-def volume_then_gas_finish(
-    # Model:
-    params: Params,
-    dt: wp.float64,
-    inv_mass_rest: wp.array(dtype=float),
-    face_offsets: wp.array(dtype=int),
-    face_pair: wp.array(dtype=wp.vec2i),
-    width: int,
-    # State in:
-    p: wp.array(dtype=wp.vec3),
-    # State out:
-    grad: wp.array(dtype=wp.vec3),
-    partials: wp.array2d(dtype=wp.float64),  # (2, blocks) scratch
-    arrived: wp.array(dtype=wp.int32),
-    volume_sums: wp.array2d(dtype=wp.float64),  # (2, 1): V, sum w |grad V|^2
-    body: wp.array(dtype=Body),
-):
-    """constraints.volume_partials + reduce.condense, then gas_finish, in one launch of (blocks,
-    width): the last block to finish adds the partials and finishes the gas step (the same bits)."""
-    blk, lane = wp.tid()
-    i = blk * width + lane
-    share = wp.float64(0.0)
-    weight = wp.float64(0.0)
-    if i < p.shape[0]:
-        g, share, weight = volume_terms(p, face_offsets, face_pair, inv_mass_rest, body[0].mass_scale, i)
-        grad[i] = g
-    total_share = wp.tile_sum(wp.tile(share))[0]
-    total_weight = wp.tile_sum(wp.tile(weight))[0]
-    if lane == 0:
-        partials[0, blk] = total_share
-        partials[1, blk] = total_weight
-    if last_block_condense(partials, arrived, partials.shape[1], lane, width, volume_sums) != 0:
-        if lane == 0:
-            body[0] = finish_gas(params, dt, volume_sums[0, 0], body[0])

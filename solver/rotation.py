@@ -10,7 +10,6 @@ PBD's artificial spin decay (the (omega dt)^2 / 2 per step loss of predict-then-
 import warp as wp
 
 from .constraints import area_floor_vertex, corrected, take_volume_step
-from .reduce import column_sums_last_block
 from .types import Body, Params
 
 # forward only: nothing differentiates through the solver (halves the kernels' compile time)
@@ -69,27 +68,6 @@ def rigid_update(dt: wp.float64, s: wp.array(dtype=wp.float64), b: Body):
 @wp.kernel
 def rigid_step(dt: wp.float64, moment_sums: wp.array(dtype=wp.float64), body: wp.array(dtype=Body)):
     body[0] = rigid_update(dt, moment_sums, body[0])
-
-
-@wp.kernel
-def moments_then_rigid_step(
-    dt: wp.float64,
-    width: int,
-    # State in:
-    moment_cols: wp.array2d(dtype=wp.float64),  # (MOMENT_COLUMNS, N) the force pass's per-vertex moments
-    # State out:
-    partials: wp.array2d(dtype=wp.float64),  # (MOMENT_COLUMNS, blocks) scratch
-    arrived: wp.array(dtype=wp.int32),
-    moment_sums: wp.array2d(dtype=wp.float64),  # (MOMENT_COLUMNS, 1)
-    moment_totals: wp.array(dtype=wp.float64),  # the same memory as (MOMENT_COLUMNS,), what rigid_update reads
-    body: wp.array(dtype=Body),
-):
-    """reduce.block_sums + condense of the moments, then rigid_step, in one launch of (K, blocks,
-    width): the last block to finish does the sum's last stage and the step (the same bits)."""
-    k, b, lane = wp.tid()
-    if column_sums_last_block(moment_cols, width, partials, arrived, moment_sums, k, b, lane) != 0:
-        if lane == 0:
-            body[0] = rigid_update(dt, moment_totals, body[0])
 
 
 @wp.func

@@ -34,13 +34,6 @@ FOLD_MAX_BLOCKS = 32
 # sim (bench.ab, H200) Jacobi frames 1.24x / 1.26x / 1.02x faster at 2.6k / 10k / 41k than with the
 # one-thread pass (both with solver.approx)
 JACOBI_SPLIT_MAX_VERTICES = 50_000
-# see last_block_sums: a sum's last stage in its producer's last block while its rows x blocks
-# partials are at most this many (one block adds them all, 16 a thread)
-LAST_BLOCK_MAX_PARTIALS = 4096
-# last_block_sums on CUDA devices: off until the ticket-and-fence sums have run on a GPU (session 10
-# had none; the CPU's fiber blocks run them one block after another). bench.phase_count and the
-# tests turn them on per sim.
-LAST_BLOCK_SUMS_ON_CUDA = False
 
 
 @dataclass
@@ -194,19 +187,11 @@ class BalloonSim(Commands):
         # vertex (project_springs_split: tile sums over a block, so GPUs and the CPU's fibers)
         self.jacobi_split = self.width == reduce.TILE and n <= JACOBI_SPLIT_MAX_VERTICES
         self.volume_lambda = wp.zeros(2 * cfg.solver.iterations + 2, dtype=wp.float64, device=dev)
-        # The one-pass Jacobi iteration (solver.jacobi_one_pass): each pass reads one gradient and
-        # writes the other, and its blocks' volume shares are added by its last block
-        self.one_pass = bool(cfg.solver.jacobi_one_pass) and cfg.solver.method == "jacobi" and not self.rubber
-        self.grad_pass = [self.grad, wp.zeros_like(self.grad)]
-        self.pass_totals = [wp.zeros((VOLUME_COLUMNS, 1), dtype=wp.float64, device=dev) for _ in range(2)]
-        self.pass_partials = wp.zeros((VOLUME_COLUMNS, max(self.blocks, n_blocks(n, constraints.SPLIT_VERTICES))),
-                                      dtype=wp.float64, device=dev)
-        self.pass_arrived = wp.zeros(1, dtype=wp.int32, device=dev)
         # Fused iterations (constraints.py) save launches on a GPU (the default since session 5:
         # H200, bench/results/gpu/h200_run5); on the CPU launches are cheap and the fused kernels'
         # extra gathers are not. The tests run both paths.
         is_cpu = wp.get_device(dev).is_cpu
-        self.fused = (bool(cfg.solver.fused_iterations) and not is_cpu) or self.one_pass
+        self.fused = bool(cfg.solver.fused_iterations) and not is_cpu
         # A whole substep (forces, rigid step, predict, the constraint loop, area floor, finish,
         # volume and pressure) in one launch of one block (block_loop.py): on the CPU always
         # (bitwise the multi-launch sequence, ~60 launches fewer a substep); on a GPU while one
@@ -239,12 +224,6 @@ class BalloonSim(Commands):
         self._sum_weights = ColumnSum(1, n, dev)
         self._sum_moments = ColumnSum(MOMENT_COLUMNS, n, dev)
         self._sum_volume = ColumnSum(VOLUME_COLUMNS, n, dev)
-        # Sums whose result one thread uses at once (the weights -> gas step, the moments -> rigid
-        # step, the closing volume -> gas finish) end in their producer's last block, which then
-        # takes the step (reduce.last_block_condense): two launches fewer each, the same bits.
-        # Blocks of threads only (the CPU's fibers, and a GPU once LAST_BLOCK_SUMS_ON_CUDA); tests toggle it.
-        self.last_block_sums = block_width(dev) > 1 and (wp.get_device(dev).is_cpu or LAST_BLOCK_SUMS_ON_CUDA)
-        self._arrived = [wp.zeros(1, dtype=wp.int32, device=dev) for _ in range(3)]
 
     # ---- state ------------------------------------------------------------------------------
     def reset(self):
@@ -383,8 +362,7 @@ class BalloonSim(Commands):
 
     def _launch_frame(self, dt: float, substeps: int):
         # a graph / recording replays the path it captured
-        key = (dt, substeps, self.fused, self.block_loop, self.fold_volume_sums, self.one_pass, self.jacobi_split,
-               self.last_block_sums)
+        key = (dt, substeps, self.fused, self.block_loop, self.fold_volume_sums, self.jacobi_split)
         with wp.ScopedDevice(self.device):
             if self.cfg.solver.cuda_graph and wp.get_device(self.device).is_cuda:
                 if key not in self._graphs:
@@ -499,11 +477,11 @@ class BalloonSim(Commands):
                         self.d_rest_length, self.d_jacobi_scale, self.d_springs, self.d_colour_offsets,
                         self.d_face_offsets, self.d_face_pair, self.d_pair_area,
                         self.cfg.shell.min_area_fraction, self.cfg.solver.iterations,
-                        int(self.cfg.solver.method == "jacobi"), int(self.one_pass), team, self.d_mass, self.d_geo,
+                        int(self.cfg.solver.method == "jacobi"), team, self.d_mass, self.d_geo,
                         self.d_corner_dm_inv, self.d_corner_area0, self.control, self.body, self.x, self.v,
                         self.normal, self.weight_cols, self.weight_sum, self.outlet_frame, self.moment_cols,
                         self.moment_sums, self.v_forced, p_a, p_b, self.p_pred, l_a, l_b, self.grad,
-                        self.grad_pass[1], self.volume_sums, self.residual]
+                        self.volume_sums, self.residual]
 
             w, threads = self.block_loop_width, self.cpu_threads  # (1 off the CPU and for the fibers)
             kernel = block_loop.solve_substep_threads if self.cpu_lanes else block_loop.solve_substep
@@ -520,28 +498,16 @@ class BalloonSim(Commands):
         self._launch(forces.surface_pass, n, device=dev,
                   inputs=[self.d_face_offsets, self.d_face_pair, self.d_geo, self.control, self.x],
                   outputs=[self.normal, self.weight_cols, self.outlet_frame])
-        weights = self._sum_weights
-        if prm.reaction_mode == REACTION_GEODESIC and self._sum_in_last_block(weights, 1):
-            self._launch(gas.weights_then_gas_step, (1, weights.blocks, weights.width), block_dim=weights.width,
-                         device=dev, inputs=[prm, h, weights.width, self.control, self.weight_cols, self.outlet_frame],
-                         outputs=[weights.partial, self._arrived[0], self.weight_sum2, self.body])
-        else:
-            if prm.reaction_mode == REACTION_GEODESIC:
-                weights(self.weight_cols, self.weight_sum2, self._launch)
-            self._launch(gas.gas_step, 1, device=dev,
-                         inputs=[prm, h, self.control, self.outlet_frame, self.body, self.weight_sum])
+        if prm.reaction_mode == REACTION_GEODESIC:
+            self._sum_weights(self.weight_cols, self.weight_sum2, self._launch)
+        self._launch(gas.gas_step, 1, device=dev,
+                  inputs=[prm, h, self.control, self.outlet_frame, self.body, self.weight_sum])
         self._launch(forces.apply_forces, n, device=dev,
                   inputs=[prm, h, self.d_mass, self.d_face_offsets, self.d_face_pair, self.control,
                           self.body, self.x, self.weight_cols, self.grad, self.d_corner_dm_inv,
                           self.d_corner_area0, self.v], outputs=[self.v_forced, self.moment_cols])
-        moments = self._sum_moments
-        if self._sum_in_last_block(moments, MOMENT_COLUMNS):
-            self._launch(rotation.moments_then_rigid_step, (MOMENT_COLUMNS, moments.blocks, moments.width),
-                         block_dim=moments.width, device=dev, inputs=[h, moments.width, self.moment_cols],
-                         outputs=[moments.partial, self._arrived[1], self.moment_sums2, self.moment_sums, self.body])
-        else:
-            moments(self.moment_cols, self.moment_sums2, self._launch)
-            self._launch(rotation.rigid_step, 1, device=dev, inputs=[h, self.moment_sums, self.body])
+        self._sum_moments(self.moment_cols, self.moment_sums2, self._launch)
+        self._launch(rotation.rigid_step, 1, device=dev, inputs=[h, self.moment_sums, self.body])
         self._launch(rotation.predict, n, device=dev,
                   inputs=[prm, h, self.cfg.solver.damping, self.d_rest_offset, self.body, self.x, self.v_forced],
                   outputs=[self.v, p_a, self.p_pred, l_a, self.volume_lambda, self.residual])
@@ -552,18 +518,8 @@ class BalloonSim(Commands):
                      inputs=[prm, inv_h2, h, self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.d_pair_area,
                              floor, self.body, p_a, grad, partials, count, self.volume_lambda, k, self.p_pred],
                      outputs=[self.p[1] if p_a is self.p[0] else self.p[0], self.x, self.v])
-        if self.fused and self.last_block_sums and VOLUME_COLUMNS * self.blocks <= LAST_BLOCK_MAX_PARTIALS:
-            w = self.width
-            self._launch(gas.volume_then_gas_finish, (self.blocks, w), block_dim=w, device=dev,
-                         inputs=[prm, h, self.d_inv_mass, self.d_face_offsets, self.d_face_pair, w, self.x],
-                         outputs=[self.grad, self.volume_partials, self._arrived[2], self.volume_sums2, self.body])
-            return
         self._volume_sums(self.x)
         self._launch(gas.gas_finish, 1, device=dev, inputs=[prm, h, self.volume_sums, self.body])
-
-    def _sum_in_last_block(self, colsum: ColumnSum, rows: int) -> bool:
-        """Whether a column sum ends in its producer's last block (see last_block_sums)."""
-        return self.last_block_sums and colsum.width > 1 and rows * colsum.blocks <= LAST_BLOCK_MAX_PARTIALS
 
     def _gauss_seidel_sweep(self, inv_h2, p, lam, last):
         """One coloured sweep over the springs, in place (rubber: no springs to sweep)."""
@@ -619,31 +575,11 @@ class BalloonSim(Commands):
         self._launch(constraints.project_springs_fused, (self.blocks, w), block_dim=w, device=self.device,
                      inputs=model + [w, int(last)] + state, outputs=[p_out, lam_out, self.residual])
 
-    def _apply_volume(self, inv_h2, partials, count, k, p, grad=None):
+    def _apply_volume(self, inv_h2, partials, count, k, p):
         w = self.width
         self._launch(constraints.apply_volume, (self.blocks, w), block_dim=w, device=self.device,
-                     inputs=[self.params, inv_h2, self.d_inv_mass, w, self.body, self.grad if grad is None else grad,
-                             partials, count, self.volume_lambda, k, p])
-
-    def _iterate_one_pass(self, inv_h2, p_a, p_b, l_a, l_b):
-        """solver.iterations one-pass Jacobi iterations (constraints.project_springs_one_pass);
-        returns what _iterate does."""
-        split = self.jacobi_split
-        kernel = constraints.project_springs_one_pass_split if split else constraints.project_springs_one_pass
-        w = reduce.TILE if split else self.width
-        blocks = n_blocks(self.n_vertices, constraints.SPLIT_VERTICES if split else w)
-        partials = self.pass_partials[:, :blocks]
-        model = [self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
-                 self.d_spring_index, self.d_rest_length, self.d_jacobi_scale, self.d_face_offsets, self.d_face_pair, w]
-        (g_a, g_b), (t_a, t_b) = self.grad_pass, self.pass_totals
-        iterations = self.cfg.solver.iterations  # (predict zeroed the multipliers and the residual)
-        for it in range(iterations):
-            last = it == iterations - 1
-            self._launch(kernel, (blocks, w), block_dim=w, device=self.device,
-                         inputs=model + [int(last), self.body, p_a, g_a, t_a, int(it > 0), self.volume_lambda, it, l_a],
-                         outputs=[p_b, l_b, self.residual, g_b, partials, self.pass_arrived, t_b])
-            p_a, p_b, l_a, l_b, g_a, g_b, t_a, t_b = p_b, p_a, l_b, l_a, g_b, g_a, t_b, t_a
-        return p_a, (g_a, t_a, 1, iterations)
+                     inputs=[self.params, inv_h2, self.d_inv_mass, w, self.body, self.grad, partials, count,
+                             self.volume_lambda, k, p])
 
     def _iterate(self, inv_h2, p_a, p_b, l_a, l_b):
         """solver.iterations constraint passes; returns the array holding the result and the
@@ -651,8 +587,6 @@ class BalloonSim(Commands):
         Fused (constraints.py): each volume step is formed from block sums and, for Jacobi,
         applied inside the next spring pass (3 launches an iteration). Unfused: the reference
         sequence springs -> volume gradient / sum / multiplier / apply."""
-        if self.one_pass:
-            return self._iterate_one_pass(inv_h2, p_a, p_b, l_a, l_b)
         fused, jacobi = self.fused, self.cfg.solver.method == "jacobi"
         volume = not self.rubber  # rubber: the gas is a pressure force, not a volume target
         iterations = self.cfg.solver.iterations
