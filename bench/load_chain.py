@@ -205,9 +205,6 @@ def measure(mesh: str, device: str) -> dict:
     sim = make_sim(timing_cfg(mesh, "jacobi", "geodesic", device))
     sim.step()
     n = sim.n_vertices
-    # the per-spring layout these plain variants read (the solver's pass reads per row entry since session 11)
-    spring_index = wp.array(sim.topology.spring_index, dtype=int, device=device)
-    jacobi_scale = wp.array(sim.topology.jacobi_scale, dtype=float, device=device)
     l_in, l_out = sim.lam
     p_in, p_out = sim.p
     # the rest shape moved by 0.1 mm noise, so every spring has a correction to make (the checks
@@ -215,8 +212,8 @@ def measure(mesh: str, device: str) -> dict:
     rng = np.random.default_rng(0)
     p_in.assign(sim.x.numpy() + rng.normal(0.0, 1e-4, (n, 3)).astype(np.float32))
     alpha_t = 1e-9
-    model = [sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, spring_index, sim.d_rest_length,
-             jacobi_scale, alpha_t]
+    model = [sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index, sim.d_rest_length,
+             sim.d_jacobi_scale, alpha_t]
     rows = {}
     nxt = wp.array(rng.permutation(n).astype(np.int32), dtype=int, device=device)
     hops = wp.zeros(n, dtype=int, device=device)

@@ -134,9 +134,9 @@ def threads_max(value: float, lane: int, team: Team):
 
 @wp.func
 def jacobi_phase(params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=float),
-                 spring_offsets: wp.array(dtype=int), spring_bending: wp.array(dtype=int),
-                 spring_other: wp.array(dtype=int), spring_rest: wp.array(dtype=wp.vec2),
-                 mass_scale: float, rest_scale: float,
+                 spring_offsets: wp.array(dtype=int), spring_other: wp.array(dtype=int),
+                 spring_index: wp.array(dtype=int), rest_length: wp.array(dtype=float),
+                 jacobi_scale: wp.array(dtype=float), mass_scale: float, rest_scale: float,
                  p_in: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3), lambda_in: wp.array(dtype=float),
                  p_out: wp.array(dtype=wp.vec3), lambda_out: wp.array(dtype=float), report: int, lane: int,
                  team: Team):
@@ -144,8 +144,8 @@ def jacobi_phase(params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=f
     r = lane_span(0, p_in.shape[0], lane, team)
     i = r[0]
     while i < r[1]:
-        p_i, dp, w = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_bending, spring_other,
-                                   spring_rest, mass_scale, rest_scale, p_in, grad, 0.0, 0,
+        p_i, dp, w = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                                   rest_length, jacobi_scale, mass_scale, rest_scale, p_in, grad, 0.0, 0,
                                    lambda_in, lambda_out, report, i, 0, 1)
         p_out[i] = p_i + dp
         worst = wp.max(worst, w)
@@ -278,10 +278,10 @@ def _substep_kernel(block_sums: bool):
         rest_offset: wp.array(dtype=wp.vec3),
         inv_mass_rest: wp.array(dtype=float),
         spring_offsets: wp.array(dtype=int),
-        spring_bending: wp.array(dtype=int),
         spring_other: wp.array(dtype=int),
-        spring_rest: wp.array(dtype=wp.vec2),  # per row entry (Jacobi)
-        rest_length: wp.array(dtype=float),  # per spring (Gauss-Seidel)
+        spring_index: wp.array(dtype=int),
+        rest_length: wp.array(dtype=float),
+        jacobi_scale: wp.array(dtype=float),
         springs: wp.array(dtype=wp.vec2i),  # sorted by colour (Gauss-Seidel)
         colour_offsets: wp.array(dtype=wp.vec2i),  # (C+1,) each colour's structural and bending runs
         face_offsets: wp.array(dtype=int),
@@ -387,12 +387,12 @@ def _substep_kernel(block_sums: bool):
             last = int(it == iterations - 1)  # only the last iteration's strain is reported
             if jacobi != 0:
                 if odd == 0:
-                    worst = jacobi_phase(params, inv_dt2, inv_mass_rest, spring_offsets, spring_bending, spring_other,
-                                         spring_rest, mass_scale, rest_scale, p_a, grad, lambda_a,
+                    worst = jacobi_phase(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                                         rest_length, jacobi_scale, mass_scale, rest_scale, p_a, grad, lambda_a,
                                          p_b, lambda_b, last, lane, team)
                 else:
-                    worst = jacobi_phase(params, inv_dt2, inv_mass_rest, spring_offsets, spring_bending, spring_other,
-                                         spring_rest, mass_scale, rest_scale, p_b, grad, lambda_b,
+                    worst = jacobi_phase(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                                         rest_length, jacobi_scale, mass_scale, rest_scale, p_b, grad, lambda_b,
                                          p_a, lambda_a, last, lane, team)
                 block_barrier(team)
             else:

@@ -262,16 +262,15 @@ def corrected(p: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3), inv_mas
 
 
 @wp.func
-def jacobi_term(params: Params, inv_dt2: float, p_i: wp.vec3, w_i: float, p_j: wp.vec3, w_j: float,
-                structural: bool, rest: float, scale: float, lam: float, report: int):
-    """Vertex i's end of a spring in a Jacobi pass: (dlambda, dp_i, |C| / L0; the strain only when
+def jacobi_term(params: Params, inv_dt2: float, p_i: wp.vec3, w_i: float, p_j: wp.vec3, w_j: float, s: int,
+                rest: float, scale: float, lam: float, report: int):
+    """Vertex i's end of spring s in a Jacobi pass: (dlambda, dp_i, |C| / L0; the strain only when
     `report`, else 0: it costs a division a spring). Both ends evaluate the same operands in the
-    same order (d and -d have the same length), so they agree on dlambda bit for bit without
-    atomics, and each end can keep its own copy of the multiplier."""
+    same order, so they agree on dlambda without atomics."""
     d = p_i - p_j
     length = length_approx(d)  # solver.approx: no slow-path calls
     alpha = params.bending_compliance
-    if structural:
+    if s < params.n_structural:
         alpha = params.structural_compliance
     alpha_t = alpha * inv_dt2
     denom = wp.min(w_i, w_j) + wp.max(w_i, w_j) + alpha_t  # same sum at both ends
@@ -290,40 +289,35 @@ def jacobi_term(params: Params, inv_dt2: float, p_i: wp.vec3, w_i: float, p_j: w
 @wp.func
 def jacobi_vertex(
     params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=float), spring_offsets: wp.array(dtype=int),
-    spring_bending: wp.array(dtype=int), spring_other: wp.array(dtype=int), spring_rest: wp.array(dtype=wp.vec2),
-    mass_scale: float, rest_scale: float, p_in: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3),
-    shift: float, pending: int, lambda_in: wp.array(dtype=float), lambda_out: wp.array(dtype=float), report: int,
-    i: int, first: int, step: int,
+    spring_other: wp.array(dtype=int), spring_index: wp.array(dtype=int), rest_length: wp.array(dtype=float),
+    jacobi_scale: wp.array(dtype=float), mass_scale: float, rest_scale: float, p_in: wp.array(dtype=wp.vec3),
+    grad: wp.array(dtype=wp.vec3), shift: float, pending: int, lambda_in: wp.array(dtype=float),
+    lambda_out: wp.array(dtype=float), report: int, i: int, first: int, step: int,
 ):
     """Vertex i's Jacobi spring pass over its springs first, first + step, ... (its CSR row; 0, 1:
     all of them), after the pending volume correction `shift` (pending 0: none): its position
     p_i, the sum dp of those springs' corrections (the new position is p_i + dp) and (when
-    `report`) their largest |C| / L0; updates the row's multipliers.
-
-    Everything a row entry e needs but the other end's position is stored per entry, in row
-    order: spring_rest[e] = (rest length, Jacobi scale) and the multiplier lambda[e], one copy at
-    each end (jacobi_term: both compute the same dlambda). So the loads are contiguous; indexed by
-    spring, as before session 11, they were gathers from all over the colour-sorted spring arrays.
-    (Taking four springs at a time, loads first, made the pass slower on an H200: 0.63 against
-    0.50 ms a frame at 100k, 4.4 against 3.0 at 1M; session 4. Unrolling all 12 with the
-    multiplier stores after the loop was slower too on an H100, 0.70 against 0.45 ms at 100k;
-    session 7. What held each spring's loads back was the IEEE division and square root's
-    slow-path calls: solver.approx.)"""
+    `report`) their largest |C| / L0; writes the multipliers of the springs it owns (the
+    lower-numbered end). (Taking four springs at a time, loads first, made the pass slower on an
+    H200: 0.63 against 0.50 ms a frame at 100k, 4.4 against 3.0 at 1M; session 4. Unrolling all
+    12 with the multiplier stores after the loop was slower too on an H100, 0.70 against 0.45 ms
+    at 100k; session 7. What held each spring's loads back was the IEEE division and square
+    root's slow-path calls: solver.approx.)"""
     w_i = wp.div_approx(inv_mass_rest[i], mass_scale)
     p_i = corrected(p_in, grad, inv_mass_rest, i, shift, pending)
-    bending = spring_bending[i]  # the row's structural entries come first
     dp = wp.vec3(0.0)
     worst = float(0.0)
     for e in range(spring_offsets[i] + first, spring_offsets[i + 1], step):
         j = spring_other[e]
-        rest = spring_rest[e]
-        lam = lambda_in[e]
+        s = spring_index[e]
+        lam = lambda_in[s]
         dlam, g, strain = jacobi_term(params, inv_dt2, p_i, w_i, corrected(p_in, grad, inv_mass_rest, j, shift, pending),
-                                      wp.div_approx(inv_mass_rest[j], mass_scale), e < bending, rest[0] * rest_scale,
-                                      rest[1], lam, report)
+                                      wp.div_approx(inv_mass_rest[j], mass_scale), s, rest_length[s] * rest_scale,
+                                      jacobi_scale[s], lam, report)
         dp += g
         worst = wp.max(worst, strain)
-        lambda_out[e] = lam + dlam
+        if i < j:
+            lambda_out[s] = lam + dlam  # one writer per spring: the lower-numbered end
     return p_i, dp, worst
 
 
@@ -334,9 +328,10 @@ def project_springs_fused(
     inv_dt2: float,
     inv_mass_rest: wp.array(dtype=float),
     spring_offsets: wp.array(dtype=int),
-    spring_bending: wp.array(dtype=int),
     spring_other: wp.array(dtype=int),
-    spring_rest: wp.array(dtype=wp.vec2),  # per row entry: (rest length, Jacobi scale)
+    spring_index: wp.array(dtype=int),
+    rest_length: wp.array(dtype=float),
+    jacobi_scale: wp.array(dtype=float),
     width: int,
     report: int,
     # State in:
@@ -347,7 +342,7 @@ def project_springs_fused(
     count: int,
     volume_lambda: wp.array(dtype=wp.float64),  # [k] before this step; [k + 1] written here
     k: int,
-    lambda_in: wp.array(dtype=float),  # (2S,) per row entry
+    lambda_in: wp.array(dtype=float),
     # State out:
     p_out: wp.array(dtype=wp.vec3),
     lambda_out: wp.array(dtype=float),
@@ -359,8 +354,8 @@ def project_springs_fused(
     b = body[0]
     dlam_v = take_volume_step(params, inv_dt2, b, partials, count, volume_lambda, k, i)
     if i < p_in.shape[0]:
-        p_i, dp, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_bending, spring_other,
-                                       spring_rest, float(b.mass_scale), float(b.rest_scale), p_in, grad,
+        p_i, dp, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                                       rest_length, jacobi_scale, float(b.mass_scale), float(b.rest_scale), p_in, grad,
                                        float(dlam_v / b.mass_scale), count, lambda_in, lambda_out, report, i, 0, 1)
         p_out[i] = p_i + dp
         if report != 0:
@@ -378,9 +373,10 @@ def project_springs_split(
     inv_dt2: float,
     inv_mass_rest: wp.array(dtype=float),
     spring_offsets: wp.array(dtype=int),
-    spring_bending: wp.array(dtype=int),
     spring_other: wp.array(dtype=int),
-    spring_rest: wp.array(dtype=wp.vec2),  # per row entry: (rest length, Jacobi scale)
+    spring_index: wp.array(dtype=int),
+    rest_length: wp.array(dtype=float),
+    jacobi_scale: wp.array(dtype=float),
     report: int,
     # State in:
     body: wp.array(dtype=Body),
@@ -390,7 +386,7 @@ def project_springs_split(
     count: int,
     volume_lambda: wp.array(dtype=wp.float64),
     k: int,
-    lambda_in: wp.array(dtype=float),  # (2S,) per row entry
+    lambda_in: wp.array(dtype=float),
     # State out:
     p_out: wp.array(dtype=wp.vec3),
     lambda_out: wp.array(dtype=float),
@@ -410,8 +406,8 @@ def project_springs_split(
     p_i = wp.vec3(0.0)
     dp = wp.vec3(0.0)
     if i < p_in.shape[0]:
-        p_i, dp, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_bending, spring_other,
-                                       spring_rest, float(b.mass_scale), float(b.rest_scale), p_in, grad,
+        p_i, dp, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                                       rest_length, jacobi_scale, float(b.mass_scale), float(b.rest_scale), p_in, grad,
                                        float(dlam_v / b.mass_scale), count, lambda_in, lambda_out, report, i,
                                        lane % wp.static(SPLIT_LANES), wp.static(SPLIT_LANES))
         if report != 0:

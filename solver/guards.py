@@ -30,17 +30,17 @@ def check_frame(body: wp.array(dtype=Body), x: wp.array(dtype=wp.vec3), v: wp.ar
                 x_before: wp.array(dtype=wp.vec3), body_before: wp.array(dtype=Body),
                 face_offsets: wp.array(dtype=int),
                 face_pair: wp.array(dtype=wp.vec2i), spring_offsets: wp.array(dtype=int),
-                spring_bending: wp.array(dtype=int), spring_other: wp.array(dtype=int),
-                spring_rest: wp.array(dtype=wp.vec2), check_strain: int,
+                spring_other: wp.array(dtype=int), spring_index: wp.array(dtype=int),
+                rest_length: wp.array(dtype=float), n_structural: int,
                 verdict: wp.array(dtype=float)):
     i = wp.tid()
     b = body[0]
-    # Strain of the final shape's structural springs (the solver's own residual is taken inside
-    # the last iteration); check_strain 0: none (rubber, whose membrane is not springs).
+    # Strain of the final shape (the solver's own residual is taken inside the last iteration).
     strain = float(0.0)
-    if check_strain != 0:
-        for e in range(spring_offsets[i], spring_bending[i]):
-            rest = spring_rest[e][0] * float(b.rest_scale)
+    for e in range(spring_offsets[i], spring_offsets[i + 1]):
+        s = spring_index[e]
+        if s < n_structural:
+            rest = rest_length[s] * float(b.rest_scale)
             strain = wp.max(strain, wp.abs(wp.length(x[i] - x[spring_other[e]]) - rest) / rest)
     if strain > 0.0:
         wp.atomic_max(verdict, FINAL_STRAIN, strain)

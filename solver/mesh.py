@@ -149,9 +149,7 @@ class Topology:
     n_structural: int
     spring_offsets: np.ndarray  # (N+1,) int32 CSR over vertices
     spring_other: np.ndarray  # (2S,) int32 the other vertex of each incident spring
-    spring_index: np.ndarray  # (2S,) int32 which spring (sorted within a row: structural ones first)
-    spring_bending: np.ndarray  # (N,) int32 the first bending entry of each row (row i's structural
-    #                             springs are spring_offsets[i]:spring_bending[i])
+    spring_index: np.ndarray  # (2S,) int32 which spring
     face_offsets: np.ndarray  # (N+1,) int32 CSR over vertices
     face_pair: np.ndarray  # (3F,2) int32 the other two vertices of an incident face, cyclic order
     face_index: np.ndarray  # (3F,) int32 which face
@@ -220,12 +218,10 @@ def _build_topology(faces: np.ndarray, n_vertices: int) -> Topology:
     face_offsets = np.concatenate([[0], np.cumsum(fcounts)])
 
     scale = 1.0 / np.maximum(counts[springs[:, 0]], counts[springs[:, 1]])
-    structural_counts = np.bincount(ends[sids < n_struct], minlength=n_vertices)
     topo = Topology(
         springs=springs.astype(np.int32), n_structural=n_struct,
         spring_offsets=spring_offsets.astype(np.int32), spring_other=others[order].astype(np.int32),
         spring_index=sids[order].astype(np.int32),
-        spring_bending=(spring_offsets[:-1] + structural_counts).astype(np.int32),
         face_offsets=face_offsets.astype(np.int32), face_pair=pair[forder].astype(np.int32),
         face_index=fids[forder].astype(np.int32), jacobi_scale=scale.astype(np.float32),
         colour_offsets=colour_offsets.astype(np.int64))

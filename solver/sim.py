@@ -129,12 +129,10 @@ class BalloonSim(Commands):
         self.d_inv_mass = arr((1.0 / mass).astype(np.float32), float)
         self.d_rest_length = arr(rest.astype(np.float32), float)
         self.d_rest_offset = wp.zeros(len(v), dtype=wp.vec3, device=dev)  # set by reset() (mass-weighted CoM)
+        self.d_jacobi_scale = arr(topo.jacobi_scale, float)
         self.d_spring_offsets = arr(topo.spring_offsets, int)
-        self.d_spring_bending = arr(topo.spring_bending, int)
         self.d_spring_other = arr(topo.spring_other, int)
-        # per row entry, in row order (the Jacobi pass's loads are then contiguous; constraints.jacobi_vertex)
-        self.d_spring_rest = arr(np.stack([rest[topo.spring_index], topo.jacobi_scale[topo.spring_index]], axis=1)
-                                 .astype(np.float32), wp.vec2)
+        self.d_spring_index = arr(topo.spring_index, int)
         self.d_face_offsets = arr(topo.face_offsets, int)
         self.d_face_pair = arr(topo.face_pair, wp.vec2i)
         self.d_springs = arr(topo.springs, wp.vec2i)
@@ -163,10 +161,7 @@ class BalloonSim(Commands):
         self.p = [wp.zeros(n, dtype=wp.vec3, device=dev) for _ in range(2)]
         self.p_pred = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.v_forced = wp.zeros(n, dtype=wp.vec3, device=dev)
-        # multipliers: Jacobi keeps one per row entry (2S, a copy at each end), Gauss-Seidel one per
-        # spring (the first S)
-        self.lam = [wp.zeros(2 * s, dtype=float, device=dev) for _ in range(2)]
-        self.lam_springs = [a[:s] for a in self.lam]
+        self.lam = [wp.zeros(s, dtype=float, device=dev) for _ in range(2)]
         self.normal = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.grad = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.weight_cols = wp.zeros((1, n), dtype=wp.float64, device=dev)
@@ -434,8 +429,8 @@ class BalloonSim(Commands):
         wp.launch(guards.check_frame, self.n_vertices, device=self.device,
                   inputs=[self.body, self.x, self.v, self.backup[0], self.backup[2], self.d_face_offsets,
                           self.d_face_pair,
-                          self.d_spring_offsets, self.d_spring_bending, self.d_spring_other, self.d_spring_rest,
-                          0 if self.rubber else 1],
+                          self.d_spring_offsets, self.d_spring_other, self.d_spring_index, self.d_rest_length,
+                          0 if self.rubber else self.topology.n_structural],
                   outputs=[self.verdict])
         bad_vertices, speed, bad_body, flipped, strain = self.verdict.numpy()
         if bad_vertices > 0:
@@ -474,12 +469,12 @@ class BalloonSim(Commands):
         n = self.n_vertices
         inv_h2 = 1.0 / (h * h)
         p_a, p_b = self.p
-        l_a, l_b = self.lam if self.cfg.solver.method == "jacobi" else self.lam_springs
+        l_a, l_b = self.lam
         if self.block_loop:  # the whole substep in one launch (block_loop.py)
             def inputs(team):
                 return [prm, h, h, inv_h2, inv_h2, self.cfg.solver.damping, self.d_rest_offset,
-                        self.d_inv_mass, self.d_spring_offsets, self.d_spring_bending, self.d_spring_other,
-                        self.d_spring_rest, self.d_rest_length, self.d_springs, self.d_colour_offsets,
+                        self.d_inv_mass, self.d_spring_offsets, self.d_spring_other, self.d_spring_index,
+                        self.d_rest_length, self.d_jacobi_scale, self.d_springs, self.d_colour_offsets,
                         self.d_face_offsets, self.d_face_pair, self.d_pair_area,
                         self.cfg.shell.min_area_fraction, self.cfg.solver.iterations,
                         int(self.cfg.solver.method == "jacobi"), team, self.d_mass, self.d_geo,
@@ -569,8 +564,8 @@ class BalloonSim(Commands):
     def _jacobi_pass(self, inv_h2, p_in, p_out, lam_in, lam_out, last, partials, count, k):
         """One Jacobi spring pass, applying first the volume step pending in `partials` (count 0: none)."""
         w = self.width
-        model = [self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_bending,
-                 self.d_spring_other, self.d_spring_rest]
+        model = [self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
+                 self.d_spring_index, self.d_rest_length, self.d_jacobi_scale]
         state = [self.body, p_in, self.grad, partials, count, self.volume_lambda, k, lam_in]
         if self.jacobi_split:
             blocks = n_blocks(self.n_vertices, constraints.SPLIT_VERTICES)

@@ -77,7 +77,7 @@ def test_colour_launches_sweep_what_the_serial_sweep_does():
     dev, co = sim.device, sim.colour_offsets
     outs = []
     for serial in (True, False):
-        p, lam = wp.clone(sim.x), wp.zeros_like(sim.lam_springs[0])
+        p, lam = wp.clone(sim.x), wp.zeros_like(sim.lam[0])
         res = wp.zeros(1, dtype=float, device=dev)
         common = [sim.params, 3600.0, sim.d_inv_mass, sim.d_springs, sim.d_rest_length]
         if serial:
@@ -121,8 +121,8 @@ def test_split_pass_matches_fused(pending, monkeypatch):
     assert count == (sim.blocks if pending == "block partials" else 1)
     if pending == "none":
         count = 0
-    model = [sim.params, 3600.0, sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_bending, sim.d_spring_other,
-             sim.d_spring_rest]
+    model = [sim.params, 3600.0, sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index,
+             sim.d_rest_length, sim.d_jacobi_scale]
     outs = []
     for split in (False, True):
         p_out, lam_out = wp.zeros_like(p_in), wp.zeros_like(lam_in)
@@ -143,24 +143,3 @@ def test_split_pass_matches_fused(pending, monkeypatch):
     np.testing.assert_array_equal(r1, r0)
     np.testing.assert_array_equal(v1, v0)
     assert np.abs(p1 - p0).max() <= 2 * np.finfo(np.float32).eps * np.abs(p0).max()  # (measured: 1 ulp)
-
-
-@pytest.mark.parametrize("block_loop", [True, False])
-def test_jacobi_multiplier_copies_agree_at_both_ends(block_loop):
-    """A Jacobi pass keeps each spring's multiplier once per CSR row entry, a copy at each end,
-    and each end updates its own copy from its own loads (constraints.jacobi_vertex: contiguous
-    loads instead of gathers by spring). That is only the per-spring multiplier if both ends
-    compute the same dlambda bit for bit: the same operands in the same order (jacobi_term:
-    |d| = |-d|, min + max of the inverse masses). After substeps of a changing shape, with volume
-    steps pending inside the passes, the two copies of every spring agree exactly."""
-    sim = make_sim(mesh={"path": "icosphere:3", "size": 0.2}, solver={"method": "jacobi", "guards": False,
-                                                                     "iterations": 4})
-    sim.block_loop = block_loop
-    inflate_then_release(sim, 0.2, 4, 2)
-    entry_spring = sim.topology.spring_index
-    order = np.argsort(entry_spring, kind="stable")  # the two entries of spring s: order[2s], order[2s + 1]
-    assert np.array_equal(entry_spring[order], np.repeat(np.arange(len(sim.topology.springs)), 2))
-    for lam in sim.lam:  # both buffers were written by this substep's passes
-        copies = lam.numpy()[order].reshape(-1, 2)
-        assert np.count_nonzero(copies[:, 0]) > 0.9 * len(copies)
-        np.testing.assert_array_equal(copies[:, 0], copies[:, 1])
