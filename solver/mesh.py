@@ -154,10 +154,15 @@ class Topology:
     face_pair: np.ndarray  # (3F,2) int32 the other two vertices of an incident face, cyclic order
     face_index: np.ndarray  # (3F,) int32 which face
     jacobi_scale: np.ndarray  # (S,) float32 1 / max(degree of the two ends): keeps Jacobi stable
+    jacobi_springs: np.ndarray  # (S,) int32 where a Jacobi pass keeps per-spring data: slot k holds
+    #                             spring jacobi_springs[k] (each kind by lower end, then upper end;
+    #                             structural slots first, so slot < n_structural still means structural)
+    jacobi_index: np.ndarray  # (2S,) int32 the Jacobi slot of each CSR entry's spring
     colour_offsets: np.ndarray  # (C+1, 2): colour c = springs[o[c,0]:o[c+1,0]] (structural) and
     #                             springs[o[c,1]:o[c+1,1]] (bending); no two springs of a colour share a vertex
 
 
+WARP = 32  # threads a GPU runs in lockstep (one vertex each in the Jacobi pass)
 _TOPOLOGIES: dict = {}  # (vertices, faces' shape, digest) -> Topology, newest last
 _CACHED_SPRINGS = 2_000_000  # older topologies stay while all together hold fewer springs (host memory)
 
@@ -218,12 +223,24 @@ def _build_topology(faces: np.ndarray, n_vertices: int) -> Topology:
     face_offsets = np.concatenate([[0], np.cumsum(fcounts)])
 
     scale = 1.0 / np.maximum(counts[springs[:, 0]], counts[springs[:, 1]])
+    # Gauss-Seidel wants each colour contiguous, which spreads one vertex's 12 springs over ~28
+    # colour runs. A Jacobi pass reads each entry's multiplier, rest length and scale by spring, so
+    # it keeps them in an order of its own: each kind by the GPU warp (32 rows) of its lower end,
+    # then of its upper end, so the springs a warp's rows share with another warp are contiguous
+    # too. A warp then touches 53-66 32-byte sectors of each such array instead of 77-127
+    # (icosphere:4 to 1M vertices; python -m bench.gather_locality).
+    lo, hi = springs.min(axis=1), springs.max(axis=1)
+    kinds = [np.arange(n_struct), np.arange(n_struct, len(springs))]
+    jacobi_springs = np.concatenate([k[np.lexsort((hi[k], lo[k], hi[k] // WARP, lo[k] // WARP))] for k in kinds])
+    jacobi_slot = np.empty(len(springs), dtype=np.int64)
+    jacobi_slot[jacobi_springs] = np.arange(len(springs))
     topo = Topology(
         springs=springs.astype(np.int32), n_structural=n_struct,
         spring_offsets=spring_offsets.astype(np.int32), spring_other=others[order].astype(np.int32),
         spring_index=sids[order].astype(np.int32),
         face_offsets=face_offsets.astype(np.int32), face_pair=pair[forder].astype(np.int32),
         face_index=fids[forder].astype(np.int32), jacobi_scale=scale.astype(np.float32),
+        jacobi_springs=jacobi_springs.astype(np.int32), jacobi_index=jacobi_slot[sids[order]].astype(np.int32),
         colour_offsets=colour_offsets.astype(np.int64))
     for a in vars(topo).values():
         if isinstance(a, np.ndarray):
