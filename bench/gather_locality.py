@@ -11,7 +11,8 @@ pays for at scale). Counted per warp, averaged over the mesh:
                Gauss-Seidel colour order the springs are numbered in, and by the Jacobi slot order
                (mesh.Topology.jacobi_springs)
   positions    a 12-byte array indexed by the other end of each row entry (positions; inverse
-               masses and grad V follow the same indices)
+               masses and grad V follow the same indices), in the solver's vertex numbering
+               (mesh.locality_order) and in the one the mesh came in
 
     python -m bench.gather_locality [--meshes icosphere:4,icosphere:7,sphere:100000]
 """
@@ -35,14 +36,19 @@ def sectors_per_warp(offsets: np.ndarray, index: np.ndarray, element_bytes: int,
     return len(np.unique(key)) / (int(w.max()) + 1)
 
 
-def measure(topo) -> dict:
-    return {"spring_data_colour_order": sectors_per_warp(topo.spring_offsets, topo.spring_index, 4),
-            "spring_data_jacobi_order": sectors_per_warp(topo.spring_offsets, topo.jacobi_index, 4),
-            "positions": sectors_per_warp(topo.spring_offsets, topo.spring_other, 12)}
+def measure(topo, source_topo=None) -> dict:
+    """`topo`: the solver's (vertices renumbered by mesh.locality_order); `source_topo`: the
+    same mesh in its file's or generator's numbering, for the positions before renumbering."""
+    r = {"spring_data_colour_order": sectors_per_warp(topo.spring_offsets, topo.spring_index, 4),
+         "spring_data_jacobi_order": sectors_per_warp(topo.spring_offsets, topo.jacobi_index, 4),
+         "positions": sectors_per_warp(topo.spring_offsets, topo.spring_other, 12)}
+    if source_topo is not None:
+        r["positions_source_numbering"] = sectors_per_warp(source_topo.spring_offsets, source_topo.spring_other, 12)
+    return r
 
 
 def main(argv=None) -> int:
-    from solver.mesh import build_topology
+    from solver.mesh import build_topology, load_source_mesh
 
     from .common import load_mesh_cached, log
 
@@ -52,7 +58,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     for name in args.meshes.split(","):
         m = load_mesh_cached(name, 0.28, False)
-        r = measure(build_topology(np.asarray(m.faces), len(m.vertices)))
+        src = load_source_mesh(name, 0.28)
+        r = measure(build_topology(np.asarray(m.faces), len(m.vertices)),
+                    build_topology(np.asarray(src.faces), len(src.vertices)))
         log(f"{name} N={len(m.vertices)}: sectors a warp touches: " + ", ".join(f"{k} {v:.0f}" for k, v in r.items()))
     return 0
 

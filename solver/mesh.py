@@ -21,6 +21,8 @@ class ShellMesh:
     vertices: np.ndarray  # (N,3) float64, m
     faces: np.ndarray  # (F,3) int32, outward (counter-clockwise seen from outside)
     source: str
+    source_index: np.ndarray | None = None  # (N,) vertex i is vertex source_index[i] of the source
+    #                                         (file or generator); None: the same numbering
 
     @property
     def volume(self) -> float:
@@ -60,7 +62,37 @@ def fibonacci_sphere(n: int, radius: float = 1.0) -> tuple[np.ndarray, np.ndarra
     return v, f
 
 
+def locality_order(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """A numbering of the vertices in which neighbours have near numbers: reverse Cuthill-McKee
+    on the edge graph (SciPy), returned as new -> old. The kernels gather each vertex's
+    neighbours, and a GPU warp runs 32 consecutive vertices: in this order their neighbours'
+    positions fall in 69-78 32-byte sectors a warp instead of 94-182 (icosphere by height,
+    Fibonacci spiral; bench.gather_locality). Its level sets are bands, so the CPU threads'
+    contiguous halves stay disjoint regions (block_loop.Team)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+    n = len(vertices)
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]).astype(np.int64)
+    graph = coo_matrix((np.ones(len(e), dtype=np.int8), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+    graph = (graph + graph.T).tocsr()
+    return np.asarray(reverse_cuthill_mckee(graph, symmetric_mode=True), dtype=np.int64)
+
+
+def _renumbered(mesh: ShellMesh) -> ShellMesh:
+    order = locality_order(mesh.vertices, mesh.faces)
+    new_index = np.empty_like(order)
+    new_index[order] = np.arange(len(order))
+    return ShellMesh(mesh.vertices[order], new_index[mesh.faces].astype(np.int32), mesh.source, order)
+
+
 def load_mesh(path: str, size: float, fill_holes: bool = False) -> ShellMesh:
+    """Load a closed shell (load_source_mesh) with its vertices renumbered for locality
+    (locality_order; ShellMesh.source_index maps back)."""
+    return _renumbered(load_source_mesh(path, size, fill_holes))
+
+
+def load_source_mesh(path: str, size: float, fill_holes: bool = False) -> ShellMesh:
     """Load a closed shell, merged by position, checked, centred and scaled so its largest
     extent is `size` metres. `path` may be "icosphere:SUBDIV" or "sphere:VERTICES"."""
     generated = {"sphere": (fibonacci_sphere, "VERTICES", 12, 4_000_000, 100000),

@@ -278,7 +278,8 @@ class BalloonSim(Commands):
             return int(np.argmin(self.mesh.vertices[:, 2]))
         if idx >= self.n_vertices:
             raise CommandError(f"outlet.vertex {idx} is out of range (mesh has {self.n_vertices} vertices)")
-        return idx
+        return self.sim_vertex(idx)
+
 
     def _upload_control(self):
         if not self._control_dirty:
@@ -676,7 +677,9 @@ class BalloonSim(Commands):
         mesh = load_mesh(path, self.cfg.mesh.size, self.cfg.mesh.fill_holes)
         outlet = self.cfg.outlet.vertex
         if outlet >= 0:  # the configured outlet (used at reset): the same point of the rest shape
-            outlet = int(np.argmin(np.linalg.norm(mesh.vertices - self.mesh.vertices[outlet], axis=1)))
+            here = self.mesh.vertices[self.sim_vertex(outlet)]
+            nearest = int(np.argmin(np.linalg.norm(mesh.vertices - here, axis=1)))
+            outlet = nearest if mesh.source_index is None else int(mesh.source_index[nearest])
         new = BalloonSim(self.cfg.replace(mesh={"path": path}, outlet={"vertex": outlet}), mesh)
         new.fused, new.block_loop = new.fused and self.fused, new.block_loop and self.block_loop  # (tests turn them off)
         remesh.transfer(self, new)
