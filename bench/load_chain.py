@@ -212,7 +212,7 @@ def measure(mesh: str, device: str) -> dict:
     rng = np.random.default_rng(0)
     p_in.assign(sim.x.numpy() + rng.normal(0.0, 1e-4, (n, 3)).astype(np.float32))
     alpha_t = 1e-9
-    model = [sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_jacobi_index, sim.d_jacobi_rest,
+    model = [sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index, sim.d_rest_length,
              sim.d_jacobi_scale, alpha_t]
     rows = {}
     nxt = wp.array(rng.permutation(n).astype(np.int32), dtype=int, device=device)

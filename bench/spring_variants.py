@@ -283,8 +283,7 @@ def measure(mesh: str, device: str) -> dict:
     sim.step()
     topo, n = sim.topology, sim.n_vertices
     rest = sim.d_rest_length.numpy()
-    scale = topo.jacobi_scale  # by spring (the sim's device copy is in Jacobi slot order)
-    gs_scale = wp.array(scale, dtype=float, device=device)
+    scale = sim.d_jacobi_scale.numpy()
     ent = np.zeros(len(topo.spring_other), dtype=Entry.numpy_dtype())
     ent["other"] = topo.spring_other
     ent["spring"] = topo.spring_index
@@ -308,8 +307,8 @@ def measure(mesh: str, device: str) -> dict:
     rows["real+volume"] = graph_time(device, lambda: sim._jacobi_pass(inv_h2, p_in, p_out, l_in, l_out, False,
                                                                        sim.volume_sums2, 1, 0))
     rows["plain"] = graph_time(device, lambda: wp.launch(
-        plain_pass, n, inputs=[sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_jacobi_index,
-                               sim.d_jacobi_rest, sim.d_jacobi_scale, alpha_t, p_in, l_in],
+        plain_pass, n, inputs=[sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index,
+                               sim.d_rest_length, sim.d_jacobi_scale, alpha_t, p_in, l_in],
         outputs=[p_out, l_out], device=device))
     # per spring, then a contiguous gather: two launches a pass, no dependent index loads
     e_of = np.empty((len(topo.springs), 2), dtype=np.int32)
@@ -323,22 +322,22 @@ def measure(mesh: str, device: str) -> dict:
 
     def two_pass(out):
         wp.launch(per_spring_pass, len(topo.springs), inputs=[sim.d_inv_mass, sim.d_springs, sim.d_rest_length,
-                                                            gs_scale, slot, alpha_t, p_in, l_in],
+                                                            sim.d_jacobi_scale, slot, alpha_t, p_in, l_in],
                   outputs=[corr, l_out], device=device)
         wp.launch(gather_pass, n, inputs=[sim.d_spring_offsets, corr, p_in], outputs=[out], device=device)
 
     rows["per_spring+gather"] = graph_time(device, lambda: two_pass(p_out))  # us per pass (both launches)
     ref3 = wp.zeros_like(p_out)
-    wp.launch(plain_pass, n, inputs=[sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_jacobi_index,
-                                     sim.d_jacobi_rest, sim.d_jacobi_scale, alpha_t, p_in, l_in],
+    wp.launch(plain_pass, n, inputs=[sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index,
+                                     sim.d_rest_length, sim.d_jacobi_scale, alpha_t, p_in, l_in],
               outputs=[ref3, l_out], device=device)
     two_pass(p_out)
     rows["per_spring_max_abs_diff_vs_plain"] = float(np.abs(ref3.numpy() - p_out.numpy()).max())
     # the same kernel in blocks of 64 (2.6k vertices: 41 multiprocessors instead of 11, if the
     # pass is bound by each multiprocessor's uncoalesced gathers rather than by latency)
     rows["plain_block64"] = graph_time(device, lambda: wp.launch(
-        plain_pass, n, inputs=[sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_jacobi_index,
-                               sim.d_jacobi_rest, sim.d_jacobi_scale, alpha_t, p_in, l_in],
+        plain_pass, n, inputs=[sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index,
+                               sim.d_rest_length, sim.d_jacobi_scale, alpha_t, p_in, l_in],
         outputs=[p_out, l_out], device=device, block_dim=64))
     rows["packed"] = graph_time(device, lambda: wp.launch(
         packed_pass, n, inputs=[sim.d_spring_offsets, entries, alpha_t, p4, l_in], outputs=[p4_out, l_out],

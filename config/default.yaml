@@ -52,7 +52,7 @@ balloon_sim:
       area: 2.0e-05  # m^2 (5 mm diameter neck) [applied at the next reset]
       discharge_coefficient: 1.0  # C_d of the orifice (paper: 1) [applied at the next reset]
       flow_model: isentropic  # "isentropic" (compressible, chokes) or "bernoulli" (paper, Mach < 0.3) [applied at the next reset]
-      vertex: -1  # start outlet vertex, as the mesh file (or generator) numbers it; -1 = lowest vertex (-z) [applied at the next reset]
+      vertex: -1  # start outlet vertex; -1 = lowest vertex (-z) of the start mesh [applied at the next reset]
     forces:
       gravity: [0.0, 0.0, -9.80665]  # m/s^2, world frame (z up, REP 103) [applied at the next reset]
       buoyancy: true  # apply the buoyancy of the displaced air [applied at the next reset]

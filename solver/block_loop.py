@@ -279,10 +279,9 @@ def _substep_kernel(block_sums: bool):
         inv_mass_rest: wp.array(dtype=float),
         spring_offsets: wp.array(dtype=int),
         spring_other: wp.array(dtype=int),
-        jacobi_index: wp.array(dtype=int),  # Jacobi: each entry's slot (mesh.Topology.jacobi_springs)
-        jacobi_rest: wp.array(dtype=float),  # by slot
-        jacobi_scale: wp.array(dtype=float),  # by slot
-        rest_length: wp.array(dtype=float),  # Gauss-Seidel: by spring
+        spring_index: wp.array(dtype=int),
+        rest_length: wp.array(dtype=float),
+        jacobi_scale: wp.array(dtype=float),
         springs: wp.array(dtype=wp.vec2i),  # sorted by colour (Gauss-Seidel)
         colour_offsets: wp.array(dtype=wp.vec2i),  # (C+1,) each colour's structural and bending runs
         face_offsets: wp.array(dtype=int),
@@ -388,12 +387,12 @@ def _substep_kernel(block_sums: bool):
             last = int(it == iterations - 1)  # only the last iteration's strain is reported
             if jacobi != 0:
                 if odd == 0:
-                    worst = jacobi_phase(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, jacobi_index,
-                                         jacobi_rest, jacobi_scale, mass_scale, rest_scale, p_a, grad, lambda_a,
+                    worst = jacobi_phase(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                                         rest_length, jacobi_scale, mass_scale, rest_scale, p_a, grad, lambda_a,
                                          p_b, lambda_b, last, lane, team)
                 else:
-                    worst = jacobi_phase(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, jacobi_index,
-                                         jacobi_rest, jacobi_scale, mass_scale, rest_scale, p_b, grad, lambda_b,
+                    worst = jacobi_phase(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                                         rest_length, jacobi_scale, mass_scale, rest_scale, p_b, grad, lambda_b,
                                          p_a, lambda_a, last, lane, team)
                 block_barrier(team)
             else:

@@ -32,24 +32,6 @@ def quat_rotate(q, v):
 
 
 class Commands:
-    # The simulators number vertices for locality (mesh.locality_order): commands, state() and
-    # vertices() use that numbering (self.mesh's), the config's outlet.vertex the mesh file's (or
-    # generator's), which is where a number written into a config comes from.
-    def sim_vertex(self, source_index: int) -> int:
-        order = self.mesh.source_index
-        if order is None:
-            return int(source_index)
-        inverse = self.__dict__.get("_sim_of_source")
-        if inverse is None:
-            inverse = np.empty_like(order)
-            inverse[order] = np.arange(len(order))
-            self._sim_of_source = inverse
-        return int(inverse[source_index])
-
-    def source_vertex(self, sim_index: int) -> int:
-        order = self.mesh.source_index
-        return int(sim_index) if order is None else int(order[sim_index])
-
     def inflate(self, rate: float):
         """Gas inflow in mol/s (0 stops). Negative values are refused: use the outlet to release."""
         rate = finite(rate, "inflate rate")
@@ -93,8 +75,6 @@ class Commands:
         self._set(jet_direction=tuple(d / np.linalg.norm(d)))
 
     def set_outlet_vertex(self, index: int):
-        """Move the outlet to vertex `index` of the simulator's mesh (self.mesh, vertices(): the
-        file's vertices renumbered for locality; sim_vertex maps a file index)."""
         if not 0 <= int(index) < self.n_vertices:
             raise CommandError(f"outlet vertex {index} is out of range 0..{self.n_vertices - 1}")
         self._set(outlet_vertex=int(index))

@@ -81,7 +81,7 @@ class OutletConfig:
     area: float = 2.0e-5  # m^2 (5 mm diameter neck)
     discharge_coefficient: float = 1.0  # C_d of the orifice (paper: 1)
     flow_model: str = "isentropic"  # "isentropic" (compressible, chokes) or "bernoulli" (paper, Mach < 0.3)
-    vertex: int = -1  # start outlet vertex, as the mesh file (or generator) numbers it; -1 = lowest vertex (-z)
+    vertex: int = -1  # start outlet vertex; -1 = lowest vertex (-z) of the start mesh
 
 
 @dataclass

@@ -21,8 +21,6 @@ class ShellMesh:
     vertices: np.ndarray  # (N,3) float64, m
     faces: np.ndarray  # (F,3) int32, outward (counter-clockwise seen from outside)
     source: str
-    source_index: np.ndarray | None = None  # (N,) vertex i is vertex source_index[i] of the source
-    #                                         (file or generator); None: the same numbering
 
     @property
     def volume(self) -> float:
@@ -62,37 +60,7 @@ def fibonacci_sphere(n: int, radius: float = 1.0) -> tuple[np.ndarray, np.ndarra
     return v, f
 
 
-def locality_order(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """A numbering of the vertices in which neighbours have near numbers: reverse Cuthill-McKee
-    on the edge graph (SciPy), returned as new -> old. The kernels gather each vertex's
-    neighbours, and a GPU warp runs 32 consecutive vertices: in this order their neighbours'
-    positions fall in 69-78 32-byte sectors a warp instead of 94-182 (icosphere by height,
-    Fibonacci spiral; bench.gather_locality). Its level sets are bands, so the CPU threads'
-    contiguous halves stay disjoint regions (block_loop.Team)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import reverse_cuthill_mckee
-
-    n = len(vertices)
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]).astype(np.int64)
-    graph = coo_matrix((np.ones(len(e), dtype=np.int8), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
-    graph = (graph + graph.T).tocsr()
-    return np.asarray(reverse_cuthill_mckee(graph, symmetric_mode=True), dtype=np.int64)
-
-
-def _renumbered(mesh: ShellMesh) -> ShellMesh:
-    order = locality_order(mesh.vertices, mesh.faces)
-    new_index = np.empty_like(order)
-    new_index[order] = np.arange(len(order))
-    return ShellMesh(mesh.vertices[order], new_index[mesh.faces].astype(np.int32), mesh.source, order)
-
-
 def load_mesh(path: str, size: float, fill_holes: bool = False) -> ShellMesh:
-    """Load a closed shell (load_source_mesh) with its vertices renumbered for locality
-    (locality_order; ShellMesh.source_index maps back)."""
-    return _renumbered(load_source_mesh(path, size, fill_holes))
-
-
-def load_source_mesh(path: str, size: float, fill_holes: bool = False) -> ShellMesh:
     """Load a closed shell, merged by position, checked, centred and scaled so its largest
     extent is `size` metres. `path` may be "icosphere:SUBDIV" or "sphere:VERTICES"."""
     generated = {"sphere": (fibonacci_sphere, "VERTICES", 12, 4_000_000, 100000),
@@ -186,15 +154,10 @@ class Topology:
     face_pair: np.ndarray  # (3F,2) int32 the other two vertices of an incident face, cyclic order
     face_index: np.ndarray  # (3F,) int32 which face
     jacobi_scale: np.ndarray  # (S,) float32 1 / max(degree of the two ends): keeps Jacobi stable
-    jacobi_springs: np.ndarray  # (S,) int32 where a Jacobi pass keeps per-spring data: slot k holds
-    #                             spring jacobi_springs[k] (each kind by lower end, then upper end;
-    #                             structural slots first, so slot < n_structural still means structural)
-    jacobi_index: np.ndarray  # (2S,) int32 the Jacobi slot of each CSR entry's spring
     colour_offsets: np.ndarray  # (C+1, 2): colour c = springs[o[c,0]:o[c+1,0]] (structural) and
     #                             springs[o[c,1]:o[c+1,1]] (bending); no two springs of a colour share a vertex
 
 
-WARP = 32  # threads a GPU runs in lockstep (one vertex each in the Jacobi pass)
 _TOPOLOGIES: dict = {}  # (vertices, faces' shape, digest) -> Topology, newest last
 _CACHED_SPRINGS = 2_000_000  # older topologies stay while all together hold fewer springs (host memory)
 
@@ -255,24 +218,12 @@ def _build_topology(faces: np.ndarray, n_vertices: int) -> Topology:
     face_offsets = np.concatenate([[0], np.cumsum(fcounts)])
 
     scale = 1.0 / np.maximum(counts[springs[:, 0]], counts[springs[:, 1]])
-    # Gauss-Seidel wants each colour contiguous, which spreads one vertex's 12 springs over ~28
-    # colour runs. A Jacobi pass reads each entry's multiplier, rest length and scale by spring, so
-    # it keeps them in an order of its own: each kind by the GPU warp (32 rows) of its lower end,
-    # then of its upper end, so the springs a warp's rows share with another warp are contiguous
-    # too. A warp then touches 53-66 32-byte sectors of each such array instead of 77-127
-    # (icosphere:4 to 1M vertices; python -m bench.gather_locality).
-    lo, hi = springs.min(axis=1), springs.max(axis=1)
-    kinds = [np.arange(n_struct), np.arange(n_struct, len(springs))]
-    jacobi_springs = np.concatenate([k[np.lexsort((hi[k], lo[k], hi[k] // WARP, lo[k] // WARP))] for k in kinds])
-    jacobi_slot = np.empty(len(springs), dtype=np.int64)
-    jacobi_slot[jacobi_springs] = np.arange(len(springs))
     topo = Topology(
         springs=springs.astype(np.int32), n_structural=n_struct,
         spring_offsets=spring_offsets.astype(np.int32), spring_other=others[order].astype(np.int32),
         spring_index=sids[order].astype(np.int32),
         face_offsets=face_offsets.astype(np.int32), face_pair=pair[forder].astype(np.int32),
         face_index=fids[forder].astype(np.int32), jacobi_scale=scale.astype(np.float32),
-        jacobi_springs=jacobi_springs.astype(np.int32), jacobi_index=jacobi_slot[sids[order]].astype(np.int32),
         colour_offsets=colour_offsets.astype(np.int64))
     for a in vars(topo).values():
         if isinstance(a, np.ndarray):

@@ -188,11 +188,9 @@ class RigidBalloon(Commands):
         for stale in ("outlet_position", "outlet_normal"):  # the last step's; state() derives them until the next
             self.__dict__.pop(stale, None)
         idx = cfg.outlet.vertex
-        if idx >= len(self.mesh.vertices):
-            raise CommandError(f"outlet.vertex {idx} is out of range (mesh has {len(self.mesh.vertices)} vertices)")
         self._control = {"inflow": 0.0, "opening": 0.0, "wind": tuple(cfg.forces.wind), "hold_pressure": None,
                          "jet_direction": (0.0, 0.0, 0.0),
-                         "outlet_vertex": int(np.argmin(self.mesh.vertices[:, 2])) if idx < 0 else self.sim_vertex(idx)}
+                         "outlet_vertex": int(np.argmin(self.mesh.vertices[:, 2])) if idx < 0 else idx}
 
     @property
     def outlet_vertex(self) -> int:

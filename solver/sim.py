@@ -129,14 +129,10 @@ class BalloonSim(Commands):
         self.d_inv_mass = arr((1.0 / mass).astype(np.float32), float)
         self.d_rest_length = arr(rest.astype(np.float32), float)
         self.d_rest_offset = wp.zeros(len(v), dtype=wp.vec3, device=dev)  # set by reset() (mass-weighted CoM)
+        self.d_jacobi_scale = arr(topo.jacobi_scale, float)
         self.d_spring_offsets = arr(topo.spring_offsets, int)
         self.d_spring_other = arr(topo.spring_other, int)
-        # A Jacobi pass's per-spring data in its own order (mesh.Topology.jacobi_springs: a row's
-        # springs near each other, not spread over the colour runs): each entry's slot, the rest
-        # lengths and scales by slot; its multipliers are by slot too
-        self.d_jacobi_index = arr(topo.jacobi_index, int)
-        self.d_jacobi_rest = arr(rest[topo.jacobi_springs].astype(np.float32), float)
-        self.d_jacobi_scale = arr(topo.jacobi_scale[topo.jacobi_springs], float)
+        self.d_spring_index = arr(topo.spring_index, int)
         self.d_face_offsets = arr(topo.face_offsets, int)
         self.d_face_pair = arr(topo.face_pair, wp.vec2i)
         self.d_springs = arr(topo.springs, wp.vec2i)
@@ -278,8 +274,7 @@ class BalloonSim(Commands):
             return int(np.argmin(self.mesh.vertices[:, 2]))
         if idx >= self.n_vertices:
             raise CommandError(f"outlet.vertex {idx} is out of range (mesh has {self.n_vertices} vertices)")
-        return self.sim_vertex(idx)
-
+        return idx
 
     def _upload_control(self):
         if not self._control_dirty:
@@ -434,7 +429,7 @@ class BalloonSim(Commands):
         wp.launch(guards.check_frame, self.n_vertices, device=self.device,
                   inputs=[self.body, self.x, self.v, self.backup[0], self.backup[2], self.d_face_offsets,
                           self.d_face_pair,
-                          self.d_spring_offsets, self.d_spring_other, self.d_jacobi_index, self.d_jacobi_rest,
+                          self.d_spring_offsets, self.d_spring_other, self.d_spring_index, self.d_rest_length,
                           0 if self.rubber else self.topology.n_structural],
                   outputs=[self.verdict])
         bad_vertices, speed, bad_body, flipped, strain = self.verdict.numpy()
@@ -478,9 +473,8 @@ class BalloonSim(Commands):
         if self.block_loop:  # the whole substep in one launch (block_loop.py)
             def inputs(team):
                 return [prm, h, h, inv_h2, inv_h2, self.cfg.solver.damping, self.d_rest_offset,
-                        self.d_inv_mass, self.d_spring_offsets, self.d_spring_other, self.d_jacobi_index,
-                        self.d_jacobi_rest, self.d_jacobi_scale, self.d_rest_length, self.d_springs,
-                        self.d_colour_offsets,
+                        self.d_inv_mass, self.d_spring_offsets, self.d_spring_other, self.d_spring_index,
+                        self.d_rest_length, self.d_jacobi_scale, self.d_springs, self.d_colour_offsets,
                         self.d_face_offsets, self.d_face_pair, self.d_pair_area,
                         self.cfg.shell.min_area_fraction, self.cfg.solver.iterations,
                         int(self.cfg.solver.method == "jacobi"), team, self.d_mass, self.d_geo,
@@ -571,7 +565,7 @@ class BalloonSim(Commands):
         """One Jacobi spring pass, applying first the volume step pending in `partials` (count 0: none)."""
         w = self.width
         model = [self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
-                 self.d_jacobi_index, self.d_jacobi_rest, self.d_jacobi_scale]
+                 self.d_spring_index, self.d_rest_length, self.d_jacobi_scale]
         state = [self.body, p_in, self.grad, partials, count, self.volume_lambda, k, lam_in]
         if self.jacobi_split:
             blocks = n_blocks(self.n_vertices, constraints.SPLIT_VERTICES)
@@ -677,9 +671,7 @@ class BalloonSim(Commands):
         mesh = load_mesh(path, self.cfg.mesh.size, self.cfg.mesh.fill_holes)
         outlet = self.cfg.outlet.vertex
         if outlet >= 0:  # the configured outlet (used at reset): the same point of the rest shape
-            here = self.mesh.vertices[self.sim_vertex(outlet)]
-            nearest = int(np.argmin(np.linalg.norm(mesh.vertices - here, axis=1)))
-            outlet = nearest if mesh.source_index is None else int(mesh.source_index[nearest])
+            outlet = int(np.argmin(np.linalg.norm(mesh.vertices - self.mesh.vertices[outlet], axis=1)))
         new = BalloonSim(self.cfg.replace(mesh={"path": path}, outlet={"vertex": outlet}), mesh)
         new.fused, new.block_loop = new.fused and self.fused, new.block_loop and self.block_loop  # (tests turn them off)
         remesh.transfer(self, new)

@@ -89,24 +89,3 @@ def test_fibonacci_sphere_is_a_closed_outward_sphere():
     t = tm.Trimesh(m.vertices, m.faces, process=False)
     assert t.is_watertight and t.is_winding_consistent and t.euler_number == 2
     assert abs(m.volume / (4 / 3 * np.pi * 0.15 ** 3) - 1) < 1e-3
-
-
-def test_jacobi_slot_order_is_a_kind_preserving_permutation_that_groups_a_warps_springs():
-    """mesh.Topology.jacobi_springs: where a Jacobi pass keeps per-spring data. It must be a
-    permutation of the springs that keeps the structural ones in the first n_structural slots (the
-    kernels pick the compliance by slot < n_structural), each entry's slot must name that entry's
-    spring, and it exists so that a GPU warp's 32 rows touch fewer 32-byte sectors of such an
-    array than in the colour order the springs are numbered in (bench.gather_locality)."""
-    from bench.gather_locality import sectors_per_warp
-    from solver.mesh import build_topology, load_mesh
-
-    for path in ("icosphere:4", "sphere:20000"):
-        m = load_mesh(path, 0.3)
-        t = build_topology(m.faces, len(m.vertices))
-        order = t.jacobi_springs
-        assert np.array_equal(np.sort(order), np.arange(len(t.springs)))
-        assert np.all(order[: t.n_structural] < t.n_structural)
-        assert np.array_equal(order[t.jacobi_index], t.spring_index)
-        colour = sectors_per_warp(t.spring_offsets, t.spring_index, 4)
-        jacobi = sectors_per_warp(t.spring_offsets, t.jacobi_index, 4)
-        assert jacobi < 0.8 * colour, (path, jacobi, colour)  # measured: 53 / 94 and 57 / 92

@@ -207,30 +207,3 @@ def test_icosphere_is_numbered_from_the_top_down():
         return sorted(out)
 
     assert len(v) == len(m.vertices) and triangles(v, f) == triangles(m.vertices, m.faces)
-
-
-def test_meshes_are_renumbered_for_locality_and_the_configured_outlet_keeps_the_files_numbers():
-    """load_mesh renumbers a mesh's vertices (reverse Cuthill-McKee, mesh.locality_order) so that
-    a GPU warp's 32 consecutive vertices gather their neighbours from fewer 32-byte sectors. It is
-    the same surface: the same vertices, and the same triangles with the same winding. A
-    configured outlet.vertex still names the file's (generator's) vertex."""
-    from bench.gather_locality import sectors_per_warp
-    from solver.mesh import build_topology, load_source_mesh
-
-    for path in ("icosphere:4", "sphere:20000"):
-        src, m = load_source_mesh(path, 0.3), load_mesh(path, 0.3)
-        np.testing.assert_array_equal(m.vertices, src.vertices[m.source_index])
-        assert np.array_equal(np.sort(m.source_index), np.arange(len(src.vertices)))
-        def canonical(faces):  # each triangle rotated to start at its smallest index, then sorted
-            return np.sort([tuple(np.roll(t, -int(np.argmin(t)))) for t in faces], axis=0)
-
-        np.testing.assert_array_equal(canonical(m.source_index[m.faces]), canonical(src.faces))  # winding kept
-        assert m.volume == pytest.approx(src.volume, rel=1e-12)
-        t, t_src = build_topology(m.faces, len(m.vertices)), build_topology(src.faces, len(src.vertices))
-        before = sectors_per_warp(t_src.spring_offsets, t_src.spring_other, 12)
-        after = sectors_per_warp(t.spring_offsets, t.spring_other, 12)
-        assert after < 0.85 * before, (path, after, before)  # measured: 69 / 94 and 78 / 146
-    sim = BalloonSim(SimConfig.from_dict({"mesh": {"path": "icosphere:3", "size": 0.3}, "outlet": {"vertex": 100},
-                                          "solver": {"device": TEST_DEVICE}}))
-    src = load_source_mesh("icosphere:3", 0.3)
-    np.testing.assert_array_equal(sim.mesh.vertices[sim.state().outlet_vertex], src.vertices[100])

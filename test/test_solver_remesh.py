@@ -75,7 +75,6 @@ def test_configured_outlet_maps_to_the_same_point_on_a_coarser_mesh():
     assert coarse.n_vertices == 162
     k = coarse.cfg.outlet.vertex
     assert 0 <= k < 162
-    # outlet.vertex numbers the mesh file's (generator's) vertices; the sims renumber them
-    assert np.linalg.norm(coarse.mesh.vertices[coarse.sim_vertex(k)] - sim.mesh.vertices[sim.sim_vertex(600)]) < 0.04
+    assert np.linalg.norm(coarse.mesh.vertices[k] - sim.mesh.vertices[600]) < 0.04
     coarse.reset()
-    assert coarse.state().outlet_vertex == coarse.sim_vertex(k)
+    assert coarse.state().outlet_vertex == k
