@@ -37,10 +37,20 @@ def icosphere(subdivisions: int, radius: float = 1.0) -> tuple[np.ndarray, np.nd
     less)."""
     m = trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius)
     v, f = np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces)
-    order = np.argsort(-v[:, 2], kind="stable")
+    order = _cuthill_mckee(f, len(v))
     new_index = np.empty_like(order)
     new_index[order] = np.arange(len(order))
     return v[order], new_index[f].astype(np.int32)
+
+
+def _cuthill_mckee(faces: np.ndarray, n: int) -> np.ndarray:
+    """EXPERIMENT (session 11): reverse Cuthill-McKee numbering of the edge graph, new -> old."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]).astype(np.int64)
+    g = coo_matrix((np.ones(len(e), dtype=np.int8), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+    return np.asarray(reverse_cuthill_mckee((g + g.T).tocsr(), symmetric_mode=True), dtype=np.int64)
 
 
 def fibonacci_sphere(n: int, radius: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
