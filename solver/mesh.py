@@ -28,23 +28,31 @@ class ShellMesh:
         return float(np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum() / 6.0)
 
 
+CUTHILL_MCKEE_FROM = 20_000  # icospheres of more vertices than this are numbered by reverse Cuthill-McKee
+
+
 def icosphere(subdivisions: int, radius: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """trimesh's icosphere with its vertices numbered from the top down (by falling z, like the
-    Fibonacci sphere). Subdivision appends each level's midpoints, so neighbours were numbered
-    far apart; in height order a run of vertex numbers is a band of the sphere, which is what
-    lets the CPU threads (block_loop.Team) work on disjoint memory: 2 threads took 0.96x the
-    one-thread frame at 10k vertices in trimesh's order, 1.69x in this one (and one thread 3%
-    less)."""
+    """trimesh's icosphere, renumbered: subdivision appends each level's midpoints, so
+    neighbours were numbered far apart.
+
+    Up to CUTHILL_MCKEE_FROM vertices from the top down (by falling z, like the Fibonacci
+    sphere): a run of vertex numbers is a band of the sphere, which lets the CPU threads
+    (block_loop.Team) work on disjoint memory (2 threads took 0.96x the one-thread frame at 10k
+    vertices in trimesh's order, 1.69x in this one). Above, by reverse Cuthill-McKee on the edge
+    graph (SciPy), whose level sets are bands too but whose neighbours lie closer in memory: on
+    an H100 (session 11, bench/results/gpu/h100_run11d) Jacobi frames took 0.274 against 0.309 ms
+    at 41k vertices, 0.530 / 0.707 at 164k and 1.93 / 2.82 at 655k, Gauss-Seidel 5-25% less;
+    at 2.6k and 10k it was within -3% / +4.5% on the GPU and up to 8% slower on the CPU."""
     m = trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius)
     v, f = np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces)
-    order = _cuthill_mckee(f, len(v))
+    order = _cuthill_mckee(f, len(v)) if len(v) > CUTHILL_MCKEE_FROM else np.argsort(-v[:, 2], kind="stable")
     new_index = np.empty_like(order)
     new_index[order] = np.arange(len(order))
     return v[order], new_index[f].astype(np.int32)
 
 
 def _cuthill_mckee(faces: np.ndarray, n: int) -> np.ndarray:
-    """EXPERIMENT (session 11): reverse Cuthill-McKee numbering of the edge graph, new -> old."""
+    """Reverse Cuthill-McKee numbering of the mesh's edge graph, as new -> old."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import reverse_cuthill_mckee
 

@@ -207,3 +207,30 @@ def test_icosphere_is_numbered_from_the_top_down():
         return sorted(out)
 
     assert len(v) == len(m.vertices) and triangles(v, f) == triangles(m.vertices, m.faces)
+
+
+@pytest.mark.parametrize("subdivisions", [3, 6])
+def test_icosphere_renumbering_keeps_the_surface_and_brings_neighbours_close(subdivisions):
+    """mesh.icosphere renumbers trimesh's icosphere (by height up to CUTHILL_MCKEE_FROM vertices,
+    reverse Cuthill-McKee above): the same vertices and the same triangles with the same
+    winding, and edges whose ends are numbered closer together (trimesh appends each
+    subdivision's midpoints, so its neighbours are numbered far apart)."""
+    from solver.mesh import CUTHILL_MCKEE_FROM
+
+    ref = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
+    rv, rf = np.asarray(ref.vertices), np.asarray(ref.faces)
+    v, f = icosphere(subdivisions)
+    assert (len(v) > CUTHILL_MCKEE_FROM) == (subdivisions == 6)
+    # the map back to trimesh's numbering, found by position
+    back = np.array([int(np.argmin(np.linalg.norm(rv - p, axis=1))) for p in v]) if len(v) < 5000 else \
+        np.lexsort(rv.T[::-1])[np.argsort(np.lexsort(v.T[::-1]))]
+    np.testing.assert_array_equal(v, rv[back])
+    assert np.array_equal(np.sort(back), np.arange(len(rv)))
+
+    def canonical(faces):  # each triangle rotated to start at its smallest index, rows sorted
+        c = np.array([np.roll(t, -int(np.argmin(t))) for t in faces])
+        return c[np.lexsort(c.T[::-1])]
+
+    np.testing.assert_array_equal(canonical(back[f]), canonical(rf))
+    span = lambda faces: np.median(np.abs(faces[:, [0, 1, 2]] - faces[:, [1, 2, 0]]))  # noqa: E731
+    assert span(f) < 0.5 * span(rf), (span(f), span(rf))
