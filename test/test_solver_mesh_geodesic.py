@@ -192,45 +192,36 @@ def test_display_mesh_rides_on_the_simulated_surface():
     assert np.abs(r_shown / r_sim - 1).max() < 0.01
 
 
+def _triangles(verts, faces):
+    """Each triangle's corner positions from its smallest corner on (winding kept), sorted: the
+    surface, whatever the vertex numbering."""
+    out = []
+    for t in np.round(np.asarray(verts)[np.asarray(faces)], 9):
+        k = min(range(3), key=lambda i: tuple(t[i]))
+        out.append(tuple(np.roll(t, -k, axis=0).ravel()))
+    return sorted(out)
+
+
 def test_icosphere_is_numbered_from_the_top_down():
     """solver.mesh.icosphere is trimesh's, renumbered by falling z (a band of the sphere per
     run of numbers, for the CPU threads): the same vertices and triangles, wound the same way."""
     v, f = icosphere(3)
     assert np.all(np.diff(v[:, 2]) <= 0)  # a run of vertex numbers is a band of the sphere
     m = trimesh.creation.icosphere(subdivisions=3)
-
-    def triangles(verts, faces):  # each triangle's corners from its smallest one on: winding kept
-        out = []
-        for t in np.round(np.asarray(verts)[np.asarray(faces)], 9):
-            k = min(range(3), key=lambda i: tuple(t[i]))
-            out.append(tuple(np.roll(t, -k, axis=0).ravel()))
-        return sorted(out)
-
-    assert len(v) == len(m.vertices) and triangles(v, f) == triangles(m.vertices, m.faces)
+    assert len(v) == len(m.vertices) and _triangles(v, f) == _triangles(m.vertices, m.faces)
 
 
-@pytest.mark.parametrize("subdivisions", [3, 6])
-def test_icosphere_renumbering_keeps_the_surface_and_brings_neighbours_close(subdivisions):
-    """mesh.icosphere renumbers trimesh's icosphere (by height up to CUTHILL_MCKEE_FROM vertices,
-    reverse Cuthill-McKee above): the same vertices and the same triangles with the same
-    winding, and edges whose ends are numbered closer together (trimesh appends each
-    subdivision's midpoints, so its neighbours are numbered far apart)."""
+def test_large_icosphere_is_numbered_by_cuthill_mckee_on_the_same_surface():
+    """Above CUTHILL_MCKEE_FROM vertices mesh.icosphere renumbers trimesh's icosphere by reverse
+    Cuthill-McKee instead of by height: the same vertices and triangles, wound the same way, and
+    edges whose ends are numbered closer together (trimesh appends each subdivision's midpoints,
+    so its neighbours are numbered far apart)."""
     from solver.mesh import CUTHILL_MCKEE_FROM
 
-    ref = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
-    rv, rf = np.asarray(ref.vertices), np.asarray(ref.faces)
-    v, f = icosphere(subdivisions)
-    assert (len(v) > CUTHILL_MCKEE_FROM) == (subdivisions == 6)
-    # the map back to trimesh's numbering, found by position
-    back = np.array([int(np.argmin(np.linalg.norm(rv - p, axis=1))) for p in v]) if len(v) < 5000 else \
-        np.lexsort(rv.T[::-1])[np.argsort(np.lexsort(v.T[::-1]))]
-    np.testing.assert_array_equal(v, rv[back])
-    assert np.array_equal(np.sort(back), np.arange(len(rv)))
-
-    def canonical(faces):  # each triangle rotated to start at its smallest index, rows sorted
-        c = np.array([np.roll(t, -int(np.argmin(t))) for t in faces])
-        return c[np.lexsort(c.T[::-1])]
-
-    np.testing.assert_array_equal(canonical(back[f]), canonical(rf))
+    v, f = icosphere(6)
+    m = trimesh.creation.icosphere(subdivisions=6)
+    assert len(v) == len(m.vertices) > CUTHILL_MCKEE_FROM
+    assert not np.all(np.diff(v[:, 2]) <= 0)  # not the height order
+    assert _triangles(v, f) == _triangles(m.vertices, m.faces)
     span = lambda faces: np.median(np.abs(faces[:, [0, 1, 2]] - faces[:, [1, 2, 0]]))  # noqa: E731
-    assert span(f) < 0.5 * span(rf), (span(f), span(rf))
+    assert span(f) < 0.5 * span(np.asarray(m.faces)), (span(f), span(np.asarray(m.faces)))  # measured: 225 / 8036
