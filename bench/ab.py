@@ -7,7 +7,8 @@ main (bench/results/gpu/h100_run7).
 Here, with git:  python -m bench.ab prepare REV [REV ...]   # .carry_ab/<commit>/solver (ignored by git)
 Then (e.g. on the GPU machine, carrying .carry_ab):
                  python -m bench.ab run [--device cuda] [--meshes icosphere:4,sphere:100000]
-                     [--methods jacobi,gauss_seidel] [--rounds 2] [--frames 300] [--out DIR]
+                     [--methods jacobi,gauss_seidel,jacobi+predicted_volume] [--rounds 2] [--frames 300] [--out DIR]
+(METHOD+FLAG: the method with solver.FLAG = true; a version without that option skips it.)
 Versions: `tree` (the checkout) and every folder of .carry_ab; only solver/ differs between them
 (the harness, bench/, is the tree's). Prints one line a timing and a
 table of each version's mean over the rounds against `tree`; writes ab_<device>.json.
@@ -57,7 +58,15 @@ def frames(root: str, tag: str, meshes: list[str], methods: list[str], device: s
     assert Path(root).resolve().is_relative_to(STORE.resolve()) or not where.is_relative_to(STORE.resolve()), where
     for mesh in meshes:
         for method in methods:
-            sim = make_sim(timing_cfg(mesh, method, "geodesic", device, graph=True))
+            name, _, option = method.partition("+")  # jacobi+predicted_volume: that solver flag on
+            cfg = timing_cfg(mesh, name, "geodesic", device, graph=True)
+            if option:
+                cfg["solver"][option] = True
+            try:
+                sim = make_sim(cfg)
+            except solver.ConfigError as e:  # a version that has no such option
+                print(f"{tag}: {mesh} {method}: {e}", flush=True)
+                continue
             steady_scene(sim)
             ms = time_frames(sim, device, n, warmup=20, per_frame=False)["ms_mean"]
             print(json.dumps({"tag": tag, "mesh": mesh, "method": method, "block_loop": bool(sim.block_loop),

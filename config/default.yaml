@@ -80,6 +80,7 @@ balloon_sim:
       damping: 0.0  # 1/s, decay rate of deformation velocities (0 = none; quasi-static runs) [applied at the next reset]
       cuda_graph: true  # capture a frame as a CUDA graph on cuda devices [read-only: set at start-up]
       fused_iterations: true  # GPU: volume step fused into the spring pass (fewer launches; matches the unfused sequence; H200: Jacobi 9-11% faster up to 100k vertices, 3% slower at 1M, Gauss-Seidel 2.5-3% faster) [applied at the next reset]
+      predicted_volume: false  # GPU, Jacobi: each spring pass also forms the next volume step's sums (V after the pass to first order, the gradient at its input): no volume_partials launch an iteration (constraints.py) [applied at the next reset]
       block_loop_max_vertices: 1024  # CUDA, Gauss-Seidel: up to this many vertices a substep runs as one launch of one block (block_loop.py; the CPU always, both methods). H100: 1.56x faster at 642 vertices, slower from 2.6k on (one multiprocessor does all the work); Jacobi's split pass is faster without it (0.181 against 0.229 ms at 642) [applied at the next reset]
       cpu_threads: 0  # CPU: threads that share each substep (the block loop); 0 = one per usable core, at most 2 (what was measured: 2 cores), from 2000 vertices on. Sums are added in an order that depends on the count: results agree to rounding [applied at the next reset]
       guards: true  # check every frame; roll back and retry with more substeps [applied at the next reset]

@@ -422,6 +422,171 @@ def project_springs_split(
         p_out[i] = p_i + total
 
 
+# ---- predicted volume sums (solver.predicted_volume) ---------------------------------------------
+@wp.func
+def corrected_gradient(p_in: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3),
+                       inv_mass_rest: wp.array(dtype=float), face_offsets: wp.array(dtype=int),
+                       face_pair: wp.array(dtype=wp.vec2i), shift: float, pending: int, i: int, first: int,
+                       step: int):
+    """6 x vertex i's share of grad V over its triangles first, first + step, ..., at the
+    positions the spring pass projects from (p_in after the pending volume correction): the
+    neighbours it reads are its springs' ends, so the loads are mostly cache hits."""
+    g = wp.vec3(0.0)
+    for s in range(face_offsets[i] + first, face_offsets[i + 1], step):
+        jk = face_pair[s]
+        g += wp.cross(corrected(p_in, grad, inv_mass_rest, jk[0], shift, pending),
+                      corrected(p_in, grad, inv_mass_rest, jk[1], shift, pending))
+    return g
+
+
+@wp.func
+def predicted_shares(p_i: wp.vec3, dp: wp.vec3, g: wp.vec3, w_rest: float, mass_scale: wp.float64):
+    """Vertex i's shares of the volume after the pass, to first order in its correction dp,
+    V(q + dp) ~ V(q) + sum_i grad_i V(q) . dp_i with V(q) = (1/3) sum_i q_i . grad_i V(q), and of
+    sum w |grad V|^2 at q (the gradient the next volume step moves along)."""
+    share = wp.float64(wp.dot(p_i, g)) / wp.float64(3.0) + wp.float64(wp.dot(g, dp))
+    weight = wp.float64(w_rest * wp.dot(g, g)) / mass_scale
+    return share, weight
+
+
+@wp.kernel
+def project_springs_predicted(
+    # Model:
+    params: Params,
+    inv_dt2: float,
+    inv_mass_rest: wp.array(dtype=float),
+    spring_offsets: wp.array(dtype=int),
+    spring_other: wp.array(dtype=int),
+    spring_index: wp.array(dtype=int),
+    rest_length: wp.array(dtype=float),
+    jacobi_scale: wp.array(dtype=float),
+    face_offsets: wp.array(dtype=int),
+    face_pair: wp.array(dtype=wp.vec2i),
+    width: int,
+    report: int,
+    # State in:
+    body: wp.array(dtype=Body),
+    p_in: wp.array(dtype=wp.vec3),
+    grad: wp.array(dtype=wp.vec3),  # the pending volume step's gradient (at the last pass's input)
+    partials: wp.array2d(dtype=wp.float64),  # its sums; count 0: no step pending
+    count: int,
+    volume_lambda: wp.array(dtype=wp.float64),
+    k: int,
+    lambda_in: wp.array(dtype=float),
+    # State out:
+    p_out: wp.array(dtype=wp.vec3),
+    lambda_out: wp.array(dtype=float),
+    residual: wp.array(dtype=float),
+    grad_out: wp.array(dtype=wp.vec3),  # grad V at this pass's input (after the pending correction)
+    partials_out: wp.array2d(dtype=wp.float64),  # (2, blocks): predicted V | sum w |grad V|^2
+):
+    """project_springs_fused that also forms the next volume step's sums (solver.predicted_volume):
+    grad V at the positions it projects from, and V after its own corrections to first order, so
+    no volume_partials launch follows it. The step it prepares moves along the gradient of the
+    pass's input, not of its output: a one-pass-old gradient (a PBD step only needs a direction
+    that lowers C; C itself is predicted to second order in the pass's corrections)."""
+    blk, lane = wp.tid()
+    i = blk * width + lane
+    b = body[0]
+    dlam_v = take_volume_step(params, inv_dt2, b, partials, count, volume_lambda, k, i)
+    shift = float(dlam_v / b.mass_scale)
+    share = wp.float64(0.0)
+    weight = wp.float64(0.0)
+    if i < p_in.shape[0]:
+        p_i, dp, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                                       rest_length, jacobi_scale, float(b.mass_scale), float(b.rest_scale), p_in, grad,
+                                       shift, count, lambda_in, lambda_out, report, i, 0, 1)
+        g = corrected_gradient(p_in, grad, inv_mass_rest, face_offsets, face_pair, shift, count, i, 0, 1) * (1.0 / 6.0)
+        share, weight = predicted_shares(p_i, dp, g, inv_mass_rest[i], b.mass_scale)
+        grad_out[i] = g
+        p_out[i] = p_i + dp
+        if report != 0:
+            wp.atomic_max(residual, 0, worst)
+    if width == 1:  # CPU: one thread per block
+        partials_out[0, blk] = share
+        partials_out[1, blk] = weight
+    else:
+        total_share = wp.tile_sum(wp.tile(share))[0]
+        total_weight = wp.tile_sum(wp.tile(weight))[0]
+        if lane == 0:
+            partials_out[0, blk] = total_share
+            partials_out[1, blk] = total_weight
+
+
+@wp.kernel
+def project_springs_split_predicted(
+    # Model:
+    params: Params,
+    inv_dt2: float,
+    inv_mass_rest: wp.array(dtype=float),
+    spring_offsets: wp.array(dtype=int),
+    spring_other: wp.array(dtype=int),
+    spring_index: wp.array(dtype=int),
+    rest_length: wp.array(dtype=float),
+    jacobi_scale: wp.array(dtype=float),
+    face_offsets: wp.array(dtype=int),
+    face_pair: wp.array(dtype=wp.vec2i),
+    report: int,
+    # State in:
+    body: wp.array(dtype=Body),
+    p_in: wp.array(dtype=wp.vec3),
+    grad: wp.array(dtype=wp.vec3),
+    partials: wp.array2d(dtype=wp.float64),
+    count: int,
+    volume_lambda: wp.array(dtype=wp.float64),
+    k: int,
+    lambda_in: wp.array(dtype=float),
+    # State out:
+    p_out: wp.array(dtype=wp.vec3),
+    lambda_out: wp.array(dtype=float),
+    residual: wp.array(dtype=float),
+    grad_out: wp.array(dtype=wp.vec3),
+    partials_out: wp.array2d(dtype=wp.float64),  # (2, blocks of SPLIT_VERTICES)
+):
+    """project_springs_predicted with SPLIT_LANES threads a vertex (project_springs_split's
+    layout): each lane takes every SPLIT_LANES-th spring and triangle of the vertex, and tile sums
+    over the vertex's lanes add the corrections and the gradient."""
+    blk, lane = wp.tid()
+    i = blk * wp.static(SPLIT_VERTICES) + lane // wp.static(SPLIT_LANES)
+    sub = lane % wp.static(SPLIT_LANES)
+    b = body[0]
+    dlam_v = take_volume_step(params, inv_dt2, b, partials, count, volume_lambda, k, blk * wp.static(TILE) + lane)
+    shift = float(dlam_v / b.mass_scale)
+    p_i = wp.vec3(0.0)
+    dp = wp.vec3(0.0)
+    g = wp.vec3(0.0)
+    if i < p_in.shape[0]:
+        p_i, dp, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                                       rest_length, jacobi_scale, float(b.mass_scale), float(b.rest_scale), p_in, grad,
+                                       shift, count, lambda_in, lambda_out, report, i, sub, wp.static(SPLIT_LANES))
+        g = corrected_gradient(p_in, grad, inv_mass_rest, face_offsets, face_pair, shift, count, i, sub,
+                               wp.static(SPLIT_LANES))
+        if report != 0:
+            wp.atomic_max(residual, 0, worst)
+    # every thread of the block takes part in the tile ops (none returns early)
+    lanes = wp.tile_zeros(shape=(wp.static(TILE),), dtype=wp.vec3, storage="shared")
+    lanes[lane] = dp
+    total = wp.tile_extract(wp.tile_sum(wp.tile_reshape(lanes, shape=(wp.static(SPLIT_VERTICES),
+                                                                      wp.static(SPLIT_LANES))), axis=1),
+                            lane // wp.static(SPLIT_LANES))
+    g_lanes = wp.tile_zeros(shape=(wp.static(TILE),), dtype=wp.vec3, storage="shared")
+    g_lanes[lane] = g
+    g_total = wp.tile_extract(wp.tile_sum(wp.tile_reshape(g_lanes, shape=(wp.static(SPLIT_VERTICES),
+                                                                          wp.static(SPLIT_LANES))), axis=1),
+                              lane // wp.static(SPLIT_LANES)) * (1.0 / 6.0)
+    share = wp.float64(0.0)
+    weight = wp.float64(0.0)
+    if i < p_in.shape[0] and sub == 0:
+        share, weight = predicted_shares(p_i, total, g_total, inv_mass_rest[i], b.mass_scale)
+        grad_out[i] = g_total
+        p_out[i] = p_i + total
+    total_share = wp.tile_sum(wp.tile(share))[0]
+    total_weight = wp.tile_sum(wp.tile(weight))[0]
+    if lane == 0:
+        partials_out[0, blk] = total_share
+        partials_out[1, blk] = total_weight
+
+
 @wp.kernel
 def apply_volume(
     # Model:

@@ -29,6 +29,9 @@ from .types import (FLOW_BERNOULLI, FLOW_ISENTROPIC, MOMENT_COLUMNS, REACTION_GE
 # see fold_volume_sums; H100 (bench/results/gpu/h100_run6b): folding was 2.5-4.6% faster at 11
 # blocks (2.6k vertices), 1.5-2.4% at 20 (5k), 3% slower for Jacobi at 41 (10k)
 FOLD_MAX_BLOCKS = 32
+# solver.predicted_volume: its split pass's partials are one a 64-vertex block (2.6k vertices: 41),
+# added by their consumers up to this many (a condense launch is one phase more an iteration)
+PREDICTED_FOLD_MAX_BLOCKS = 64
 # see jacobi_split; the split pass alone (bench.load_chain, H200, session 8): 4.2 against 6.7 us a
 # launch at 2.6k vertices, 4.8 / 7.0 at 10k, 8.7 / 8.9 at 41k, 15.3 / 11.2 (slower) at 100k; in the
 # sim (bench.ab, H200) Jacobi frames 1.24x / 1.26x / 1.02x faster at 2.6k / 10k / 41k than with the
@@ -192,6 +195,12 @@ class BalloonSim(Commands):
         # extra gathers are not. The tests run both paths.
         is_cpu = wp.get_device(dev).is_cpu
         self.fused = bool(cfg.solver.fused_iterations) and not is_cpu
+        # solver.predicted_volume: the fused Jacobi pass forms the next volume step itself (its
+        # gradients and block partials alternate between two buffers: a pass reads one, writes the other)
+        self.predicted_volume = bool(cfg.solver.predicted_volume) and cfg.solver.method == "jacobi"
+        self.grad_next = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self.predicted_partials = [wp.zeros((VOLUME_COLUMNS, n_blocks(n, w)), dtype=wp.float64, device=dev)
+                                   for w in (self.width, constraints.SPLIT_VERTICES) for _ in range(2)]
         # A whole substep (forces, rigid step, predict, the constraint loop, area floor, finish,
         # volume and pressure) in one launch of one block (block_loop.py): on the CPU always
         # (bitwise the multi-launch sequence, ~60 launches fewer a substep); on a GPU while one
@@ -575,6 +584,32 @@ class BalloonSim(Commands):
         self._launch(constraints.project_springs_fused, (self.blocks, w), block_dim=w, device=self.device,
                      inputs=model + [w, int(last)] + state, outputs=[p_out, lam_out, self.residual])
 
+    def _predicted_pass(self, inv_h2, p_in, p_out, lam_in, lam_out, last, pending, grad_in, grad_out, it):
+        """A Jacobi pass that applies the pending volume step (its sums and gradient `pending`,
+        `grad_in`) and forms the next one from its own input and corrections
+        (project_springs_predicted); returns that step's (sums, count)."""
+        partials, count, k = pending
+        model = [self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
+                 self.d_spring_index, self.d_rest_length, self.d_jacobi_scale, self.d_face_offsets,
+                 self.d_face_pair]
+        state = [self.body, p_in, grad_in, partials, count, self.volume_lambda, k, lam_in]
+        w = self.width
+        if self.jacobi_split:
+            blocks = n_blocks(self.n_vertices, constraints.SPLIT_VERTICES)
+            out = self.predicted_partials[2 + it % 2]
+            self._launch(constraints.project_springs_split_predicted, (blocks, w), block_dim=w, device=self.device,
+                         inputs=model + [int(last)] + state, outputs=[p_out, lam_out, self.residual, grad_out, out])
+        else:
+            blocks = self.blocks
+            out = self.predicted_partials[it % 2]
+            self._launch(constraints.project_springs_predicted, (blocks, w), block_dim=w, device=self.device,
+                         inputs=model + [w, int(last)] + state, outputs=[p_out, lam_out, self.residual, grad_out, out])
+        if blocks <= PREDICTED_FOLD_MAX_BLOCKS and self.fold_volume_sums:
+            return out, blocks
+        self._launch(reduce.condense, (VOLUME_COLUMNS, w), block_dim=w, device=self.device,
+                     inputs=[out, blocks, w], outputs=[self.volume_sums2])
+        return self.volume_sums2, 1
+
     def _apply_volume(self, inv_h2, partials, count, k, p):
         w = self.width
         self._launch(constraints.apply_volume, (self.blocks, w), block_dim=w, device=self.device,
@@ -592,6 +627,14 @@ class BalloonSim(Commands):
         iterations = self.cfg.solver.iterations
         # volume steps taken; none pending (predict zeroed the multipliers and the residual)
         k, partials, count = 0, self.volume_partials, 0
+        if jacobi and fused and volume and self.predicted_volume:
+            grads = (self.grad, self.grad_next)
+            for it in range(iterations):
+                partials, count = self._predicted_pass(inv_h2, p_a, p_b, l_a, l_b, it == iterations - 1,
+                                                       (partials, count, k), grads[it % 2], grads[1 - it % 2], it)
+                p_a, p_b, l_a, l_b = p_b, p_a, l_b, l_a
+                k += 1
+            return p_a, (grads[iterations % 2], partials, count, k)
         for it in range(iterations):
             last = it == iterations - 1
             if jacobi:

@@ -50,7 +50,7 @@ def test_approx_matches_ieee():
 
 
 SPRING_KERNELS = ("project_springs_fused", "project_springs_split", "project_springs_colour",
-                  "project_springs_serial")
+                  "project_springs_serial", "project_springs_predicted", "project_springs_split_predicted")
 
 
 def test_spring_kernels_compile_to_approximate_arithmetic(tmp_path):
@@ -66,7 +66,7 @@ def test_spring_kernels_compile_to_approximate_arithmetic(tmp_path):
     (ptx,) = tmp_path.glob("*.ptx")
     entries = {e.split("(", 1)[0].strip(): e for e in re.split(r"\.entry\s+", ptx.read_text(errors="replace"))[1:]}
     for kernel in SPRING_KERNELS:
-        (body,) = [e for name, e in entries.items() if name.startswith(kernel + "_") and "forward" in name]
+        (body,) = [e for name, e in entries.items() if re.match(kernel + "_[0-9a-f]+_", name) and "forward" in name]
         assert "div.approx.f32" in body and "sqrt.approx" in body, kernel
         assert "div.rn.f32" not in body and "sqrt.rn.f32" not in body, kernel
     # and the check can tell: a kernel that keeps IEEE float32 divisions (the area floor) shows them
