@@ -61,14 +61,14 @@ def surface_pass(
 
 
 @wp.func
-def force_vertex(params: Params, dt: float, mass_rest: wp.array(dtype=float), face_offsets: wp.array(dtype=int),
-                 face_pair: wp.array(dtype=wp.vec2i), c: Control, b: Body, x: wp.array(dtype=wp.vec3),
-                 weight_columns: wp.array2d(dtype=wp.float64), volume_grad: wp.array(dtype=wp.vec3),
-                 corner_dm_inv: wp.array(dtype=wp.mat22), corner_area0: wp.array(dtype=float),
-                 v: wp.array(dtype=wp.vec3), v_out: wp.array(dtype=wp.vec3), moments: wp.array2d(dtype=wp.float64),
-                 i: int):
-    """v += dt f / m for every vertex, and the vertex's row of the moment table (its last six
-    columns hold the torque and force of everything but the outlet's reaction)."""
+def force_vertex_moments(params: Params, dt: float, mass_rest: wp.array(dtype=float),
+                         face_offsets: wp.array(dtype=int), face_pair: wp.array(dtype=wp.vec2i), c: Control, b: Body,
+                         x: wp.array(dtype=wp.vec3), weight_columns: wp.array2d(dtype=wp.float64),
+                         volume_grad: wp.array(dtype=wp.vec3), corner_dm_inv: wp.array(dtype=wp.mat22),
+                         corner_area0: wp.array(dtype=float), v: wp.array(dtype=wp.vec3),
+                         v_out: wp.array(dtype=wp.vec3), i: int):
+    """force_vertex's velocity update, returning what its moment-table row is made of: the mass
+    (kg), r about the previous CoM (m), the new velocity (m/s) and every force but the reaction (N)."""
     share = mass_rest[i] / float(params.shell_mass)  # by-mass share of whole-body forces
     m = mass_rest[i] * float(b.mass_scale)  # shell + its share of the gas
     g = wp.vec3(params.gravity)
@@ -119,9 +119,21 @@ def force_vertex(params: Params, dt: float, mass_rest: wp.array(dtype=float), fa
 
     # Moments about the previous CoM (a nearby reference keeps float64 sums well conditioned).
     r = wp.vec3d(xi) - b.com
-    md = wp.float64(m)
-    vd = wp.vec3d(vi)
     fd = wp.vec3d(f - f_react)  # every force but the reaction (whose torque is exactly r x F)
+    return wp.float64(m), r, wp.vec3d(vi), fd
+
+
+@wp.func
+def force_vertex(params: Params, dt: float, mass_rest: wp.array(dtype=float), face_offsets: wp.array(dtype=int),
+                 face_pair: wp.array(dtype=wp.vec2i), c: Control, b: Body, x: wp.array(dtype=wp.vec3),
+                 weight_columns: wp.array2d(dtype=wp.float64), volume_grad: wp.array(dtype=wp.vec3),
+                 corner_dm_inv: wp.array(dtype=wp.mat22), corner_area0: wp.array(dtype=float),
+                 v: wp.array(dtype=wp.vec3), v_out: wp.array(dtype=wp.vec3), moments: wp.array2d(dtype=wp.float64),
+                 i: int):
+    """v += dt f / m for every vertex, and the vertex's row of the moment table (its last six
+    columns hold the torque and force of everything but the outlet's reaction)."""
+    md, r, vd, fd = force_vertex_moments(params, dt, mass_rest, face_offsets, face_pair, c, b, x, weight_columns,
+                                         volume_grad, corner_dm_inv, corner_area0, v, v_out, i)
     moments[0, i] = md
     moments[1, i] = md * r[0]
     moments[2, i] = md * r[1]
@@ -166,3 +178,67 @@ def apply_forces(
 ):
     force_vertex(params, dt, mass_rest, face_offsets, face_pair, control[0], body[0], x, weight_columns, volume_grad,
                  corner_dm_inv, corner_area0, v, v_out, moments, wp.tid())
+
+
+@wp.func
+def post_moment(value: wp.float64, row: int, blk: int, lane: int, partials: wp.array2d(dtype=wp.float64)):
+    """This block's sum of one moment column (reduce.block_sums' tile sum of the same values)."""
+    total = wp.tile_sum(wp.tile(value))[0]
+    if lane == 0:
+        partials[row, blk] = total
+
+
+@wp.kernel
+def apply_forces_partials(
+    # Model:
+    params: Params,
+    dt: float,
+    mass_rest: wp.array(dtype=float),
+    face_offsets: wp.array(dtype=int),
+    face_pair: wp.array(dtype=wp.vec2i),
+    width: int,
+    # Control:
+    control: wp.array(dtype=Control),
+    # State in:
+    body: wp.array(dtype=Body),
+    x: wp.array(dtype=wp.vec3),
+    weight_columns: wp.array2d(dtype=wp.float64),
+    volume_grad: wp.array(dtype=wp.vec3),
+    corner_dm_inv: wp.array(dtype=wp.mat22),
+    corner_area0: wp.array(dtype=float),
+    v: wp.array(dtype=wp.vec3),
+    # State out:
+    v_out: wp.array(dtype=wp.vec3),
+    partials: wp.array2d(dtype=wp.float64),  # (MOMENT_COLUMNS, blocks): each block's sums of the table
+):
+    """apply_forces that sums the moment table over its block instead of writing it (blocks of
+    `width` threads, launched (blocks, width)): the same tile sums reduce.block_sums takes of the
+    table, so the same bits, without the 22 float64 columns' round trip through memory (176 MB a
+    substep at 1M vertices). The columns are force_vertex's, in its order."""
+    blk, lane = wp.tid()
+    i = blk * width + lane
+    md = wp.float64(0.0)
+    r = wp.vec3d(0.0)
+    vd = wp.vec3d(0.0)
+    fd = wp.vec3d(0.0)
+    if i < x.shape[0]:
+        md, r, vd, fd = force_vertex_moments(params, dt, mass_rest, face_offsets, face_pair, control[0], body[0], x,
+                                             weight_columns, volume_grad, corner_dm_inv, corner_area0, v, v_out, i)
+    post_moment(md, 0, blk, lane, partials)
+    post_moment(md * r[0], 1, blk, lane, partials)
+    post_moment(md * r[1], 2, blk, lane, partials)
+    post_moment(md * r[2], 3, blk, lane, partials)
+    post_moment(md * r[0] * r[0], 4, blk, lane, partials)
+    post_moment(md * r[1] * r[1], 5, blk, lane, partials)
+    post_moment(md * r[2] * r[2], 6, blk, lane, partials)
+    post_moment(md * r[0] * r[1], 7, blk, lane, partials)
+    post_moment(md * r[0] * r[2], 8, blk, lane, partials)
+    post_moment(md * r[1] * r[2], 9, blk, lane, partials)
+    lin = md * vd
+    ang = md * wp.cross(r, vd)
+    tau = wp.cross(r, fd)
+    for k in range(3):
+        post_moment(lin[k], 10 + k, blk, lane, partials)
+        post_moment(ang[k], 13 + k, blk, lane, partials)
+        post_moment(tau[k], 16 + k, blk, lane, partials)
+        post_moment(fd[k], 19 + k, blk, lane, partials)

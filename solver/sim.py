@@ -232,6 +232,9 @@ class BalloonSim(Commands):
         self.backup = (wp.zeros_like(self.x), wp.zeros_like(self.v), wp.zeros_like(self.body))
         self._sum_weights = ColumnSum(1, n, dev)
         self._sum_moments = ColumnSum(MOMENT_COLUMNS, n, dev)
+        # blocks wider than a thread (GPUs, the CPU's fibers): apply_forces adds the moment table's
+        # block partials itself (the same tile sums as ColumnSum's, so the same bits), no table
+        self.moment_partials = self.width > 1
         self._sum_volume = ColumnSum(VOLUME_COLUMNS, n, dev)
 
     # ---- state ------------------------------------------------------------------------------
@@ -511,11 +514,19 @@ class BalloonSim(Commands):
             self._sum_weights(self.weight_cols, self.weight_sum2, self._launch)
         self._launch(gas.gas_step, 1, device=dev,
                   inputs=[prm, h, self.control, self.outlet_frame, self.body, self.weight_sum])
-        self._launch(forces.apply_forces, n, device=dev,
-                  inputs=[prm, h, self.d_mass, self.d_face_offsets, self.d_face_pair, self.control,
-                          self.body, self.x, self.weight_cols, self.grad, self.d_corner_dm_inv,
-                          self.d_corner_area0, self.v], outputs=[self.v_forced, self.moment_cols])
-        self._sum_moments(self.moment_cols, self.moment_sums2, self._launch)
+        state = [self.body, self.x, self.weight_cols, self.grad, self.d_corner_dm_inv, self.d_corner_area0, self.v]
+        if self.moment_partials:  # the moment table summed over each block as it is formed
+            w, part = self.width, self._sum_moments.partial
+            self._launch(forces.apply_forces_partials, (self.blocks, w), block_dim=w, device=dev,
+                         inputs=[prm, h, self.d_mass, self.d_face_offsets, self.d_face_pair, w, self.control] + state,
+                         outputs=[self.v_forced, part])
+            self._launch(reduce.condense, (MOMENT_COLUMNS, w), block_dim=w, device=dev,
+                         inputs=[part, self.blocks, w], outputs=[self.moment_sums2])
+        else:
+            self._launch(forces.apply_forces, n, device=dev,
+                         inputs=[prm, h, self.d_mass, self.d_face_offsets, self.d_face_pair, self.control] + state,
+                         outputs=[self.v_forced, self.moment_cols])
+            self._sum_moments(self.moment_cols, self.moment_sums2, self._launch)
         self._launch(rotation.rigid_step, 1, device=dev, inputs=[h, self.moment_sums, self.body])
         self._launch(rotation.predict, n, device=dev,
                   inputs=[prm, h, self.cfg.solver.damping, self.d_rest_offset, self.body, self.x, self.v_forced],

@@ -143,3 +143,29 @@ def test_split_pass_matches_fused(pending, monkeypatch):
     np.testing.assert_array_equal(r1, r0)
     np.testing.assert_array_equal(v1, v0)
     assert np.abs(p1 - p0).max() <= 2 * np.finfo(np.float32).eps * np.abs(p0).max()  # (measured: 1 ulp)
+
+
+@pytest.mark.parametrize("method", ["jacobi", "gauss_seidel"])
+def test_moment_partials_match_the_moment_table(method, monkeypatch):
+    """apply_forces_partials (blocks wider than a thread: the GPU's path) sums each block's rows
+    of the moment table as it forms them, with the tile sums reduce.block_sums takes of the
+    written table: the rigid body and the shell must come out bit for bit the same. A spinning,
+    drifting, inflating then venting balloon, so every column (mass, first and second moments,
+    momentum, angular momentum, torque, force) is non-zero."""
+    use_cpu_blocks(monkeypatch)
+    runs = []
+    for partials in (False, True):
+        sim = make_sim(mesh={"path": "icosphere:4", "size": 0.2},
+                       solver={"method": method, "iterations": 3, "substeps": 1, "guards": False})
+        assert sim.moment_partials == (sim.width > 1)
+        sim.moment_partials = partials
+        sim.block_loop = False
+        sim.set_motion(linear=(0.3, 0.0, 0.1), angular=(0.0, 2.0, 1.0))
+        inflate_then_release(sim, 0.2, 6, 6)
+        runs.append((sim.vertices(), sim.velocities(), sim.body.numpy(), sim.moment_sums.numpy()))
+    (x0, v0, b0, m0), (x1, v1, b1, m1) = runs
+    assert np.count_nonzero(m0) == len(m0)
+    np.testing.assert_array_equal(m1, m0)
+    np.testing.assert_array_equal(x1, x0)
+    np.testing.assert_array_equal(v1, v0)
+    assert b1.tobytes() == b0.tobytes()
