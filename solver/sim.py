@@ -168,7 +168,6 @@ class BalloonSim(Commands):
         self.normal = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.grad = wp.zeros(n, dtype=wp.vec3, device=dev)
         self.weight_cols = wp.zeros((1, n), dtype=wp.float64, device=dev)
-        self.moment_cols = wp.zeros((MOMENT_COLUMNS, n), dtype=wp.float64, device=dev)
         self.volume_cols = wp.zeros((VOLUME_COLUMNS, n), dtype=wp.float64, device=dev)
         # sums are (K, 1) (what the reducers write); kernels that read them take the (K,) view
         self.weight_sum2 = wp.zeros((1, 1), dtype=wp.float64, device=dev)
@@ -198,9 +197,10 @@ class BalloonSim(Commands):
         # solver.predicted_volume: the fused Jacobi pass forms the next volume step itself (its
         # gradients and block partials alternate between two buffers: a pass reads one, writes the other)
         self.predicted_volume = bool(cfg.solver.predicted_volume) and cfg.solver.method == "jacobi"
-        self.grad_next = wp.zeros(n, dtype=wp.vec3, device=dev)
-        self.predicted_partials = [wp.zeros((VOLUME_COLUMNS, n_blocks(n, w)), dtype=wp.float64, device=dev)
-                                   for w in (self.width, constraints.SPLIT_VERTICES) for _ in range(2)]
+        if self.predicted_volume:
+            self.grad_next = wp.zeros(n, dtype=wp.vec3, device=dev)
+            self.predicted_partials = [wp.zeros((VOLUME_COLUMNS, n_blocks(n, w)), dtype=wp.float64, device=dev)
+                                       for w in (self.width, constraints.SPLIT_VERTICES) for _ in range(2)]
         # A whole substep (forces, rigid step, predict, the constraint loop, area floor, finish,
         # volume and pressure) in one launch of one block (block_loop.py): on the CPU always
         # (bitwise the multi-launch sequence, ~60 launches fewer a substep); on a GPU while one
@@ -235,6 +235,9 @@ class BalloonSim(Commands):
         # blocks wider than a thread (GPUs, the CPU's fibers): apply_forces adds the moment table's
         # block partials itself (the same tile sums as ColumnSum's, so the same bits), no table
         self.moment_partials = self.width > 1
+        # the table itself: for the block loop and the CPU's one-thread blocks only (176 B a vertex)
+        self.moment_cols = wp.zeros((MOMENT_COLUMNS, n if self.block_loop or not self.moment_partials else 1),
+                                    dtype=wp.float64, device=dev)
         self._sum_volume = ColumnSum(VOLUME_COLUMNS, n, dev)
 
     # ---- state ------------------------------------------------------------------------------

@@ -13,6 +13,7 @@ import pytest
 import warp as wp
 
 from solver.reduce import TILE
+from solver.types import MOMENT_COLUMNS
 from solver_scenes import TEST_DEVICE, inflate_then_release, make_sim, mesh_volume
 
 
@@ -159,6 +160,8 @@ def test_moment_partials_match_the_moment_table(method, monkeypatch):
                        solver={"method": method, "iterations": 3, "substeps": 1, "guards": False})
         assert sim.moment_partials == (sim.width > 1)
         sim.moment_partials = partials
+        if not partials:  # (a sim that sums over blocks keeps no table)
+            sim.moment_cols = wp.zeros((MOMENT_COLUMNS, sim.n_vertices), dtype=wp.float64, device=sim.device)
         sim.block_loop = False
         sim.set_motion(linear=(0.3, 0.0, 0.1), angular=(0.0, 2.0, 1.0))
         inflate_then_release(sim, 0.2, 6, 6)
