@@ -7,6 +7,7 @@ import warp as wp
 
 from . import membrane
 from .approx import length_approx
+from .reduce import block_partial
 from .types import REACTION_GEODESIC, Body, Control, Params
 
 # forward only: nothing differentiates through the solver (halves the kernels' compile time)
@@ -58,6 +59,35 @@ def surface_pass(
 ):
     surface_vertex(face_offsets, face_pair, geodesic_factor, control[0].outlet_vertex, x, normal, weight_columns,
                    outlet_frame, wp.tid())
+
+
+@wp.kernel
+def surface_pass_partials(
+    # Model:
+    face_offsets: wp.array(dtype=int),
+    face_pair: wp.array(dtype=wp.vec2i),
+    geodesic_factor: wp.array(dtype=float),
+    width: int,
+    # Control:
+    control: wp.array(dtype=Control),
+    # State in:
+    x: wp.array(dtype=wp.vec3),
+    # State out:
+    normal: wp.array(dtype=wp.vec3),
+    weight_columns: wp.array2d(dtype=wp.float64),
+    outlet_frame: wp.array(dtype=wp.vec3d),
+    partials: wp.array2d(dtype=wp.float64),  # (1, blocks): each block's sum of the reaction weights
+):
+    """surface_pass in blocks of `width` threads, adding each block's reaction weights as it forms
+    them (reduce.block_sums' partials of weight_columns, bit for bit): one launch fewer."""
+    blk, lane = wp.tid()
+    i = blk * width + lane
+    w = wp.float64(0.0)
+    if i < x.shape[0]:
+        surface_vertex(face_offsets, face_pair, geodesic_factor, control[0].outlet_vertex, x, normal, weight_columns,
+                       outlet_frame, i)
+        w = weight_columns[0, i]
+    block_partial(w, 0, blk, lane, partials)
 
 
 @wp.func
@@ -180,14 +210,6 @@ def apply_forces(
                  corner_dm_inv, corner_area0, v, v_out, moments, wp.tid())
 
 
-@wp.func
-def post_moment(value: wp.float64, row: int, blk: int, lane: int, partials: wp.array2d(dtype=wp.float64)):
-    """This block's sum of one moment column (reduce.block_sums' tile sum of the same values)."""
-    total = wp.tile_sum(wp.tile(value))[0]
-    if lane == 0:
-        partials[row, blk] = total
-
-
 @wp.kernel
 def apply_forces_partials(
     # Model:
@@ -224,21 +246,21 @@ def apply_forces_partials(
     if i < x.shape[0]:
         md, r, vd, fd = force_vertex_moments(params, dt, mass_rest, face_offsets, face_pair, control[0], body[0], x,
                                              weight_columns, volume_grad, corner_dm_inv, corner_area0, v, v_out, i)
-    post_moment(md, 0, blk, lane, partials)
-    post_moment(md * r[0], 1, blk, lane, partials)
-    post_moment(md * r[1], 2, blk, lane, partials)
-    post_moment(md * r[2], 3, blk, lane, partials)
-    post_moment(md * r[0] * r[0], 4, blk, lane, partials)
-    post_moment(md * r[1] * r[1], 5, blk, lane, partials)
-    post_moment(md * r[2] * r[2], 6, blk, lane, partials)
-    post_moment(md * r[0] * r[1], 7, blk, lane, partials)
-    post_moment(md * r[0] * r[2], 8, blk, lane, partials)
-    post_moment(md * r[1] * r[2], 9, blk, lane, partials)
+    block_partial(md, 0, blk, lane, partials)
+    block_partial(md * r[0], 1, blk, lane, partials)
+    block_partial(md * r[1], 2, blk, lane, partials)
+    block_partial(md * r[2], 3, blk, lane, partials)
+    block_partial(md * r[0] * r[0], 4, blk, lane, partials)
+    block_partial(md * r[1] * r[1], 5, blk, lane, partials)
+    block_partial(md * r[2] * r[2], 6, blk, lane, partials)
+    block_partial(md * r[0] * r[1], 7, blk, lane, partials)
+    block_partial(md * r[0] * r[2], 8, blk, lane, partials)
+    block_partial(md * r[1] * r[2], 9, blk, lane, partials)
     lin = md * vd
     ang = md * wp.cross(r, vd)
     tau = wp.cross(r, fd)
     for k in range(3):
-        post_moment(lin[k], 10 + k, blk, lane, partials)
-        post_moment(ang[k], 13 + k, blk, lane, partials)
-        post_moment(tau[k], 16 + k, blk, lane, partials)
-        post_moment(fd[k], 19 + k, blk, lane, partials)
+        block_partial(lin[k], 10 + k, blk, lane, partials)
+        block_partial(ang[k], 13 + k, blk, lane, partials)
+        block_partial(tau[k], 16 + k, blk, lane, partials)
+        block_partial(fd[k], 19 + k, blk, lane, partials)

@@ -37,6 +37,16 @@ def sum_partials(partials: wp.array2d(dtype=wp.float64), row: int, count: int, l
     return wp.tile_sum(wp.tile(lane_share(partials, row, count, lane, width)))[0]
 
 
+@wp.func
+def block_partial(value: wp.float64, row: int, blk: int, lane: int, partials: wp.array2d(dtype=wp.float64)):
+    """partials[row, blk] = the sum of `value` over the block (one tile op; every thread of the
+    block must call it). A producer that calls it instead of writing a (K, N) table gives
+    block_sums' partials of that table, bit for bit."""
+    total = wp.tile_sum(wp.tile(value))[0]
+    if lane == 0:
+        partials[row, blk] = total
+
+
 @wp.kernel
 def block_sums(
     # In:
@@ -50,9 +60,7 @@ def block_sums(
     v = wp.float64(0.0)
     if i < values.shape[1]:
         v = values[k, i]
-    s = wp.tile_sum(wp.tile(v))
-    if lane == 0:
-        partials[k, b] = s[0]
+    block_partial(v, k, b, lane, partials)
 
 
 @wp.kernel

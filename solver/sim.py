@@ -233,7 +233,8 @@ class BalloonSim(Commands):
         self._sum_weights = ColumnSum(1, n, dev)
         self._sum_moments = ColumnSum(MOMENT_COLUMNS, n, dev)
         # blocks wider than a thread (GPUs, the CPU's fibers): apply_forces adds the moment table's
-        # block partials itself (the same tile sums as ColumnSum's, so the same bits), no table
+        # block partials itself, and surface_pass the reaction weights' (the same tile sums as
+        # ColumnSum's, so the same bits): no table, two launches fewer a substep
         self.moment_partials = self.width > 1
         # the table itself: for the block loop and the CPU's one-thread blocks only (176 B a vertex)
         self.moment_cols = wp.zeros((MOMENT_COLUMNS, n if self.block_loop or not self.moment_partials else 1),
@@ -510,11 +511,19 @@ class BalloonSim(Commands):
                     for lane in range(threads)]
             self._call(lambda: self._run_team(cmds))
             return
-        self._launch(forces.surface_pass, n, device=dev,
-                  inputs=[self.d_face_offsets, self.d_face_pair, self.d_geo, self.control, self.x],
-                  outputs=[self.normal, self.weight_cols, self.outlet_frame])
-        if prm.reaction_mode == REACTION_GEODESIC:
-            self._sum_weights(self.weight_cols, self.weight_sum2, self._launch)
+        surface = [self.d_face_offsets, self.d_face_pair, self.d_geo]
+        surface_out = [self.normal, self.weight_cols, self.outlet_frame]
+        if self.moment_partials and prm.reaction_mode == REACTION_GEODESIC:  # the weights' block sums too
+            w, part = self.width, self._sum_weights.partial
+            self._launch(forces.surface_pass_partials, (self.blocks, w), block_dim=w, device=dev,
+                         inputs=surface + [w, self.control, self.x], outputs=surface_out + [part])
+            self._launch(reduce.condense, (1, w), block_dim=w, device=dev, inputs=[part, self.blocks, w],
+                         outputs=[self.weight_sum2])
+        else:
+            self._launch(forces.surface_pass, n, device=dev, inputs=surface + [self.control, self.x],
+                         outputs=surface_out)
+            if prm.reaction_mode == REACTION_GEODESIC:
+                self._sum_weights(self.weight_cols, self.weight_sum2, self._launch)
         self._launch(gas.gas_step, 1, device=dev,
                   inputs=[prm, h, self.control, self.outlet_frame, self.body, self.weight_sum])
         state = [self.body, self.x, self.weight_cols, self.grad, self.d_corner_dm_inv, self.d_corner_area0, self.v]

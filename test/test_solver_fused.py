@@ -148,9 +148,10 @@ def test_split_pass_matches_fused(pending, monkeypatch):
 
 @pytest.mark.parametrize("method", ["jacobi", "gauss_seidel"])
 def test_moment_partials_match_the_moment_table(method, monkeypatch):
-    """apply_forces_partials (blocks wider than a thread: the GPU's path) sums each block's rows
-    of the moment table as it forms them, with the tile sums reduce.block_sums takes of the
-    written table: the rigid body and the shell must come out bit for bit the same. A spinning,
+    """apply_forces_partials and surface_pass_partials (blocks wider than a thread: the GPU's
+    path) sum each block's rows of the moment table and its reaction weights as they form them,
+    with the tile sums reduce.block_sums takes of the written columns: the rigid body, the gas and
+    the shell must come out bit for bit the same. A spinning,
     drifting, inflating then venting balloon, so every column (mass, first and second moments,
     momentum, angular momentum, torque, force) is non-zero."""
     use_cpu_blocks(monkeypatch)
@@ -165,7 +166,7 @@ def test_moment_partials_match_the_moment_table(method, monkeypatch):
         sim.block_loop = False
         sim.set_motion(linear=(0.3, 0.0, 0.1), angular=(0.0, 2.0, 1.0))
         inflate_then_release(sim, 0.2, 6, 6)
-        runs.append((sim.vertices(), sim.velocities(), sim.body.numpy(), sim.moment_sums.numpy()))
+        runs.append((sim.vertices(), sim.velocities(), sim.body.numpy(), np.r_[sim.moment_sums.numpy(), sim.weight_sum.numpy()]))
     (x0, v0, b0, m0), (x1, v1, b1, m1) = runs
     assert np.count_nonzero(m0) == len(m0)
     np.testing.assert_array_equal(m1, m0)
