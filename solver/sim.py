@@ -32,6 +32,10 @@ FOLD_MAX_BLOCKS = 32
 # solver.predicted_volume: its split pass's partials are one a 64-vertex block (2.6k vertices: 41),
 # added by their consumers up to this many (a condense launch is one phase more an iteration)
 PREDICTED_FOLD_MAX_BLOCKS = 64
+# see moment_partials; H100, one interleaved A/B (bench/results/gpu/h100_run12): 1M vertices 1.6% (Jacobi)
+# and 0.9% (Gauss-Seidel) faster, 100k +0.3% / -1.2%, but 2.6k Jacobi 3.2% slower (22 tile sums in a
+# row lengthen a latency-bound pass); and 176 B a vertex less memory
+MOMENT_PARTIALS_FROM = 50_000
 # see jacobi_split; the split pass alone (bench.load_chain, H200, session 8): 4.2 against 6.7 us a
 # launch at 2.6k vertices, 4.8 / 7.0 at 10k, 8.7 / 8.9 at 41k, 15.3 / 11.2 (slower) at 100k; in the
 # sim (bench.ab, H200) Jacobi frames 1.24x / 1.26x / 1.02x faster at 2.6k / 10k / 41k than with the
@@ -232,10 +236,11 @@ class BalloonSim(Commands):
         self.backup = (wp.zeros_like(self.x), wp.zeros_like(self.v), wp.zeros_like(self.body))
         self._sum_weights = ColumnSum(1, n, dev)
         self._sum_moments = ColumnSum(MOMENT_COLUMNS, n, dev)
-        # blocks wider than a thread (GPUs, the CPU's fibers): apply_forces adds the moment table's
-        # block partials itself, and surface_pass the reaction weights' (the same tile sums as
-        # ColumnSum's, so the same bits): no table, two launches fewer a substep
-        self.moment_partials = self.width > 1
+        # From MOMENT_PARTIALS_FROM vertices in blocks wider than a thread (GPUs, the CPU's fibers):
+        # apply_forces adds the moment table's block partials itself, and surface_pass the reaction
+        # weights' (the same tile sums as ColumnSum's, so the same bits): no table, two launches
+        # fewer a substep
+        self.moment_partials = self.width > 1 and n >= MOMENT_PARTIALS_FROM
         # the table itself: for the block loop and the CPU's one-thread blocks only (176 B a vertex)
         self.moment_cols = wp.zeros((MOMENT_COLUMNS, n if self.block_loop or not self.moment_partials else 1),
                                     dtype=wp.float64, device=dev)
@@ -487,6 +492,7 @@ class BalloonSim(Commands):
         p_a, p_b = self.p
         l_a, l_b = self.lam
         if self.block_loop:  # the whole substep in one launch (block_loop.py)
+            assert self.moment_cols.shape[1] == n, "the block loop writes the moment table: this sim keeps none"
             def inputs(team):
                 return [prm, h, h, inv_h2, inv_h2, self.cfg.solver.damping, self.d_rest_offset,
                         self.d_inv_mass, self.d_spring_offsets, self.d_spring_other, self.d_spring_index,

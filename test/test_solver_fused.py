@@ -159,7 +159,7 @@ def test_moment_partials_match_the_moment_table(method, monkeypatch):
     for partials in (False, True):
         sim = make_sim(mesh={"path": "icosphere:4", "size": 0.2},
                        solver={"method": method, "iterations": 3, "substeps": 1, "guards": False})
-        assert sim.moment_partials == (sim.width > 1)
+        assert not sim.moment_partials  # (a small mesh keeps the table: solver.sim.MOMENT_PARTIALS_FROM)
         sim.moment_partials = partials
         if not partials:  # (a sim that sums over blocks keeps no table)
             sim.moment_cols = wp.zeros((MOMENT_COLUMNS, sim.n_vertices), dtype=wp.float64, device=sim.device)
