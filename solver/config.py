@@ -122,7 +122,8 @@ class SolverConfig:
     #                               100k vertices, 3% slower at 1M, Gauss-Seidel 2.5-3% faster)
     predicted_volume: bool = False  # GPU, Jacobi: each spring pass also forms the next volume step's
     #                                sums (V after the pass to first order, the gradient at its input):
-    #                                no volume_partials launch an iteration (constraints.py)
+    #                                no volume_partials launch an iteration (constraints.py). H100:
+    #                                4.3% faster at 2.6k vertices, 2.0% at 100k, 3.7% slower at 1M
     block_loop_max_vertices: int = 1024  # CUDA, Gauss-Seidel: up to this many vertices a substep runs
     #                                     as one launch of one block (block_loop.py; the CPU always, both
     #                                     methods). H100: 1.56x faster at 642 vertices, slower from 2.6k on
