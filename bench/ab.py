@@ -64,7 +64,9 @@ def frames(root: str, tag: str, meshes: list[str], methods: list[str], device: s
                 cfg["solver"][option] = True
             try:
                 sim = make_sim(cfg)
-            except solver.ConfigError as e:  # a version that has no such option
+            except solver.ConfigError as e:  # an older version without that option skips it
+                if tag == "tree":  # (the tree has every option: a misspelt flag)
+                    raise
                 print(f"{tag}: {mesh} {method}: {e}", flush=True)
                 continue
             steady_scene(sim)

@@ -21,8 +21,8 @@ Per constraint iteration:
       4+4+4+12+4+4+4, + lambda out 4 S  ->  36 N + 76 S  (compulsory: 32 N + 32 S)
   volume (both): gradient gather (per vertex 52 B, per face entry 2 positions + pair 32 B),
       column sum 16 N, projection 40 N  ->  108 N + 32 (3F)  (compulsory: 104 N + 8 (3F))
-Per substep outside the iterations: surface pass, force pass (with its 22-column moment table),
-its column sums, predict, finish, the closing volume gradient: see `traffic` below.
+Per substep outside the iterations: surface pass, force pass (with its 22-column moment table,
+unless it adds the table's block partials itself), its column sums, predict, finish, the closing volume gradient: see `traffic` below.
 Time at the memory limit = bytes / (device copy bandwidth, read + write counted);
 % of limit = that time / measured time. Above 100% means the working set lived in cache.
 """
@@ -120,8 +120,13 @@ def traffic(sim, method: str | None = None) -> dict:
         spr_a, spr_c = 36 * n + 76 * s, 32 * n + 32 * s
     vol_a, vol_c = 108 * n + 32 * fe, 104 * n + 8 * fe
     # per substep, outside the iterations
-    surface_a, surface_c = 44 * n + 32 * fe + 8 * n, 40 * n + 8 * fe + 8 * n  # + weight column sum
-    forces_a, forces_c = 232 * n + 56 * fe + 176 * n, 228 * n + 8 * fe + 176 * n  # + moment sums
+    # the force pass writes its 22-column moment table (176 B a vertex, in the 232 / 228) and a
+    # column sum reads it back, as it does the weight column (8); neither when the producers add
+    # their block partials themselves (a GPU sim from solver.sim.MOMENT_PARTIALS_FROM)
+    table = 0 if getattr(sim, "moment_partials", False) else 1
+    surface_a, surface_c = 44 * n + 32 * fe + 8 * n * table, 40 * n + 8 * fe + 8 * n * table
+    forces_a = (232 - 176 * (1 - table)) * n + 56 * fe + 176 * n * table
+    forces_c = (228 - 176 * (1 - table)) * n + 8 * fe + 176 * n * table
     predict, finish, zero_lam = 60 * n, 60 * n, 4 * s
     closing_a, closing_c = 52 * n + 32 * fe + 16 * n, 48 * n + 8 * fe + 16 * n
     sub_a = surface_a + forces_a + predict + finish + zero_lam + closing_a

@@ -381,9 +381,18 @@ class BalloonSim(Commands):
         if self.frames % 30 == 0 and self.cfg.forces.reaction_distribution == "geodesic":
             self._maybe_refresh_geodesics(float(self.body.numpy()[0]["volume"]))
 
+    def _ensure_moment_table(self):
+        """The (22, N) moment table for the paths that write it (the block loop; apply_forces
+        without block partials), allocated here when a path was switched on after construction
+        (a sim that sums over blocks keeps a one-column stand-in)."""
+        if (self.block_loop or not self.moment_partials) and self.moment_cols.shape[1] != self.n_vertices:
+            self.moment_cols = wp.zeros((MOMENT_COLUMNS, self.n_vertices), dtype=wp.float64, device=self.device)
+
     def _launch_frame(self, dt: float, substeps: int):
         # a graph / recording replays the path it captured
-        key = (dt, substeps, self.fused, self.block_loop, self.fold_volume_sums, self.jacobi_split)
+        key = (dt, substeps, self.fused, self.block_loop, self.fold_volume_sums, self.jacobi_split,
+               self.moment_partials, self.predicted_volume)
+        self._ensure_moment_table()  # (before a capture: it may allocate)
         with wp.ScopedDevice(self.device):
             if self.cfg.solver.cuda_graph and wp.get_device(self.device).is_cuda:
                 if key not in self._graphs:
@@ -492,7 +501,6 @@ class BalloonSim(Commands):
         p_a, p_b = self.p
         l_a, l_b = self.lam
         if self.block_loop:  # the whole substep in one launch (block_loop.py)
-            assert self.moment_cols.shape[1] == n, "the block loop writes the moment table: this sim keeps none"
             def inputs(team):
                 return [prm, h, h, inv_h2, inv_h2, self.cfg.solver.damping, self.d_rest_offset,
                         self.d_inv_mass, self.d_spring_offsets, self.d_spring_other, self.d_spring_index,

@@ -13,7 +13,6 @@ import pytest
 import warp as wp
 
 from solver.reduce import TILE
-from solver.types import MOMENT_COLUMNS
 from solver_scenes import TEST_DEVICE, inflate_then_release, make_sim, mesh_volume
 
 
@@ -161,8 +160,6 @@ def test_moment_partials_match_the_moment_table(method, monkeypatch):
                        solver={"method": method, "iterations": 3, "substeps": 1, "guards": False})
         assert not sim.moment_partials  # (a small mesh keeps the table: solver.sim.MOMENT_PARTIALS_FROM)
         sim.moment_partials = partials
-        if not partials:  # (a sim that sums over blocks keeps no table)
-            sim.moment_cols = wp.zeros((MOMENT_COLUMNS, sim.n_vertices), dtype=wp.float64, device=sim.device)
         sim.block_loop = False
         sim.set_motion(linear=(0.3, 0.0, 0.1), angular=(0.0, 2.0, 1.0))
         inflate_then_release(sim, 0.2, 6, 6)
@@ -173,3 +170,38 @@ def test_moment_partials_match_the_moment_table(method, monkeypatch):
     np.testing.assert_array_equal(x1, x0)
     np.testing.assert_array_equal(v1, v0)
     assert b1.tobytes() == b0.tobytes()
+
+
+def test_a_sim_that_sums_moments_over_blocks_gets_the_table_when_a_path_needs_it(monkeypatch):
+    """From solver.sim.MOMENT_PARTIALS_FROM vertices (here: patched to every size) a sim in blocks
+    keeps only a one-column stand-in for the moment table; switching it to a path that writes the
+    table (the per-vertex apply_forces, the block loop) afterwards must give it the whole table,
+    not writes past the stand-in, and the same bits as a sim that had the table from the start."""
+    import solver.sim as sim_module
+
+    use_cpu_blocks(monkeypatch)
+    monkeypatch.setattr(sim_module, "MOMENT_PARTIALS_FROM", 0)
+    runs = []
+    for switch in ("none", "table", "block loop"):
+        sim = make_sim(mesh={"path": "icosphere:3", "size": 0.2},
+                       solver={"method": "jacobi", "iterations": 3, "substeps": 1, "guards": False})
+        sim.block_loop = False
+        assert sim.moment_partials
+        # what a GPU sim of this size is built with (the CPU's is built for its block loop)
+        sim.moment_cols = wp.zeros((22, 1), dtype=wp.float64, device=sim.device)
+        if switch == "none":  # the reference: the table path from the first step
+            sim.moment_partials = False
+        inflate_then_release(sim, 0.2, 3, 0)  # (a few frames on the construction-time path)
+        if switch == "table":
+            sim.moment_partials = False
+        elif switch == "block loop":
+            sim.block_loop = True
+        inflate_then_release(sim, 0.0, 0, 4)
+        assert sim.moment_cols.shape == (22, sim.n_vertices)  # (each started with the stand-in)
+        runs.append((sim.vertices(), sim.body.numpy()))
+    (x0, b0), (x1, b1), (x2, b2) = runs
+    assert np.isfinite(x1).all() and np.isfinite(x2).all()
+    np.testing.assert_array_equal(x1, x0)  # partials then table: the same bits as the table throughout
+    assert b1.tobytes() == b0.tobytes()
+    size = np.ptp(x0, axis=0).max()
+    assert np.abs(x2 - x0).max() < 1e-5 * size  # the block loop: the same sequence, sums in its own order

@@ -35,7 +35,7 @@ LAYOUTS = ["one thread a vertex", "blocks of 256", "four lanes a vertex"]
 
 
 @pytest.mark.parametrize("layout", LAYOUTS)
-@pytest.mark.parametrize("pending", [False, True])
+@pytest.mark.parametrize("pending", ["none", "condensed", "block partials"])
 def test_predicted_pass_forms_the_volume_sums_of_its_output(layout, pending, monkeypatch):
     if layout != "one thread a vertex" and TEST_DEVICE == "cpu":
         monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)  # the GPU's block code path
@@ -47,9 +47,11 @@ def test_predicted_pass_forms_the_volume_sums_of_its_output(layout, pending, mon
     rng = np.random.default_rng(5)
     p_in = wp.array(sim.x.numpy() + rng.normal(0.0, 1e-4, (n, 3)).astype(np.float32), dtype=wp.vec3, device=dev)
     lam_in = wp.array(rng.normal(0.0, 1e-6, sim.lam[0].shape[0]).astype(np.float32), device=dev)
-    # a pending volume step: grad V at p_in, its sums condensed, the shape scaled off its target by 1%
-    partials, count = sim._volume_partials(p_in)
-    if pending:
+    # a pending volume step: grad V at p_in, its sums condensed or left as block partials (which
+    # every thread adds itself), the shape scaled off its target by 1%
+    partials, count = sim._volume_partials(p_in, fold=pending == "block partials")
+    assert count == (sim.blocks if pending == "block partials" and sim.width > 1 else 1)
+    if pending != "none":
         b = sim.body.numpy()
         b["rest_volume"] *= 1.01
         sim.body.assign(b)
@@ -88,7 +90,7 @@ def test_predicted_pass_forms_the_volume_sums_of_its_output(layout, pending, mon
               inputs=[sim.params, 3600.0, sim.d_inv_mass, width, sim.body, sim.grad, partials, count,
                       wp.zeros(4, dtype=wp.float64, device=dev), 0, q])
     q = q.numpy().astype(np.float64)
-    assert (np.abs(q - p_in.numpy()).max() > 1e-6) == pending
+    assert (np.abs(q - p_in.numpy()).max() > 1e-6) == (pending != "none")
     faces = sim.mesh.faces
     v_q, g_q = host_volume_gradient(q, faces)
     v_out, _ = host_volume_gradient(p_out.astype(np.float64), faces)
@@ -104,27 +106,47 @@ def test_predicted_pass_forms_the_volume_sums_of_its_output(layout, pending, mon
     assert abs(predicted - v_out) < 0.02 * abs(v_out - v_q)
 
 
-def run_jacobi(predicted: bool, iterations: int, unfused: bool = False):
+def run_jacobi(predicted: bool, iterations: int, unfused: bool = False, split: bool | None = None,
+               fold: bool | None = None):
     sim = make_sim(mesh={"path": "icosphere:3", "size": 0.2},
                    solver={"method": "jacobi", "iterations": iterations, "substeps": 2, "guards": False,
                            "predicted_volume": predicted})
     sim.fused = not unfused  # (the CPU's default is the block loop: here the GPU's multi-launch path)
     sim.block_loop = False
+    if split is not None:
+        sim.jacobi_split = split
+    if fold is not None:
+        sim.fold_volume_sums = fold
     inflate_then_release(sim, 0.2, 20, 20)
     return sim
 
 
-def test_predicted_volume_is_as_accurate_as_the_exact_sequence():
+# CPU: one-thread blocks; and the GPU's block code paths (Warp's CPU blocks of 256): the
+# four-lanes pass with its block partials added by the consumers (41 of them) or condensed
+# first, and the one-thread-a-vertex pass in blocks
+PATHS = [("one-thread blocks", None, None), ("four lanes, folded", True, True),
+         ("four lanes, condensed", True, False), ("a thread a vertex, folded", False, True)]
+
+
+@pytest.mark.parametrize("path, split, fold", PATHS)
+def test_predicted_volume_is_as_accurate_as_the_exact_sequence(path, split, fold, monkeypatch):
     """Inflate then release at 6 Jacobi iterations, against the same scene converged (60
     iterations of the exact springs -> volume sequence): the predicted steps' positions are as
-    close as the exact sequence's (measured on the CPU: 1.408% against 1.412% of the size), and the
-    volume after every substep's closing step stays the mesh's and the reference's."""
-    ref, exact, predicted = run_jacobi(False, 60, unfused=True), run_jacobi(False, 6), run_jacobi(True, 6)
+    close as the exact sequence's (measured on the CPU: 0.9974x its error on every path; a pass
+    that read the gradient it writes measured 1.009x, one that read the partials it writes 9.4x),
+    and the volume after every substep's closing step stays the mesh's and the reference's."""
+    if split is not None:
+        if TEST_DEVICE == "cpu":
+            monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)
+    elif TEST_DEVICE != "cpu":
+        pytest.skip("a GPU runs blocks of 256")
+    ref = run_jacobi(False, 60, unfused=True)
+    exact, predicted = run_jacobi(False, 6, split=split), run_jacobi(True, 6, split=split, fold=fold)
     assert predicted.predicted_volume and not exact.predicted_volume
     x_ref = ref.vertices()
     size = np.ptp(x_ref, axis=0).max()
     err = {name: np.abs(sim.vertices() - x_ref).max() / size for name, sim in (("exact", exact), ("pred", predicted))}
-    assert 1e-3 < err["exact"] and err["pred"] < 1.02 * err["exact"]
+    assert 1e-3 < err["exact"] and err["pred"] < 1.005 * err["exact"]
     s, r = predicted.state(), ref.state()
     assert abs(s.volume - r.volume) < 1e-5 * r.volume
     assert abs(s.pressure - r.pressure) < 1e-5 * r.pressure
