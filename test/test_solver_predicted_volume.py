@@ -11,6 +11,8 @@ so no volume_partials launch follows it. Checked here against a host float64 eva
 same formulas from the mesh's triangles (not the kernel's face lists), against the pass it
 extends (bitwise the same springs), and in the sim against a converged reference.
 """
+import functools
+
 import numpy as np
 import pytest
 
@@ -121,6 +123,14 @@ def run_jacobi(predicted: bool, iterations: int, unfused: bool = False, split: b
     return sim
 
 
+@functools.lru_cache(maxsize=1)
+def converged_reference():
+    """The scene at 60 iterations of the exact sequence (its positions and state), once a run:
+    a physical reference, so it is run in whatever blocks the device has by default."""
+    ref = run_jacobi(False, 60, unfused=True)
+    return ref.vertices(), ref.state()
+
+
 # CPU: one-thread blocks; and the GPU's block code paths (Warp's CPU blocks of 256): the
 # four-lanes pass with its block partials added by the consumers (41 of them) or condensed
 # first, and the one-thread-a-vertex pass in blocks
@@ -135,19 +145,17 @@ def test_predicted_volume_is_as_accurate_as_the_exact_sequence(path, split, fold
     close as the exact sequence's (measured on the CPU: 0.9974x its error on every path; a pass
     that read the gradient it writes measured 1.009x, one that read the partials it writes 9.4x),
     and the volume after every substep's closing step stays the mesh's and the reference's."""
-    if split is not None:
-        if TEST_DEVICE == "cpu":
-            monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)
-    elif TEST_DEVICE != "cpu":
+    if split is None and TEST_DEVICE != "cpu":
         pytest.skip("a GPU runs blocks of 256")
-    ref = run_jacobi(False, 60, unfused=True)
+    x_ref, r = converged_reference()
+    if split is not None and TEST_DEVICE == "cpu":
+        monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)
     exact, predicted = run_jacobi(False, 6, split=split), run_jacobi(True, 6, split=split, fold=fold)
     assert predicted.predicted_volume and not exact.predicted_volume
-    x_ref = ref.vertices()
     size = np.ptp(x_ref, axis=0).max()
     err = {name: np.abs(sim.vertices() - x_ref).max() / size for name, sim in (("exact", exact), ("pred", predicted))}
     assert 1e-3 < err["exact"] and err["pred"] < 1.005 * err["exact"]
-    s, r = predicted.state(), ref.state()
+    s = predicted.state()
     assert abs(s.volume - r.volume) < 1e-5 * r.volume
     assert abs(s.pressure - r.pressure) < 1e-5 * r.pressure
     assert abs(mesh_volume(predicted.vertices() - s.com, predicted.mesh.faces) - s.volume) < 1e-5 * s.volume
