@@ -102,5 +102,10 @@ class ColumnSum:
             return
         launch(block_sums, (k, self.blocks, self.width), block_dim=self.width,
                inputs=[values, self.width], outputs=[self.partial], device=values.device)
-        launch(condense, (k, self.width), block_dim=self.width,
-               inputs=[self.partial, self.blocks, self.width], outputs=[out], device=values.device)
+        self.condense_partials(out, launch)
+
+    def condense_partials(self, out: wp.array2d, launch=wp.launch):
+        """out[K, 0] from the block partials in self.partial (written by block_sums, or by a
+        producer that adds its own: reduce.block_partial)."""
+        launch(condense, (self.partial.shape[0], self.width), block_dim=self.width,
+               inputs=[self.partial, self.blocks, self.width], outputs=[out], device=self.partial.device)

@@ -531,8 +531,7 @@ class BalloonSim(Commands):
             w, part = self.width, self._sum_weights.partial
             self._launch(forces.surface_pass_partials, (self.blocks, w), block_dim=w, device=dev,
                          inputs=surface + [w, self.control, self.x], outputs=surface_out + [part])
-            self._launch(reduce.condense, (1, w), block_dim=w, device=dev, inputs=[part, self.blocks, w],
-                         outputs=[self.weight_sum2])
+            self._sum_weights.condense_partials(self.weight_sum2, self._launch)
         else:
             self._launch(forces.surface_pass, n, device=dev, inputs=surface + [self.control, self.x],
                          outputs=surface_out)
@@ -546,8 +545,7 @@ class BalloonSim(Commands):
             self._launch(forces.apply_forces_partials, (self.blocks, w), block_dim=w, device=dev,
                          inputs=[prm, h, self.d_mass, self.d_face_offsets, self.d_face_pair, w, self.control] + state,
                          outputs=[self.v_forced, part])
-            self._launch(reduce.condense, (MOMENT_COLUMNS, w), block_dim=w, device=dev,
-                         inputs=[part, self.blocks, w], outputs=[self.moment_sums2])
+            self._sum_moments.condense_partials(self.moment_sums2, self._launch)
         else:
             self._launch(forces.apply_forces, n, device=dev,
                          inputs=[prm, h, self.d_mass, self.d_face_offsets, self.d_face_pair, self.control] + state,
@@ -591,10 +589,16 @@ class BalloonSim(Commands):
         self._launch(constraints.volume_partials, (self.blocks, w), block_dim=w, device=dev,
                   inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, w, self.body, p],
                   outputs=[self.grad, self.volume_partials])
-        if fold and self.fold_volume_sums:
-            return self.volume_partials, self.blocks
-        self._launch(reduce.condense, (VOLUME_COLUMNS, w), block_dim=w, device=dev,
-                  inputs=[self.volume_partials, self.blocks, w], outputs=[self.volume_sums2])
+        return self._volume_totals(self.volume_partials, self.blocks, fold and self.fold_volume_sums)
+
+    def _volume_totals(self, partials, blocks: int, fold: bool):
+        """A volume step's sums as its consumers take them: the block partials unsummed (`fold`:
+        each consumer adds them itself) or condensed to one column; (sums, count)."""
+        if fold:
+            return partials, blocks
+        w = self.width
+        self._launch(reduce.condense, (VOLUME_COLUMNS, w), block_dim=w, device=self.device,
+                     inputs=[partials, blocks, w], outputs=[self.volume_sums2])
         return self.volume_sums2, 1
 
     def _volume_sums(self, p):
@@ -607,11 +611,15 @@ class BalloonSim(Commands):
             return
         self._volume_partials(p)
 
+    def _jacobi_model(self, inv_h2):
+        """The Jacobi passes' model arguments (constraints.project_springs_*)."""
+        return [self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
+                self.d_spring_index, self.d_rest_length, self.d_jacobi_scale]
+
     def _jacobi_pass(self, inv_h2, p_in, p_out, lam_in, lam_out, last, partials, count, k):
         """One Jacobi spring pass, applying first the volume step pending in `partials` (count 0: none)."""
         w = self.width
-        model = [self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
-                 self.d_spring_index, self.d_rest_length, self.d_jacobi_scale]
+        model = self._jacobi_model(inv_h2)
         state = [self.body, p_in, self.grad, partials, count, self.volume_lambda, k, lam_in]
         if self.jacobi_split:
             blocks = n_blocks(self.n_vertices, constraints.SPLIT_VERTICES)
@@ -626,9 +634,7 @@ class BalloonSim(Commands):
         `grad_in`) and forms the next one from its own input and corrections
         (project_springs_predicted); returns that step's (sums, count)."""
         partials, count, k = pending
-        model = [self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
-                 self.d_spring_index, self.d_rest_length, self.d_jacobi_scale, self.d_face_offsets,
-                 self.d_face_pair]
+        model = self._jacobi_model(inv_h2) + [self.d_face_offsets, self.d_face_pair]
         state = [self.body, p_in, grad_in, partials, count, self.volume_lambda, k, lam_in]
         w = self.width
         if self.jacobi_split:
@@ -641,11 +647,7 @@ class BalloonSim(Commands):
             out = self.predicted_partials[it % 2]
             self._launch(constraints.project_springs_predicted, (blocks, w), block_dim=w, device=self.device,
                          inputs=model + [w, int(last)] + state, outputs=[p_out, lam_out, self.residual, grad_out, out])
-        if blocks <= PREDICTED_FOLD_MAX_BLOCKS and self.fold_volume_sums:
-            return out, blocks
-        self._launch(reduce.condense, (VOLUME_COLUMNS, w), block_dim=w, device=self.device,
-                     inputs=[out, blocks, w], outputs=[self.volume_sums2])
-        return self.volume_sums2, 1
+        return self._volume_totals(out, blocks, blocks <= PREDICTED_FOLD_MAX_BLOCKS and self.fold_volume_sums)
 
     def _apply_volume(self, inv_h2, partials, count, k, p):
         w = self.width
