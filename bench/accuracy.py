@@ -51,7 +51,8 @@ BUDGETS_MS = (1.0, 5.0, 16.0)
 
 
 def scene_cfg(device: str, subdiv: int, iterations: int, substeps: int, method: str = "gauss_seidel",
-              reaction: str = "geodesic", fidelity: str = "shell", pbd: bool = False) -> dict:
+              reaction: str = "geodesic", fidelity: str = "shell", pbd: bool = False,
+              predicted_volume: bool = False) -> dict:
     from .common import geodesic_method
 
     n = 10 * 4 ** subdiv + 2
@@ -65,12 +66,15 @@ def scene_cfg(device: str, subdiv: int, iterations: int, substeps: int, method: 
         cfg["solver"]["fidelity"] = fidelity
     if pbd:  # the PBD limit of the same solver
         cfg["shell"] = dict(PBD_LIMIT)
+    if predicted_volume:  # GPU Jacobi: each spring pass forms the next volume step (solver.predicted_volume)
+        cfg["solver"]["predicted_volume"] = True
     return cfg
 
 
 def run_scene(device: str, subdiv: int, iterations: int, substeps: int, method: str = "gauss_seidel",
-              reaction: str = "geodesic", frames: int = FRAMES, fidelity: str = "shell", pbd: bool = False) -> dict:
-    sim = make_sim(scene_cfg(device, subdiv, iterations, substeps, method, reaction, fidelity, pbd))
+              reaction: str = "geodesic", frames: int = FRAMES, fidelity: str = "shell", pbd: bool = False,
+              predicted_volume: bool = False) -> dict:
+    sim = make_sim(scene_cfg(device, subdiv, iterations, substeps, method, reaction, fidelity, pbd, predicted_volume))
     x = sim.mesh.vertices
     target = OUTLET_DIR * 0.5 * SIZE
     outlet = int(np.argmin(np.linalg.norm(x - target, axis=1)))
@@ -146,7 +150,8 @@ def pareto(points: list[dict]) -> None:
 def label(p: dict) -> str:
     if p.get("fidelity", "shell") != "shell":
         return f"{p['fidelity']} body (no shell) icosphere:{p['subdiv']} substeps {p['substeps']}"
-    return (f"{'GS' if p['method'] == 'gauss_seidel' else 'Jacobi'}{' PBD' if p.get('pbd') else ''} {p['reaction']} "
+    return (f"{'GS' if p['method'] == 'gauss_seidel' else 'Jacobi'}{' PBD' if p.get('pbd') else ''}"
+            f"{' predicted-volume' if p.get('predicted_volume') else ''} {p['reaction']} "
             f"icosphere:{p['subdiv']} substeps {p['substeps']} x iterations {p['iterations']}")
 
 
@@ -202,6 +207,13 @@ def recommend(points: list[dict], device_name: str) -> str:
             best_r = min(rigid, key=lambda p: p["error"])
             s2 += (f", and the rigid-body fidelity reached error {best_r['error']:.2g} at {best_r['ms_frame']:.2g} ms "
                    f"(substeps {best_r['substeps']}) where no shell deformation matters")
+        pred = {(p["iterations"], p["substeps"]): p for p in points if p["series"] == "jacobi_predicted"}
+        both = [k for k in pred if k in jac and math.isfinite(jac[k]["error"]) and math.isfinite(pred[k]["error"])]
+        if both:  # solver.predicted_volume against the exact volume sequence at the same settings
+            err = [pred[k]["error"] / max(jac[k]["error"], 1e-300) for k in both]
+            ms = [pred[k]["ms_frame"] / jac[k]["ms_frame"] for k in both]
+            s2 += (f"; Jacobi with the predicted volume step gave {min(err):.3g}-{max(err):.3g}x plain Jacobi's error "
+                   f"at {np.median(ms):.3g}x its frame time (median, {len(both)} settings)")
         s2 += "."
     return (s1 + " " + s2).strip()
 
@@ -223,6 +235,9 @@ def sweep_plan(ctx, base_sub: int, resolutions: list[int]) -> list[dict]:
                              iterations=i, substeps=s))
             plan.append(dict(series="pbd", subdiv=base_sub, method="gauss_seidel", reaction="geodesic",
                              iterations=i, substeps=s, pbd=True))
+            if ctx.is_cuda:  # solver.predicted_volume acts on the GPU's fused Jacobi pass only
+                plan.append(dict(series="jacobi_predicted", subdiv=base_sub, method="jacobi", reaction="geodesic",
+                                 iterations=i, substeps=s, predicted_volume=True))
     if solver_has("fidelity"):  # the solver's rigid-body fidelity: no shell at all
         for s in subs_all:
             plan.append(dict(series="rigid", subdiv=base_sub, method="-", reaction="uniform", iterations=1,
@@ -236,7 +251,7 @@ def sweep_plan(ctx, base_sub: int, resolutions: list[int]) -> list[dict]:
                                  iterations=i, substeps=s))
     # base grid first, then the other series, then other resolutions; cheap first within each, so
     # a tight budget drops the costliest points of the least central series
-    prio = {"base": 0, "rigid": 1, "jacobi": 2, "uniform": 3, "pbd": 3}
+    prio = {"base": 0, "rigid": 1, "jacobi": 2, "jacobi_predicted": 2, "uniform": 3, "pbd": 3}
     plan.sort(key=lambda p: (prio.get(p["series"], 4), p["iterations"] * p["substeps"] * 4 ** p["subdiv"]))
     return plan
 
@@ -305,7 +320,8 @@ def run(ctx) -> dict:
         try:
             out = run_scene(dev, p["subdiv"], p["iterations"], p["substeps"],
                             p["method"] if p["method"] != "-" else "gauss_seidel", p["reaction"],
-                            fidelity=p.get("fidelity", "shell"), pbd=p.get("pbd", False))
+                            fidelity=p.get("fidelity", "shell"), pbd=p.get("pbd", False),
+                            predicted_volume=p.get("predicted_volume", False))
         except Exception as exc:  # keep the sweep going; the point is reported as failed
             log(f"  {label(p)} failed: {type(exc).__name__}: {exc}")
             points.append({**p, "stable": False, "error": math.inf, "failure": f"{type(exc).__name__}: {exc}"[:200]})

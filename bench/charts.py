@@ -116,6 +116,8 @@ def _short(series: str) -> str:
         return ""
     if series.startswith("icosphere:"):
         return " ico" + series.split(":")[1]
+    if series == "jacobi_predicted":
+        return " jpv"
     return " " + series[:3]
 
 
@@ -136,6 +138,7 @@ def speed_accuracy_chart(data: dict, path: Path) -> Path:
         sel = [p for p in pts if p["series"] == s and _fin(p.get("error")) and _fin(p.get("ms_frame"))]
         name = {"base": f"GS geodesic icosphere:{sel[0]['subdiv']}" if sel else "base",
                 "jacobi": "Jacobi geodesic", "uniform": "GS uniform (simple PBD)",
+                "jacobi_predicted": "Jacobi geodesic, predicted volume step",
                 "pbd": "GS geodesic, PBD limit (compliance 0)",
                 "rigid": "rigid body, no shell (solver.fidelity rigid)"}.get(s, f"GS geodesic {s}")
         ax.scatter([p["ms_frame"] for p in sel], [p["error"] for p in sel], s=[8 + 4 * math.log2(p["substeps"] * 2) ** 2

@@ -32,6 +32,7 @@ def load_table(path: Path) -> tuple[list[dict], dict]:
             continue
         rows.append({"fidelity": "rigid" if row["series"] == "rigid" else "shell",
                      "pbd": row.get("pbd") == "True",  # the PBD limit: every compliance 0
+                     "predicted_volume": row.get("predicted_volume") == "True",  # solver.predicted_volume
                      "subdiv": int(row["subdiv"]), "method": row["method"], "reaction": row["reaction"],
                      "iterations": int(row["iterations"]), "substeps": int(row["substeps"]),
                      "ms": float(row["ms_frame"]), "error": float(row["error"])})
@@ -82,7 +83,8 @@ def resolve(cfg: SimConfig, device_kind: str) -> tuple[SimConfig, str]:
     solver = {"fidelity": row["fidelity"], "substeps": row["substeps"]}
     changes = {"solver": solver}
     if row["fidelity"] == "shell":  # the row's whole setting: method, counts, reaction, compliances
-        solver.update(method=row["method"], iterations=row["iterations"])
+        solver.update(method=row["method"], iterations=row["iterations"],
+                      predicted_volume=row.get("predicted_volume", False))
         changes["forces"] = {"reaction_distribution": row["reaction"]}
         if row.get("pbd"):
             changes["shell"] = dict(PBD_LIMIT)
@@ -95,7 +97,8 @@ def resolve(cfg: SimConfig, device_kind: str) -> tuple[SimConfig, str]:
         mesh_note += " (measured on another GPU: this one has no table of its own)"
     chosen = cfg.replace(**changes)
     text = (f"fidelity auto chose {row['fidelity']}"
-            + (f" {row['method']}{' (PBD limit)' if row.get('pbd') else ''} {row['reaction']} reaction "
+            + (f" {row['method']}{' (PBD limit)' if row.get('pbd') else ''}"
+               f"{' (predicted volume step)' if row.get('predicted_volume') else ''} {row['reaction']} reaction "
                f"icosphere:{row['subdiv']}" if row["fidelity"] == "shell" else "")
             + f", {row['substeps']} substeps" + (f" x {row['iterations']} iterations" if row["fidelity"] == "shell" else "")
             + f": {row['ms']:.3g} ms/frame, error {row['error']:.3g} on {meta.get('device_name', '?')}"

@@ -91,3 +91,25 @@ def test_auto_applies_the_whole_measured_setting(tmp_path):
     chosen, why = resolve(SimConfig.from_dict(base), "cpu")
     assert chosen.forces.reaction_distribution == "uniform" and chosen.shell.structural_compliance == 1e-4
     assert "uniform reaction" in why
+
+
+def test_auto_applies_a_predicted_volume_row(tmp_path):
+    """A row measured with solver.predicted_volume (the GPU sweep's jacobi_predicted series)
+    builds a sim with it on; the other rows leave it off."""
+    from solver.auto import resolve
+
+    table = tmp_path / "t.csv"
+    head = ("# device_name: test\n"
+            "series,subdiv,method,reaction,iterations,substeps,n_vertices,ms_frame,stable,error,pbd,fidelity,"
+            "predicted_volume\n")
+    table.write_text(head + "jacobi,3,jacobi,geodesic,3,4,642,2.0,True,0.05,,,\n"
+                     "jacobi_predicted,3,jacobi,geodesic,3,4,642,1.9,True,0.05,,,True\n")
+    base = {"mesh": {"path": "icosphere:2", "size": 0.2},
+            "solver": {"fidelity": "auto", "error_tolerance": 0.1, "auto_margin": 1.0, "frame_budget_ms": 3.5,
+                       "auto_table": str(table)}}
+    chosen, why = resolve(SimConfig.from_dict(base), "cuda")
+    assert chosen.solver.predicted_volume and chosen.solver.method == "jacobi" and "predicted volume" in why
+    table.write_text(head + "jacobi,3,jacobi,geodesic,3,4,642,2.0,True,0.05,,,\n"
+                     "jacobi_predicted,3,jacobi,geodesic,3,4,642,2.1,True,0.05,,,True\n")
+    chosen, why = resolve(SimConfig.from_dict(base), "cuda")
+    assert not chosen.solver.predicted_volume and "predicted" not in why
