@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # One short device call (when little device time is left): the CUDA solver tests (TESTS=0: not),
-# with AB_MESHES the A/B of bench.ab (the tree against .carry_ab's solvers), our default
-# path (SIZES=0: not) at each size, Newton's XPBD and the plain-PBD probe (PROBES=0: not) on the same icospheres (ratios from one
-# run), then the spring-pass variants (VARIANTS=0: not), the spring pass's load chain and arithmetic (LOAD_CHAIN=0: not), the block loop by width (BLOCK_WIDTH=0: not) (and with CROSSOVER=1 the block-loop crossover). After the wheels are installed in /tmp/site
+# Newton's XPBD and the plain-PBD probe (PROBES=0: not) on the same icospheres (ratios from one
+# run), with AB_MESHES the A/B of bench.ab (the tree against .carry_ab's solvers; the tree alone without it), our default
+# path (SIZES=0: not) at each size, then the spring-pass variants (VARIANTS=0: not), the spring pass's load chain and arithmetic (LOAD_CHAIN=0: not), the block loop by width (BLOCK_WIDTH=0: not) (and with CROSSOVER=1 the block-loop crossover). After the wheels are installed in /tmp/site
 # (../shared/device/README.md); results under $OUT, most important first.
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
@@ -13,6 +13,9 @@ if [ "${TESTS:-1}" != 0 ]; then
   BALLOON_TEST_DEVICE=cuda timeout ${TEST_S:-120} python3 -m pytest -q -rfEs test/test_solver_*.py > "$OUT/cuda_tests.log" 2>&1
   tail -4 "$OUT/cuda_tests.log"
 fi
+[ "${PROBES:-1}" = 0 ] || (cd .baselines && timeout ${NEWTON_S:-150} python3 newton_probe.py cuda ${PROBE_SUBS:-4 5 6 7}; timeout 40 python3 pbd_probe.py cuda 4 5 6 7 8) \
+  > "$OUT/probes.log" 2>&1
+grep -s "ms/frame" "$OUT/probes.log"
 if [ -n "${AB_MESHES:-}" ]; then  # the tree's solver against .carry_ab's (python -m bench.ab prepare REV), interleaved
   timeout ${AB_S:-300} python3 -m bench.ab run --device cuda --meshes "$AB_MESHES" --methods ${AB_METHODS:-jacobi,gauss_seidel} --rounds ${AB_ROUNDS:-2} \
     --timeout ${AB_ROUND_S:-120} --out "$OUT/r" > "$OUT/ab.log" 2>&1
@@ -21,9 +24,6 @@ fi
 [ "${SIZES:-}" = 0 ] || timeout ${SIZES_S:-150} python3 -m bench.block_crossover --default-path --block-max ${BLOCK_MAX:-1024} --frames 200 --out "$OUT/r" \
   --meshes ${SIZES:-icosphere:4,icosphere:5,icosphere:6,sphere:100000,icosphere:7,icosphere:8,sphere:1000000} > "$OUT/sizes.log" 2>&1
 grep -s "ms/frame" "$OUT/sizes.log"
-[ "${PROBES:-1}" = 0 ] || (cd .baselines && timeout ${NEWTON_S:-150} python3 newton_probe.py cuda ${PROBE_SUBS:-4 5 6 7}; timeout 40 python3 pbd_probe.py cuda 4 5 6 7 8) \
-  > "$OUT/probes.log" 2>&1
-grep -s "ms/frame" "$OUT/probes.log"
 if [ "${VARIANTS:-1}" != 0 ]; then
   timeout 90 python3 -m bench.spring_variants --meshes icosphere:4,sphere:100000,sphere:1000000 --out "$OUT/r" \
     > "$OUT/variants.log" 2>&1
