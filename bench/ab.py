@@ -7,8 +7,9 @@ main (bench/results/gpu/h100_run7).
 Here, with git:  python -m bench.ab prepare REV [REV ...]   # .carry_ab/<commit>/solver (ignored by git)
 Then (e.g. on the GPU machine, carrying .carry_ab):
                  python -m bench.ab run [--device cuda] [--meshes icosphere:4,sphere:100000]
-                     [--methods jacobi,gauss_seidel,jacobi+predicted_volume] [--rounds 2] [--frames 300] [--out DIR]
-(METHOD+FLAG: the method with solver.FLAG = true; a version without that option skips it.)
+                     [--methods jacobi,gauss_seidel,jacobi+predicted_volume_max_vertices=0] [--rounds 2] [--frames 300] [--out DIR]
+(METHOD+FLAG: the method with solver.FLAG = true, METHOD+FLAG=N with solver.FLAG = N (an integer);
+a version without that option skips it.)
 Versions: `tree` (the checkout) and every folder of .carry_ab; only solver/ differs between them
 (the harness, bench/, is the tree's). Prints one line a timing and a
 table of each version's mean over the rounds against `tree`; writes ab_<device>.json.
@@ -60,8 +61,9 @@ def frames(root: str, tag: str, meshes: list[str], methods: list[str], device: s
         for method in methods:
             name, _, option = method.partition("+")  # jacobi+predicted_volume: that solver flag on
             cfg = timing_cfg(mesh, name, "geodesic", device, graph=True)
-            if option:
-                cfg["solver"][option] = True
+            if option:  # FLAG (true) or FLAG=N
+                flag, eq, value = option.partition("=")
+                cfg["solver"][flag] = int(value) if eq else True
             try:
                 sim = make_sim(cfg)
             except solver.ConfigError as e:  # an older version without that option skips it

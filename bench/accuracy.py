@@ -66,8 +66,9 @@ def scene_cfg(device: str, subdiv: int, iterations: int, substeps: int, method: 
         cfg["solver"]["fidelity"] = fidelity
     if pbd:  # the PBD limit of the same solver
         cfg["shell"] = dict(PBD_LIMIT)
-    if predicted_volume:  # GPU Jacobi: each spring pass forms the next volume step (solver.predicted_volume)
-        cfg["solver"]["predicted_volume"] = True
+    # GPU Jacobi: each spring pass forms the next volume step (solver.predicted_volume_max_vertices),
+    # on at any size for the predicted series, off for the others (the exact volume sequence)
+    cfg["solver"]["predicted_volume_max_vertices"] = 2**31 - 1 if predicted_volume else 0
     return cfg
 
 
@@ -209,7 +210,7 @@ def recommend(points: list[dict], device_name: str) -> str:
                    f"(substeps {best_r['substeps']}) where no shell deformation matters")
         pred = {(p["iterations"], p["substeps"]): p for p in points if p["series"] == "jacobi_predicted"}
         both = [k for k in pred if k in jac and math.isfinite(jac[k]["error"]) and math.isfinite(pred[k]["error"])]
-        if both:  # solver.predicted_volume against the exact volume sequence at the same settings
+        if both:  # solver.predicted_volume_max_vertices against the exact volume sequence at the same settings
             err = [pred[k]["error"] / max(jac[k]["error"], 1e-300) for k in both]
             ms = [pred[k]["ms_frame"] / jac[k]["ms_frame"] for k in both]
             s2 += (f"; Jacobi with the predicted volume step gave {min(err):.3g}-{max(err):.3g}x plain Jacobi's error "
@@ -235,7 +236,7 @@ def sweep_plan(ctx, base_sub: int, resolutions: list[int]) -> list[dict]:
                              iterations=i, substeps=s))
             plan.append(dict(series="pbd", subdiv=base_sub, method="gauss_seidel", reaction="geodesic",
                              iterations=i, substeps=s, pbd=True))
-            if ctx.is_cuda:  # solver.predicted_volume acts on the GPU's fused Jacobi pass only
+            if ctx.is_cuda:  # solver.predicted_volume_max_vertices acts on the GPU's fused Jacobi pass only
                 plan.append(dict(series="jacobi_predicted", subdiv=base_sub, method="jacobi", reaction="geodesic",
                                  iterations=i, substeps=s, predicted_volume=True))
     if solver_has("fidelity"):  # the solver's rigid-body fidelity: no shell at all

@@ -32,7 +32,7 @@ def load_table(path: Path) -> tuple[list[dict], dict]:
             continue
         rows.append({"fidelity": "rigid" if row["series"] == "rigid" else "shell",
                      "pbd": row.get("pbd") == "True",  # the PBD limit: every compliance 0
-                     "predicted_volume": row.get("predicted_volume") == "True",  # solver.predicted_volume
+                     "predicted_volume": row.get("predicted_volume") == "True",  # solver.predicted_volume_max_vertices
                      "subdiv": int(row["subdiv"]), "method": row["method"], "reaction": row["reaction"],
                      "iterations": int(row["iterations"]), "substeps": int(row["substeps"]),
                      "ms": float(row["ms_frame"]), "error": float(row["error"])})
@@ -84,7 +84,8 @@ def resolve(cfg: SimConfig, device_kind: str) -> tuple[SimConfig, str]:
     changes = {"solver": solver}
     if row["fidelity"] == "shell":  # the row's whole setting: method, counts, reaction, compliances
         solver.update(method=row["method"], iterations=row["iterations"],
-                      predicted_volume=row.get("predicted_volume", False))
+                      # the row's volume step as measured (any size: on; plain: off)
+                      predicted_volume_max_vertices=2**31 - 1 if row.get("predicted_volume") else 0)
         changes["forces"] = {"reaction_distribution": row["reaction"]}
         if row.get("pbd"):
             changes["shell"] = dict(PBD_LIMIT)

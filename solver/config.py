@@ -120,10 +120,11 @@ class SolverConfig:
     fused_iterations: bool = True  # GPU: volume step fused into the spring pass (fewer launches;
     #                               matches the unfused sequence; H200: Jacobi 9-11% faster up to
     #                               100k vertices, 3% slower at 1M, Gauss-Seidel 2.5-3% faster)
-    predicted_volume: bool = False  # GPU, Jacobi: each spring pass also forms the next volume step's
-    #                                sums (V after the pass to first order, the gradient at its input):
-    #                                no volume_partials launch an iteration (constraints.py). H100:
-    #                                4.3% faster at 2.6k vertices, 2.0% at 100k, 3.7% slower at 1M
+    predicted_volume_max_vertices: int = 20_000  # GPU, Jacobi: up to this many vertices each spring
+    #                                pass also forms the next volume step's sums (V after the pass to
+    #                                first order, the gradient at its input): no volume_partials launch
+    #                                an iteration (constraints.py); 0 = never. H100 (session 13): 12%
+    #                                faster at 2.6k and 10k vertices, 12% slower at 41k, 27% at 164k
     block_loop_max_vertices: int = 1024  # CUDA, Gauss-Seidel: up to this many vertices a substep runs
     #                                     as one launch of one block (block_loop.py; the CPU always, both
     #                                     methods). H100: 1.56x faster at 642 vertices, slower from 2.6k on
@@ -246,6 +247,10 @@ class SimConfig:
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             raise ConfigError("solver.block_loop_max_vertices must be an integer >= 0, "
                               f"got {self.solver.block_loop_max_vertices!r}")
+        value = self.solver.predicted_volume_max_vertices
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ConfigError("solver.predicted_volume_max_vertices must be an integer >= 0 (0: never), "
+                              f"got {value!r}")
         value = self.solver.cpu_threads
         if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 256:
             raise ConfigError(f"solver.cpu_threads must be an integer in 0..256 (0: automatic), got {value!r}")

@@ -422,7 +422,7 @@ def project_springs_split(
         p_out[i] = p_i + total
 
 
-# ---- predicted volume sums (solver.predicted_volume) ---------------------------------------------
+# ---- predicted volume sums (solver.predicted_volume_max_vertices) ---------------------------------------------
 @wp.func
 def corrected_gradient(p_in: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3),
                        inv_mass_rest: wp.array(dtype=float), face_offsets: wp.array(dtype=int),
@@ -480,7 +480,7 @@ def project_springs_predicted(
     grad_out: wp.array(dtype=wp.vec3),  # grad V at this pass's input (after the pending correction)
     partials_out: wp.array2d(dtype=wp.float64),  # (2, blocks): predicted V | sum w |grad V|^2
 ):
-    """project_springs_fused that also forms the next volume step's sums (solver.predicted_volume):
+    """project_springs_fused that also forms the next volume step's sums (solver.predicted_volume_max_vertices):
     grad V at the positions it projects from, and V after its own corrections to first order, so
     no volume_partials launch follows it. The step it prepares moves along the gradient of the
     pass's input, not of its output: a one-pass-old gradient (a PBD step only needs a direction

@@ -29,7 +29,7 @@ from .types import (FLOW_BERNOULLI, FLOW_ISENTROPIC, MOMENT_COLUMNS, REACTION_GE
 # see fold_volume_sums; H100 (bench/results/gpu/h100_run6b): folding was 2.5-4.6% faster at 11
 # blocks (2.6k vertices), 1.5-2.4% at 20 (5k), 3% slower for Jacobi at 41 (10k)
 FOLD_MAX_BLOCKS = 32
-# solver.predicted_volume: its split pass's partials are one a 64-vertex block (2.6k vertices: 41),
+# solver.predicted_volume_max_vertices: its split pass's partials are one a 64-vertex block (2.6k vertices: 41),
 # added by their consumers up to this many (a condense launch is one phase more an iteration)
 PREDICTED_FOLD_MAX_BLOCKS = 64
 # see moment_partials; H100, one interleaved A/B (bench/results/gpu/h100_run12): 1M vertices 1.6% (Jacobi)
@@ -198,9 +198,10 @@ class BalloonSim(Commands):
         # extra gathers are not. The tests run both paths.
         is_cpu = wp.get_device(dev).is_cpu
         self.fused = bool(cfg.solver.fused_iterations) and not is_cpu
-        # solver.predicted_volume: the fused Jacobi pass forms the next volume step itself (its
-        # gradients and block partials alternate between two buffers: a pass reads one, writes the other)
-        self.predicted_volume = bool(cfg.solver.predicted_volume) and cfg.solver.method == "jacobi"
+        # solver.predicted_volume_max_vertices: the fused Jacobi pass forms the next volume step itself
+        # (its gradients and block partials alternate between two buffers: a pass reads one, writes
+        # the other)
+        self.predicted_volume = cfg.solver.method == "jacobi" and n <= cfg.solver.predicted_volume_max_vertices
         if self.predicted_volume:
             self.grad_next = wp.zeros(n, dtype=wp.vec3, device=dev)
             self.predicted_partials = [wp.zeros((VOLUME_COLUMNS, n_blocks(n, w)), dtype=wp.float64, device=dev)

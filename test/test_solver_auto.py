@@ -94,8 +94,8 @@ def test_auto_applies_the_whole_measured_setting(tmp_path):
 
 
 def test_auto_applies_a_predicted_volume_row(tmp_path):
-    """A row measured with solver.predicted_volume (the GPU sweep's jacobi_predicted series)
-    builds a sim with it on; the other rows leave it off."""
+    """A row measured with the predicted volume step (the GPU sweep's jacobi_predicted series)
+    builds a sim with it on at any size; a plain Jacobi row with it off, as it was measured."""
     from solver.auto import resolve
 
     table = tmp_path / "t.csv"
@@ -108,8 +108,9 @@ def test_auto_applies_a_predicted_volume_row(tmp_path):
             "solver": {"fidelity": "auto", "error_tolerance": 0.1, "auto_margin": 1.0, "frame_budget_ms": 3.5,
                        "auto_table": str(table)}}
     chosen, why = resolve(SimConfig.from_dict(base), "cuda")
-    assert chosen.solver.predicted_volume and chosen.solver.method == "jacobi" and "predicted volume" in why
+    assert chosen.solver.predicted_volume_max_vertices >= 10**9 and chosen.solver.method == "jacobi"
+    assert "predicted volume" in why
     table.write_text(head + "jacobi,3,jacobi,geodesic,3,4,642,2.0,True,0.05,,,\n"
                      "jacobi_predicted,3,jacobi,geodesic,3,4,642,2.1,True,0.05,,,True\n")
     chosen, why = resolve(SimConfig.from_dict(base), "cuda")
-    assert not chosen.solver.predicted_volume and "predicted" not in why
+    assert chosen.solver.predicted_volume_max_vertices == 0 and "predicted" not in why

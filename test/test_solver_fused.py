@@ -18,7 +18,10 @@ from solver_scenes import TEST_DEVICE, inflate_then_release, make_sim, mesh_volu
 
 def run(fused: bool, method: str, mesh: str, fold: bool | None = None, split: bool | None = None):
     sim = make_sim(mesh={"path": mesh, "size": 0.2},
-                   solver={"method": method, "iterations": 6, "substeps": 2, "guards": False})
+                   # the exact fused sequence (the predicted volume step, on by default for small
+                   # Jacobi meshes, is a first-order one: test_solver_predicted_volume.py)
+                   solver={"method": method, "iterations": 6, "substeps": 2, "guards": False,
+                           "predicted_volume_max_vertices": 0})
     sim.fused = fused
     if fold is not None:  # the block partials added by the volume step's consumers, or condensed first
         from solver.sim import FOLD_MAX_BLOCKS

@@ -1,4 +1,4 @@
-"""solver.predicted_volume: the Jacobi pass that forms the next volume step itself.
+"""solver.predicted_volume_max_vertices: the Jacobi pass that forms the next volume step itself.
 
 project_springs_predicted (and its four-lanes-a-vertex form) projects the springs exactly as
 project_springs_fused does, and also writes grad V at the positions it projects from, q (p_in
@@ -112,7 +112,7 @@ def run_jacobi(predicted: bool, iterations: int, unfused: bool = False, split: b
                fold: bool | None = None):
     sim = make_sim(mesh={"path": "icosphere:3", "size": 0.2},
                    solver={"method": "jacobi", "iterations": iterations, "substeps": 2, "guards": False,
-                           "predicted_volume": predicted})
+                           "predicted_volume_max_vertices": 2**31 - 1 if predicted else 0})
     sim.fused = not unfused  # (the CPU's default is the block loop: here the GPU's multi-launch path)
     sim.block_loop = False
     if split is not None:
@@ -159,3 +159,21 @@ def test_predicted_volume_is_as_accurate_as_the_exact_sequence(path, split, fold
     assert abs(s.volume - r.volume) < 1e-5 * r.volume
     assert abs(s.pressure - r.pressure) < 1e-5 * r.pressure
     assert abs(mesh_volume(predicted.vertices() - s.com, predicted.mesh.faces) - s.volume) < 1e-5 * s.volume
+
+
+def test_predicted_volume_limit_picks_jacobi_meshes_by_size():
+    """solver.predicted_volume_max_vertices: on for Jacobi up to that many vertices (the default,
+    20k, sits between the measured win at 10k and loss at 41k), never for Gauss-Seidel or at 0;
+    a bad value is a config error."""
+    from solver.config import ConfigError, SimConfig
+
+    assert SimConfig().solver.predicted_volume_max_vertices == 20_000
+    small = {"path": "icosphere:2", "size": 0.2}  # 162 vertices
+    assert make_sim(mesh=small, solver={"method": "jacobi"}).predicted_volume
+    assert not make_sim(mesh=small, solver={"method": "jacobi", "predicted_volume_max_vertices": 161}).predicted_volume
+    assert make_sim(mesh=small, solver={"method": "jacobi", "predicted_volume_max_vertices": 162}).predicted_volume
+    assert not make_sim(mesh=small, solver={"method": "jacobi", "predicted_volume_max_vertices": 0}).predicted_volume
+    assert not make_sim(mesh=small, solver={"method": "gauss_seidel"}).predicted_volume
+    for bad in (-1, True, 2.5, "auto"):
+        with pytest.raises(ConfigError, match="predicted_volume_max_vertices"):
+            SimConfig.from_dict({"solver": {"predicted_volume_max_vertices": bad}})
