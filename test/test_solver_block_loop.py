@@ -22,8 +22,10 @@ def run(block_loop: bool, method: str, iterations: int, mesh: str = "icosphere:3
         scene: str = "", **sections):
     forces = {"reaction_distribution": "uniform"} if spin else {}
     forces.update(sections.pop("forces", {}))
+    # (the GPU's multi-launch Jacobi would take the first-order predicted volume step on this
+    # mesh by default; the block loop runs the exact sequence: compare like with like)
     solver = {"method": method, "iterations": iterations, "substeps": 2, "guards": False,
-              "block_loop_max_vertices": 100_000}
+              "block_loop_max_vertices": 100_000, "predicted_volume_max_vertices": 0}
     solver.update(sections.pop("solver", {}))
     sim = make_sim(mesh={"path": mesh, "size": 0.2}, forces=forces, solver=solver, **sections)
     # small mesh under the limit: the block loop on the CPU, and on a GPU for Gauss-Seidel

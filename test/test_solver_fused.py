@@ -186,8 +186,9 @@ def test_a_sim_that_sums_moments_over_blocks_gets_the_table_when_a_path_needs_it
     monkeypatch.setattr(sim_module, "MOMENT_PARTIALS_FROM", 0)
     runs = []
     for switch in ("none", "table", "block loop"):
-        sim = make_sim(mesh={"path": "icosphere:3", "size": 0.2},
-                       solver={"method": "jacobi", "iterations": 3, "substeps": 1, "guards": False})
+        sim = make_sim(mesh={"path": "icosphere:3", "size": 0.2},  # (the exact volume sequence, as the block loop)
+                       solver={"method": "jacobi", "iterations": 3, "substeps": 1, "guards": False,
+                               "predicted_volume_max_vertices": 0})
         sim.block_loop = False
         assert sim.moment_partials
         # what a GPU sim of this size is built with (the CPU's is built for its block loop)
