@@ -9,7 +9,9 @@ Then (e.g. on the GPU machine, carrying .carry_ab):
                  python -m bench.ab run [--device cuda] [--meshes icosphere:4,sphere:100000]
                      [--methods jacobi,gauss_seidel,jacobi+predicted_volume_max_vertices=0] [--rounds 2] [--frames 300] [--out DIR]
 (METHOD+FLAG: the method with solver.FLAG = true, METHOD+FLAG=N with solver.FLAG = N (an integer);
-a version without that option skips it.)
+a version without that option skips it. A plain METHOD is each version's default path: since
+aebf9fe a GPU's Jacobi takes the predicted volume step up to 20k vertices, so against older
+versions time `jacobi+predicted_volume_max_vertices=0` (the exact sequence) beside `jacobi`.)
 Versions: `tree` (the checkout) and every folder of .carry_ab; only solver/ differs between them
 (the harness, bench/, is the tree's). Prints one line a timing and a
 table of each version's mean over the rounds against `tree`; writes ab_<device>.json.
@@ -59,11 +61,14 @@ def frames(root: str, tag: str, meshes: list[str], methods: list[str], device: s
     assert Path(root).resolve().is_relative_to(STORE.resolve()) or not where.is_relative_to(STORE.resolve()), where
     for mesh in meshes:
         for method in methods:
-            name, _, option = method.partition("+")  # jacobi+predicted_volume: that solver flag on
+            name, _, option = method.partition("+")  # jacobi+cuda_graph: that solver flag on
             cfg = timing_cfg(mesh, name, "geodesic", device, graph=True)
             if option:  # FLAG (true) or FLAG=N
                 flag, eq, value = option.partition("=")
-                cfg["solver"][flag] = int(value) if eq else True
+                try:
+                    cfg["solver"][flag] = int(value) if eq else True
+                except ValueError:
+                    raise SystemExit(f"{method}: METHOD+FLAG=N takes an integer N, got {value!r}") from None
             try:
                 sim = make_sim(cfg)
             except solver.ConfigError as e:  # an older version without that option skips it

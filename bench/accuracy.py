@@ -68,7 +68,8 @@ def scene_cfg(device: str, subdiv: int, iterations: int, substeps: int, method: 
         cfg["shell"] = dict(PBD_LIMIT)
     # GPU Jacobi: each spring pass forms the next volume step (solver.predicted_volume_max_vertices),
     # on at any size for the predicted series, off for the others (the exact volume sequence)
-    cfg["solver"]["predicted_volume_max_vertices"] = 2**31 - 1 if predicted_volume else 0
+    if solver_has("predicted_volume_max_vertices"):
+        cfg["solver"]["predicted_volume_max_vertices"] = 2**31 - 1 if predicted_volume else 0
     return cfg
 
 
@@ -213,8 +214,9 @@ def recommend(points: list[dict], device_name: str) -> str:
         if both:  # solver.predicted_volume_max_vertices against the exact volume sequence at the same settings
             err = [pred[k]["error"] / max(jac[k]["error"], 1e-300) for k in both]
             ms = [pred[k]["ms_frame"] / jac[k]["ms_frame"] for k in both]
-            s2 += (f"; Jacobi with the predicted volume step gave {min(err):.3g}-{max(err):.3g}x plain Jacobi's error "
-                   f"at {np.median(ms):.3g}x its frame time (median, {len(both)} settings)")
+            s2 += (f"; Jacobi with the predicted volume step gave {np.median(err):.3g}x plain Jacobi's error "
+                   f"(median; {min(err):.3g}-{max(err):.3g}x) at {np.median(ms):.3g}x its frame time "
+                   f"(median of {len(both)} settings)")
         s2 += "."
     return (s1 + " " + s2).strip()
 
@@ -236,7 +238,7 @@ def sweep_plan(ctx, base_sub: int, resolutions: list[int]) -> list[dict]:
                              iterations=i, substeps=s))
             plan.append(dict(series="pbd", subdiv=base_sub, method="gauss_seidel", reaction="geodesic",
                              iterations=i, substeps=s, pbd=True))
-            if ctx.is_cuda:  # solver.predicted_volume_max_vertices acts on the GPU's fused Jacobi pass only
+            if ctx.is_cuda and solver_has("predicted_volume_max_vertices"):  # it acts on the GPU's fused Jacobi pass only
                 plan.append(dict(series="jacobi_predicted", subdiv=base_sub, method="jacobi", reaction="geodesic",
                                  iterations=i, substeps=s, predicted_volume=True))
     if solver_has("fidelity"):  # the solver's rigid-body fidelity: no shell at all
@@ -252,7 +254,7 @@ def sweep_plan(ctx, base_sub: int, resolutions: list[int]) -> list[dict]:
                                  iterations=i, substeps=s))
     # base grid first, then the other series, then other resolutions; cheap first within each, so
     # a tight budget drops the costliest points of the least central series
-    prio = {"base": 0, "rigid": 1, "jacobi": 2, "jacobi_predicted": 2, "uniform": 3, "pbd": 3}
+    prio = {"base": 0, "rigid": 1, "jacobi": 2, "uniform": 3, "pbd": 3, "jacobi_predicted": 3}
     plan.sort(key=lambda p: (prio.get(p["series"], 4), p["iterations"] * p["substeps"] * 4 ** p["subdiv"]))
     return plan
 

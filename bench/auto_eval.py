@@ -79,7 +79,8 @@ def main(argv=None) -> int:
             shell = r["fidelity"] == "shell"  # rigid rows carry '-' for the shell-only settings
             run = accuracy.run_scene(args.device, r["subdiv"], r["iterations"] if shell else 1, r["substeps"],
                                      r["method"] if shell else "gauss_seidel",
-                                     r["reaction"], fidelity=r["fidelity"], pbd=r.get("pbd", False))
+                                     r["reaction"], fidelity=r["fidelity"], pbd=r.get("pbd", False),
+                                     predicted_volume=r.get("predicted_volume", False))
             m = accuracy.metrics(run, ref)
             scored.append({**r, "table_error": r["error"], "heldout_error": m["error"],
                            "heldout_ms": run["ms_frame"], "heldout_finite": bool(run["finite"])})
@@ -89,7 +90,8 @@ def main(argv=None) -> int:
     for (tol, budget, shape), margin in [(c, m) for m in MARGINS for c in CASES]:
         pick, why = choose(rows, tol / margin, budget, shape)
         mine = next(s for s in scored if all(s[k] == pick[k] for k in ("fidelity", "subdiv", "method", "iterations",
-                                                                          "substeps", "reaction", "pbd")))
+                                                                          "substeps", "reaction", "pbd",
+                                                                          "predicted_volume")))
         ok = [s for s in scored if s["heldout_error"] <= tol and s["ms"] <= budget
               and not (shape and s["fidelity"] == "rigid")]
         oracle = min(ok, key=lambda s: s["ms"]) if ok else None

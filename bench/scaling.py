@@ -44,7 +44,8 @@ def measure(ctx, mesh: dict, method: str, reaction: str, graph_modes=None, guard
 
     dev = ctx.device
     # (CUDA graph, fused iterations): unfused with the graph, without it, then the fused
-    # iterations (solver.fused_iterations, the GPU default since session 5) for the fusion ratio.
+    # iterations (solver.fused_iterations, the GPU default since session 5) for the fusion ratio
+    # (Jacobi up to solver.predicted_volume_max_vertices: fused includes the predicted volume step).
     # (CUDA graph, fused, block loop): block loop None = the sim's default for the mesh
     # (solver.block_loop_max_vertices); where that is the one-launch loop, one more row times the
     # multi-launch sequence with the graph for the block loop's ratio (fused rows are multi-launch).

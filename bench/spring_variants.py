@@ -2,7 +2,8 @@
 CUDA graph of back-to-back launches (so launch gaps are what a frame's graph sees):
 
   copy            p_out[i] = p_in[i]: the floor of one launch over N vertices
-  real            constraints.project_springs_fused, no volume step pending (what a frame runs)
+  real            constraints.project_springs_fused, no volume step pending (what a frame runs
+                  from 20k vertices on; below, the predicted form, solver.predicted_volume_max_vertices)
   real+volume     the same with a volume step pending (reads grad V of each neighbour)
   plain           the same arithmetic in a bare 1-D kernel (no Body / tile / multiplier prologue)
   plain_block64   plain in blocks of 64 threads (spread over more multiprocessors)

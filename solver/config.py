@@ -118,13 +118,15 @@ class SolverConfig:
     damping: float = 0.0  # 1/s, decay rate of deformation velocities (0 = none; quasi-static runs)
     cuda_graph: bool = True  # capture a frame as a CUDA graph on cuda devices
     fused_iterations: bool = True  # GPU: volume step fused into the spring pass (fewer launches;
-    #                               matches the unfused sequence; H200: Jacobi 9-11% faster up to
-    #                               100k vertices, 3% slower at 1M, Gauss-Seidel 2.5-3% faster)
-    predicted_volume_max_vertices: int = 20_000  # GPU, Jacobi: up to this many vertices each spring
-    #                                pass also forms the next volume step's sums (V after the pass to
-    #                                first order, the gradient at its input): no volume_partials launch
-    #                                an iteration (constraints.py); 0 = never. H100 (session 13): 12%
-    #                                faster at 2.6k and 10k vertices, 12% slower at 41k, 27% at 164k
+    #                               matches the unfused sequence, but for Jacobi's predicted step
+    #                               below; H200: Jacobi 9-11% faster up to 100k vertices, 3% slower
+    #                               at 1M, Gauss-Seidel 2.5-3% faster)
+    predicted_volume_max_vertices: int = 20_000  # GPU, Jacobi, fused_iterations: up to this many
+    #                                vertices each spring pass also forms the next volume step's sums
+    #                                (V after the pass to first order, the gradient at its input): no
+    #                                volume_partials launch an iteration (constraints.py); 0 = never.
+    #                                H100 (session 13): 11-13% faster at 2.6k and 10k vertices, 12%
+    #                                slower at 41k, 27% at 164k
     block_loop_max_vertices: int = 1024  # CUDA, Gauss-Seidel: up to this many vertices a substep runs
     #                                     as one launch of one block (block_loop.py; the CPU always, both
     #                                     methods). H100: 1.56x faster at 642 vertices, slower from 2.6k on

@@ -200,12 +200,10 @@ class BalloonSim(Commands):
         self.fused = bool(cfg.solver.fused_iterations) and not is_cpu
         # solver.predicted_volume_max_vertices: the fused Jacobi pass forms the next volume step itself
         # (its gradients and block partials alternate between two buffers: a pass reads one, writes
-        # the other)
+        # the other). This says the mesh qualifies; a frame takes it on the fused multi-launch path
+        # only (a GPU's; on the CPU when a test switches that on), which allocates its buffers.
         self.predicted_volume = cfg.solver.method == "jacobi" and n <= cfg.solver.predicted_volume_max_vertices
-        if self.predicted_volume:
-            self.grad_next = wp.zeros(n, dtype=wp.vec3, device=dev)
-            self.predicted_partials = [wp.zeros((VOLUME_COLUMNS, n_blocks(n, w)), dtype=wp.float64, device=dev)
-                                       for w in (self.width, constraints.SPLIT_VERTICES) for _ in range(2)]
+        self.grad_next, self.predicted_partials = None, None
         # A whole substep (forces, rigid step, predict, the constraint loop, area floor, finish,
         # volume and pressure) in one launch of one block (block_loop.py): on the CPU always
         # (bitwise the multi-launch sequence, ~60 launches fewer a substep); on a GPU while one
@@ -389,11 +387,22 @@ class BalloonSim(Commands):
         if (self.block_loop or not self.moment_partials) and self.moment_cols.shape[1] != self.n_vertices:
             self.moment_cols = wp.zeros((MOMENT_COLUMNS, self.n_vertices), dtype=wp.float64, device=self.device)
 
+    def _ensure_predicted_buffers(self):
+        """The predicted volume step's second gradient and its two pairs of block partials (one
+        pair for each Jacobi pass layout), ~12.6 B a vertex, once a frame will take that step."""
+        takes_it = self.predicted_volume and self.fused and not self.block_loop and not self.rubber
+        if takes_it and self.grad_next is None:
+            n, dev = self.n_vertices, self.device
+            self.grad_next = wp.zeros(n, dtype=wp.vec3, device=dev)
+            self.predicted_partials = [wp.zeros((VOLUME_COLUMNS, n_blocks(n, w)), dtype=wp.float64, device=dev)
+                                       for w in (self.width, constraints.SPLIT_VERTICES) for _ in range(2)]
+
     def _launch_frame(self, dt: float, substeps: int):
         # a graph / recording replays the path it captured
         key = (dt, substeps, self.fused, self.block_loop, self.fold_volume_sums, self.jacobi_split,
                self.moment_partials, self.predicted_volume)
-        self._ensure_moment_table()  # (before a capture: it may allocate)
+        self._ensure_moment_table()  # (before a capture: these may allocate)
+        self._ensure_predicted_buffers()
         with wp.ScopedDevice(self.device):
             if self.cfg.solver.cuda_graph and wp.get_device(self.device).is_cuda:
                 if key not in self._graphs:

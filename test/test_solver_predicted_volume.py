@@ -174,6 +174,14 @@ def test_predicted_volume_limit_picks_jacobi_meshes_by_size():
     assert make_sim(mesh=small, solver={"method": "jacobi", "predicted_volume_max_vertices": 162}).predicted_volume
     assert not make_sim(mesh=small, solver={"method": "jacobi", "predicted_volume_max_vertices": 0}).predicted_volume
     assert not make_sim(mesh=small, solver={"method": "gauss_seidel"}).predicted_volume
+    # its buffers exist once a frame takes the step: the fused multi-launch path (a GPU's), not
+    # the CPU's block loop
+    sim = make_sim(mesh=small, solver={"method": "jacobi", "guards": False})
+    sim.step()
+    assert (sim.grad_next is None) == (sim.block_loop or not sim.fused)
+    sim.fused, sim.block_loop = True, False
+    sim.step()
+    assert sim.grad_next is not None and len(sim.predicted_partials) == 4
     for bad in (-1, True, 2.5, "auto"):
         with pytest.raises(ConfigError, match="predicted_volume_max_vertices"):
             SimConfig.from_dict({"solver": {"predicted_volume_max_vertices": bad}})
