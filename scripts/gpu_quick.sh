@@ -2,7 +2,7 @@
 # One short device call (when little device time is left): the CUDA solver tests (TESTS=0: not),
 # Newton's XPBD and the plain-PBD probe (PROBES=0: not) on the same icospheres (ratios from one
 # run), with AB_MESHES the A/B of bench.ab (the tree against .carry_ab's solvers; the tree alone without it), our default
-# path (SIZES=0: not) at each size, then the spring-pass variants (VARIANTS=0: not), the spring pass's load chain and arithmetic (LOAD_CHAIN=0: not), the block loop by width (BLOCK_WIDTH=0: not) (and with CROSSOVER=1 the block-loop crossover). After the wheels are installed in /tmp/site
+# path (SIZES=0: not) at each size, with TEMPORAL=MESHES the temporal-blocking probe, then the spring-pass variants (VARIANTS=0: not), the spring pass's load chain and arithmetic (LOAD_CHAIN=0: not), the block loop by width (BLOCK_WIDTH=0: not) (and with CROSSOVER=1 the block-loop crossover). After the wheels are installed in /tmp/site
 # (../shared/device/README.md); results under $OUT, most important first.
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
@@ -24,6 +24,11 @@ fi
 [ "${SIZES:-}" = 0 ] || timeout ${SIZES_S:-150} python3 -m bench.block_crossover --default-path --block-max ${BLOCK_MAX:-1024} --frames 200 --out "$OUT/r" \
   --meshes ${SIZES:-icosphere:4,icosphere:5,icosphere:6,sphere:100000,icosphere:7,icosphere:8,sphere:1000000} > "$OUT/sizes.log" 2>&1
 grep -s "ms/frame" "$OUT/sizes.log"
+if [ -n "${TEMPORAL:-}" ]; then  # bench.temporal_blocking: k spring iterations a launch on patches in shared memory
+  timeout ${TEMPORAL_S:-120} python3 -m bench.temporal_blocking --device cuda --meshes ${TEMPORAL:-icosphere:4,sphere:100000,sphere:1000000} \
+    --k 1,2,5,10 --out "$OUT/r" > "$OUT/temporal.log" 2>&1
+  grep "launches" "$OUT/temporal.log"
+fi
 if [ "${VARIANTS:-1}" != 0 ]; then
   timeout 90 python3 -m bench.spring_variants --meshes icosphere:4,sphere:100000,sphere:1000000 --out "$OUT/r" \
     > "$OUT/variants.log" 2>&1

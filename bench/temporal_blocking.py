@@ -1,0 +1,320 @@
+"""Temporal blocking probe: k Jacobi spring iterations a launch on a patch held in shared memory,
+against one global Jacobi pass a launch, on the same springs (structural + bending).
+
+Why (README, "What the large-mesh targets would take"): at 655k-1M vertices the Jacobi frame runs
+at the access-count memory limit, and the 1.5 ms (1M) and 0.15 ms (100k) targets sit at the
+compulsory-traffic limit, below one pass over the data an iteration. A block that holds its
+patch (B vertices, consecutive in Morton order) and the patch's halo (the other ends of its
+springs) in shared memory can take k iterations for one read of the positions and one write.
+The iteration changes: for the k inner iterations a halo vertex keeps its value from the
+launch's start (block Jacobi), so the probe reports the residual after the same number of
+iterations beside the time. k = 1 is the global pass (tested: bit for bit).
+
+PBD (every compliance 0): no multipliers, so a spring seen by two patches shares no state; equal
+masses; the solver's Jacobi over-relaxation (corrections averaged over a vertex's springs, x1.5).
+Not the solver: no volume, forces or rotation (what `bench.spring_variants` is to the spring pass).
+
+    python -m bench.temporal_blocking [--device cuda] [--meshes sphere:100000,sphere:1000000]
+        [--k 1,2,5,10] [--iterations 10] [--out bench/results]
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import warp as wp
+
+from .common import log
+
+B = 256  # vertices (= threads) a patch, unless a Problem is given another
+RELAXATION = 1.5
+
+
+def sphere_mesh(spec: str) -> tuple[np.ndarray, np.ndarray]:
+    from solver.mesh import fibonacci_sphere, icosphere
+
+    kind, _, arg = spec.partition(":")
+    v, f = icosphere(int(arg)) if kind == "icosphere" else fibonacci_sphere(int(arg))
+    return np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64)
+
+
+def morton_order(v: np.ndarray) -> np.ndarray:
+    """Vertex order along a Z curve (10 bits an axis): consecutive vertices are near in space,
+    so a run of B of them is a compact patch with a short halo."""
+    q = ((v - v.min(0)) / max(np.ptp(v, axis=0).max(), 1e-30) * 1023).astype(np.uint64)
+
+    def spread(x):
+        x = (x | (x << np.uint64(16))) & np.uint64(0x030000FF)
+        x = (x | (x << np.uint64(8))) & np.uint64(0x0300F00F)
+        x = (x | (x << np.uint64(4))) & np.uint64(0x030C30C3)
+        return (x | (x << np.uint64(2))) & np.uint64(0x09249249)
+
+    return np.argsort(spread(q[:, 0]) | (spread(q[:, 1]) << np.uint64(1)) | (spread(q[:, 2]) << np.uint64(2)),
+                      kind="stable")
+
+
+def springs_of(f: np.ndarray) -> np.ndarray:
+    """Structural edges and bending pairs (the two vertices opposite each edge), as the solver's."""
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    opp = np.concatenate([f[:, 2], f[:, 0], f[:, 1]])
+    key = np.sort(e, axis=1)
+    order = np.lexsort((key[:, 1], key[:, 0]))
+    ks, os_ = key[order], opp[order]
+    same = np.all(ks[1:] == ks[:-1], axis=1)
+    bending = np.stack([os_[:-1][same], os_[1:][same]], axis=1)
+    return np.concatenate([np.unique(ks, axis=0), bending[bending[:, 0] != bending[:, 1]]])
+
+
+class Problem:
+    """A sphere renumbered in Morton order, its springs' CSR (global and patch-local indices) and
+    each patch's halo. Positions start perturbed from the rest shape (a strained state)."""
+
+    def __init__(self, spec: str, seed: int = 1, patch_size: int = B):
+        B = self.patch_size = patch_size
+        v, f = sphere_mesh(spec)
+        order = morton_order(v)
+        new = np.empty_like(order)
+        new[order] = np.arange(len(order))
+        v, f = v[order], new[f]
+        s = springs_of(f)
+        n = len(v)
+        self.n, self.n_springs = n, len(s)
+        ends = np.concatenate([s, s[:, ::-1]])
+        ends = ends[np.lexsort((ends[:, 1], ends[:, 0]))]
+        self.offsets = np.searchsorted(ends[:, 0], np.arange(n + 1)).astype(np.int32)
+        self.other = ends[:, 1].astype(np.int32)
+        self.rest = np.linalg.norm(v[ends[:, 0]] - v[ends[:, 1]], axis=1).astype(np.float32)
+        # patches: vertices [b B, (b+1) B); the halo = the other ends outside the patch
+        patch = ends[:, 0] // B
+        outside = ends[:, 1] // B != patch
+        halo_pairs = np.unique(np.stack([patch[outside], ends[outside, 1]], 1), axis=0)
+        self.n_patches = (n + B - 1) // B
+        counts = np.bincount(halo_pairs[:, 0], minlength=self.n_patches)
+        self.halo_offsets = np.r_[0, np.cumsum(counts)].astype(np.int32)
+        self.halo = halo_pairs[:, 1].astype(np.int32)
+        self.halo_max = int(counts.max())
+        # patch-local index of each CSR entry's other end: owned j -> j - b B, halo j -> B + its rank
+        local = ends[:, 1] - patch * B
+        rank = np.searchsorted(halo_pairs[:, 0] * n + halo_pairs[:, 1], patch[outside] * n + ends[outside, 1])
+        local[outside] = B + rank - self.halo_offsets[patch[outside]]
+        self.local = local.astype(np.int32)
+        # start: each vertex moved by ~0.2 of the mean edge (a strain of the same size at any resolution)
+        edge = float(np.mean(self.rest))  # (structural and bending lengths together)
+        rng = np.random.default_rng(seed)
+        self.start = (v + rng.normal(0.0, 0.2 * edge / np.sqrt(3.0), (n, 3))).astype(np.float32)
+
+    def strain(self, p: np.ndarray) -> tuple[float, float]:
+        """Max and RMS |L - L0| / L0 over the CSR entries (each spring twice)."""
+        src = np.repeat(np.arange(self.n), np.diff(self.offsets))
+        r = np.abs(np.linalg.norm(p[src] - p[self.other], axis=1) / self.rest - 1.0)
+        return float(r.max()), float(np.sqrt(np.mean(r * r)))
+
+
+@wp.func
+def spring_step(pi: wp.vec3, pj: wp.vec3, rest: float):
+    """Half of a PBD distance correction (equal masses) for the vertex at pi."""
+    d = pi - pj
+    length = wp.length(d)
+    if length > 1.0e-12:
+        return -0.5 * (length - rest) / length * d
+    return wp.vec3(0.0)
+
+
+@wp.kernel
+def jacobi_pass(offsets: wp.array(dtype=int), other: wp.array(dtype=int), rest: wp.array(dtype=float),
+                relaxation: float, p_in: wp.array(dtype=wp.vec3), p_out: wp.array(dtype=wp.vec3)):
+    """One global Jacobi iteration, one thread a vertex."""
+    i = wp.tid()
+    pi = p_in[i]
+    acc = wp.vec3(0.0)
+    for s in range(offsets[i], offsets[i + 1]):
+        acc = acc + spring_step(pi, p_in[other[s]], rest[s])
+    count = offsets[i + 1] - offsets[i]
+    if count > 0:
+        pi = pi + (relaxation / float(count)) * acc
+    p_out[i] = pi
+
+
+_TILED = {}
+
+
+def tiled_kernel(B: int, halo_max: int, k: int):
+    """k Jacobi iterations on a patch of B vertices and its halo in shared memory (two tiles,
+    read one, write the other); the halo's entries are loaded into both and never written."""
+    key = (B, halo_max, k)
+    if key in _TILED:
+        return _TILED[key]
+    slots = B + halo_max
+    rounds = (halo_max + B - 1) // B
+
+    @wp.kernel
+    def temporal_blocked(offsets: wp.array(dtype=int), local: wp.array(dtype=int), rest: wp.array(dtype=float),
+                         halo_offsets: wp.array(dtype=int), halo: wp.array(dtype=int), relaxation: float,
+                         n: int, p_in: wp.array(dtype=wp.vec3), p_out: wp.array(dtype=wp.vec3)):
+        patch, lane = wp.tid()
+        a = wp.tile_zeros(shape=slots, dtype=wp.vec3, storage="shared")
+        b = wp.tile_zeros(shape=slots, dtype=wp.vec3, storage="shared")
+        i = patch * B + lane
+        owned = i < n
+        mine = wp.vec3(0.0)
+        if owned:
+            mine = p_in[i]
+        wp.tile_scatter_masked(a, lane, mine, owned)
+        wp.tile_scatter_masked(b, lane, mine, owned)
+        h0 = halo_offsets[patch]
+        count = halo_offsets[patch + 1] - h0
+        for r in range(rounds):
+            h = r * B + lane
+            has = h < count
+            value = wp.vec3(0.0)
+            if has:
+                value = p_in[halo[h0 + h]]
+            wp.tile_scatter_masked(a, B + h, value, has)
+            wp.tile_scatter_masked(b, B + h, value, has)
+        s0 = int(0)
+        s1 = int(0)
+        if owned:
+            s0 = int(offsets[i])
+            s1 = int(offsets[i + 1])
+        for it in range(k):
+            pi = wp.vec3(0.0)
+            acc = wp.vec3(0.0)
+            if it % 2 == 0:
+                pi = a[lane]
+                for s in range(s0, s1):
+                    acc = acc + spring_step(pi, a[local[s]], rest[s])
+            else:
+                pi = b[lane]
+                for s in range(s0, s1):
+                    acc = acc + spring_step(pi, b[local[s]], rest[s])
+            if s1 > s0:
+                pi = pi + (relaxation / float(s1 - s0)) * acc
+            if it % 2 == 0:
+                wp.tile_scatter_masked(b, lane, pi, owned)
+            else:
+                wp.tile_scatter_masked(a, lane, pi, owned)
+            mine = pi
+        if owned:
+            p_out[i] = mine
+
+    _TILED[key] = temporal_blocked
+    return temporal_blocked
+
+
+class Runner:
+    """The problem's arrays on a device; `plain(iterations)` and `tiled(iterations, k)` run from
+    the start positions and return the device buffer holding the result."""
+
+    def __init__(self, prob: Problem, device: str):
+        self.prob, self.device = prob, device
+        arr = lambda a, dt=None: wp.array(a, dtype=dt or wp.from_numpy(a).dtype, device=device)  # noqa: E731
+        self.offsets, self.other, self.local = arr(prob.offsets), arr(prob.other), arr(prob.local)
+        self.rest = arr(prob.rest)
+        self.halo_offsets, self.halo = arr(prob.halo_offsets), arr(prob.halo)
+        self.p = [wp.array(prob.start, dtype=wp.vec3, device=device) for _ in range(2)]
+        self.start = wp.array(prob.start, dtype=wp.vec3, device=device)
+
+    def _reset(self):
+        wp.copy(self.p[0], self.start)
+
+    def plain(self, iterations: int):
+        self._reset()
+        for it in range(iterations):
+            wp.launch(jacobi_pass, self.prob.n, device=self.device,
+                      inputs=[self.offsets, self.other, self.rest, RELAXATION, self.p[it % 2], self.p[1 - it % 2]])
+        return self.p[iterations % 2]
+
+    def tiled(self, iterations: int, k: int):
+        """iterations // k launches of k inner iterations (iterations a multiple of k)."""
+        assert iterations % k == 0, (iterations, k)
+        self._reset()
+        B = self.prob.patch_size
+        kernel = tiled_kernel(B, self.prob.halo_max, k)
+        launches = iterations // k
+        for it in range(launches):
+            wp.launch(kernel, (self.prob.n_patches, B), block_dim=B, device=self.device,
+                      inputs=[self.offsets, self.local, self.rest, self.halo_offsets, self.halo, RELAXATION,
+                              self.prob.n, self.p[it % 2], self.p[1 - it % 2]])
+        return self.p[launches % 2]
+
+
+def time_us(fn, device: str, repeats: int) -> float:
+    """Mean device time of fn() in microseconds (CUDA graph on a GPU)."""
+    if wp.get_device(device).is_cuda:
+        with wp.ScopedCapture(device=device) as cap:
+            fn()
+        for _ in range(3):
+            wp.capture_launch(cap.graph)
+        wp.synchronize_device(device)
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            wp.capture_launch(cap.graph)
+        wp.synchronize_device(device)
+    else:
+        fn()
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            fn()
+    return 1e6 * (time.perf_counter() - t0) / repeats
+
+
+def probe(spec: str, patch_size: int, args) -> list[dict]:
+    """One mesh and patch size: the global pass, then each k; times and residuals."""
+    prob = Problem(spec, patch_size=patch_size)
+    run = Runner(prob, args.device)
+    ref = run.plain(args.iterations).numpy().copy()  # (a CPU array's numpy() is a view)
+    t_plain = time_us(lambda: run.plain(args.iterations), args.device, args.repeats)
+    m0, r0 = prob.strain(prob.start)
+    m, r = prob.strain(ref)
+    log(f"{spec} N={prob.n} springs={prob.n_springs}, patches of {patch_size}: halo max {prob.halo_max} (mean "
+        f"{np.diff(prob.halo_offsets).mean():.0f}); start strain max {m0:.3g} rms {r0:.3g}")
+    log(f"  global Jacobi, {args.iterations} launches: {t_plain:.1f} us, strain max {m:.3g} rms {r:.3g}")
+    base = dict(mesh=spec, n=prob.n, patch=patch_size, halo_max=prob.halo_max)
+    rows = [dict(base, variant="global", k=1, us=t_plain, strain_max=m, strain_rms=r)]
+    for k in [int(x) for x in args.k.split(",")]:
+        if args.iterations % k:
+            continue
+        out = run.tiled(args.iterations, k).numpy().copy()
+        t = time_us(lambda: run.tiled(args.iterations, k), args.device, args.repeats)
+        mk, rk = prob.strain(out)
+        same = " (bit for bit the global pass)" if k == 1 and np.array_equal(out, ref) else ""
+        log(f"  tiled k={k:>2}, {args.iterations // k:>2} launches: {t:.1f} us ({t / t_plain:.3f}x), "
+            f"strain max {mk:.3g} rms {rk:.3g} ({rk / r:.3f}x the global pass's rms){same}")
+        rows.append(dict(base, variant="tiled", k=k, us=t, strain_max=mk, strain_rms=rk, time_ratio=t / t_plain,
+                         rms_ratio=rk / r))
+    return rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bench.temporal_blocking", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--meshes", default="icosphere:4,sphere:100000,sphere:1000000")
+    ap.add_argument("--k", default="1,2,5,10")
+    ap.add_argument("--iterations", type=int, default=10)
+    ap.add_argument("--patch", default=str(B), help="vertices (threads) a patch, e.g. 128,256,512")
+    ap.add_argument("--repeats", type=int, default=50)
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args(argv)
+    wp.config.quiet = True
+    wp.init()
+    if wp.get_device(args.device).is_cpu:
+        wp.config.enable_cpu_blocks = True  # real blocks of B fibers: the tile code's block semantics
+    from .common import metadata, write_json
+
+    meta = metadata(args.device, False)
+    log(f"temporal blocking on {meta['device_name']}: {args.iterations} iterations, patches of {args.patch} vertices")
+    rows = []
+    for spec in args.meshes.split(","):
+        for patch_size in [int(x) for x in args.patch.split(",")]:
+            rows += probe(spec, patch_size, args)
+    if args.out:
+        from pathlib import Path
+
+        write_json(Path(args.out), "temporal_blocking", meta, {"iterations": args.iterations, "rows": rows})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

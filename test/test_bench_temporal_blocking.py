@@ -1,0 +1,72 @@
+"""bench.temporal_blocking, the probe of k Jacobi iterations a launch on patches in shared
+memory: its patch-local indices and halos against the global mesh, its k = 1 launch against the
+global Jacobi pass (the same spring corrections in the same order: bit for bit), and k > 1
+against the block-Jacobi iteration computed on the host in float64 (a halo vertex keeps its
+value from the launch's start)."""
+import numpy as np
+import pytest
+
+import warp as wp
+
+from bench import temporal_blocking as tb
+from solver_scenes import TEST_DEVICE
+
+
+@pytest.fixture(scope="module")
+def prob():
+    return tb.Problem("icosphere:3")  # 642 vertices: 3 patches, the last one partial
+
+
+def test_patch_local_indices_name_the_global_neighbours(prob):
+    src = np.repeat(np.arange(prob.n), np.diff(prob.offsets))
+    patch = src // tb.B
+    owned = prob.local < tb.B
+    np.testing.assert_array_equal(prob.local[owned] + patch[owned] * tb.B, prob.other[owned])
+    h = prob.halo_offsets[patch[~owned]] + prob.local[~owned] - tb.B
+    assert (h < prob.halo_offsets[patch[~owned] + 1]).all()
+    np.testing.assert_array_equal(prob.halo[h], prob.other[~owned])
+    assert (prob.halo // tb.B != np.repeat(np.arange(prob.n_patches), np.diff(prob.halo_offsets))).all()
+
+
+def host_block_jacobi(prob, iterations: int, k: int) -> np.ndarray:
+    """The tiled launches' iteration in float64: within a launch, k Jacobi steps of every owned
+    vertex with the halo frozen at the launch's input."""
+    src = np.repeat(np.arange(prob.n), np.diff(prob.offsets))
+    count = np.diff(prob.offsets).astype(np.float64)
+    p = prob.start.astype(np.float64)
+    for _ in range(iterations // k):
+        frozen = p.copy()
+        for _ in range(k):
+            same = (prob.other // tb.B) == (src // tb.B)
+            pj = np.where(same[:, None], p[prob.other], frozen[prob.other])
+            d = p[src] - pj
+            length = np.linalg.norm(d, axis=1, keepdims=True)
+            step = -0.5 * (length - prob.rest[:, None]) / length * d
+            acc = np.zeros_like(p)
+            np.add.at(acc, src, step)
+            p = p + tb.RELAXATION / count[:, None] * acc
+    return p
+
+
+@pytest.fixture
+def runner(prob, monkeypatch):
+    if TEST_DEVICE == "cpu":  # real blocks of B fibers for the tile code
+        monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)
+    return tb.Runner(prob, TEST_DEVICE)
+
+
+def test_one_iteration_a_launch_is_the_global_pass(prob, runner):
+    plain = runner.plain(6).numpy().copy()
+    tiled = runner.tiled(6, 1).numpy()
+    np.testing.assert_array_equal(tiled, plain)
+    assert prob.strain(plain)[1] < 0.5 * prob.strain(prob.start)[1]  # (and it converges)
+
+
+@pytest.mark.parametrize("k", [2, 5])
+def test_k_iterations_a_launch_are_block_jacobi(prob, runner, k):
+    got = runner.tiled(10, k).numpy()
+    want = host_block_jacobi(prob, 10, k)
+    size = np.ptp(want, axis=0).max()
+    assert np.abs(got - want).max() < 1e-5 * size  # float32 against float64 over 10 iterations
+    # and it is not the global pass: the frozen halo changes the result
+    assert np.abs(runner.plain(10).numpy() - want).max() > 1e-4 * size
