@@ -20,7 +20,6 @@ Not the solver: no volume, forces or rotation (what `bench.spring_variants` is t
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 import warp as wp
@@ -240,23 +239,11 @@ class Runner:
 
 
 def time_us(fn, device: str, repeats: int) -> float:
-    """Mean device time of fn() in microseconds (CUDA graph on a GPU)."""
-    if wp.get_device(device).is_cuda:
-        with wp.ScopedCapture(device=device) as cap:
-            fn()
-        for _ in range(3):
-            wp.capture_launch(cap.graph)
-        wp.synchronize_device(device)
-        t0 = time.perf_counter()
-        for _ in range(repeats):
-            wp.capture_launch(cap.graph)
-        wp.synchronize_device(device)
-    else:
-        fn()
-        t0 = time.perf_counter()
-        for _ in range(repeats):
-            fn()
-    return 1e6 * (time.perf_counter() - t0) / repeats
+    """Mean device time of fn() in microseconds: bench.spring_variants' timing (on a GPU `repeats`
+    calls captured in one CUDA graph, replayed 5 times)."""
+    from .spring_variants import graph_time
+
+    return graph_time(device, fn, reps=repeats, replays=5)
 
 
 def probe(spec: str, patch_size: int, args) -> list[dict]:
