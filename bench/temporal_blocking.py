@@ -8,7 +8,10 @@ patch (B vertices, consecutive in Morton order) and the patch's halo (the other 
 springs) in shared memory can take k iterations for one read of the positions and one write.
 The iteration changes: for the k inner iterations a halo vertex keeps its value from the
 launch's start (block Jacobi), so the probe reports the residual after the same number of
-iterations beside the time. k = 1 is the global pass (tested: bit for bit).
+iterations beside the time. k = 1 is the global pass (tested: bit for bit). Variant `tiled+csr`
+also holds the patch's springs (patch-local other ends and rest lengths) in shared memory, where
+they fit in 48 KB with the positions (patches up to 256 vertices), so the inner iterations read
+no global memory at all; `tiled` reads them from global memory (cached in L1 after the first).
 
 PBD (every compliance 0): no multipliers, so a spring seen by two patches shares no state; equal
 masses; the solver's Jacobi over-relaxation (corrections averaged over a vertex's springs, x1.5).
@@ -28,6 +31,7 @@ from .common import log
 
 B = 256  # vertices (= threads) a patch, unless a Problem is given another
 RELAXATION = 1.5
+SHARED_KB = 48  # a block's static shared memory without an opt-in
 
 
 def sphere_mesh(spec: str) -> tuple[np.ndarray, np.ndarray]:
@@ -93,6 +97,8 @@ class Problem:
         self.halo_offsets = np.r_[0, np.cumsum(counts)].astype(np.int32)
         self.halo = halo_pairs[:, 1].astype(np.int32)
         self.halo_max = int(counts.max())
+        first = np.minimum(np.arange(self.n_patches + 1) * B, n)
+        self.entries_max = int(np.diff(self.offsets[first]).max())  # CSR entries of the fullest patch
         # patch-local index of each CSR entry's other end: owned j -> j - b B, halo j -> B + its rank
         local = ends[:, 1] - patch * B
         rank = np.searchsorted(halo_pairs[:, 0] * n + halo_pairs[:, 1], patch[outside] * n + ends[outside, 1])
@@ -138,14 +144,19 @@ def jacobi_pass(offsets: wp.array(dtype=int), other: wp.array(dtype=int), rest: 
 _TILED = {}
 
 
-def tiled_kernel(B: int, halo_max: int, k: int):
+def tiled_kernel(B: int, halo_max: int, k: int, entries_max: int = 0):
     """k Jacobi iterations on a patch of B vertices and its halo in shared memory (two tiles,
-    read one, write the other); the halo's entries are loaded into both and never written."""
-    key = (B, halo_max, k)
+    read one, write the other); the halo's entries are loaded into both and never written.
+    entries_max > 0: the patch's springs (patch-local other ends, rest lengths; at most that many
+    CSR entries) are loaded into shared memory too, so the inner iterations read nothing else."""
+    key = (B, halo_max, k, entries_max)
     if key in _TILED:
         return _TILED[key]
     slots = B + halo_max
     rounds = (halo_max + B - 1) // B
+    csr_shared = entries_max > 0
+    csr_slots = max(entries_max, 1)
+    csr_rounds = (entries_max + B - 1) // B
 
     @wp.kernel
     def temporal_blocked(offsets: wp.array(dtype=int), local: wp.array(dtype=int), rest: wp.array(dtype=float),
@@ -171,6 +182,22 @@ def tiled_kernel(B: int, halo_max: int, k: int):
                 value = p_in[halo[h0 + h]]
             wp.tile_scatter_masked(a, B + h, value, has)
             wp.tile_scatter_masked(b, B + h, value, has)
+        # the patch's CSR entries are one run: [offsets[first vertex], offsets[one past the last])
+        e0 = offsets[patch * B]
+        if wp.static(csr_shared):
+            other_t = wp.tile_zeros(shape=csr_slots, dtype=int, storage="shared")
+            rest_t = wp.tile_zeros(shape=csr_slots, dtype=float, storage="shared")
+            entries = offsets[wp.min(patch * B + B, n)] - e0
+            for r in range(csr_rounds):
+                e = r * B + lane
+                has = e < entries
+                j = int(0)
+                length = float(0.0)
+                if has:
+                    j = local[e0 + e]
+                    length = rest[e0 + e]
+                wp.tile_scatter_masked(other_t, e, j, has)
+                wp.tile_scatter_masked(rest_t, e, length, has)
         s0 = int(0)
         s1 = int(0)
         if owned:
@@ -181,12 +208,23 @@ def tiled_kernel(B: int, halo_max: int, k: int):
             acc = wp.vec3(0.0)
             if it % 2 == 0:
                 pi = a[lane]
-                for s in range(s0, s1):
-                    acc = acc + spring_step(pi, a[local[s]], rest[s])
             else:
                 pi = b[lane]
-                for s in range(s0, s1):
-                    acc = acc + spring_step(pi, b[local[s]], rest[s])
+            for s in range(s0, s1):
+                j = int(0)
+                length = float(0.0)
+                if wp.static(csr_shared):
+                    j = other_t[s - e0]
+                    length = rest_t[s - e0]
+                else:
+                    j = local[s]
+                    length = rest[s]
+                pj = wp.vec3(0.0)
+                if it % 2 == 0:
+                    pj = a[j]
+                else:
+                    pj = b[j]
+                acc = acc + spring_step(pi, pj, length)
             if s1 > s0:
                 pi = pi + (relaxation / float(s1 - s0)) * acc
             if it % 2 == 0:
@@ -224,12 +262,13 @@ class Runner:
                       inputs=[self.offsets, self.other, self.rest, RELAXATION, self.p[it % 2], self.p[1 - it % 2]])
         return self.p[iterations % 2]
 
-    def tiled(self, iterations: int, k: int):
-        """iterations // k launches of k inner iterations (iterations a multiple of k)."""
+    def tiled(self, iterations: int, k: int, csr_shared: bool = False):
+        """iterations // k launches of k inner iterations (iterations a multiple of k); with
+        csr_shared the patch's springs are in shared memory too."""
         assert iterations % k == 0, (iterations, k)
         self._reset()
         B = self.prob.patch_size
-        kernel = tiled_kernel(B, self.prob.halo_max, k)
+        kernel = tiled_kernel(B, self.prob.halo_max, k, self.prob.entries_max if csr_shared else 0)
         launches = iterations // k
         for it in range(launches):
             wp.launch(kernel, (self.prob.n_patches, B), block_dim=B, device=self.device,
@@ -257,19 +296,25 @@ def probe(spec: str, patch_size: int, args) -> list[dict]:
     log(f"{spec} N={prob.n} springs={prob.n_springs}, patches of {patch_size}: halo max {prob.halo_max} (mean "
         f"{np.diff(prob.halo_offsets).mean():.0f}); start strain max {m0:.3g} rms {r0:.3g}")
     log(f"  global Jacobi, {args.iterations} launches: {t_plain:.1f} us, strain max {m:.3g} rms {r:.3g}")
-    base = dict(mesh=spec, n=prob.n, patch=patch_size, halo_max=prob.halo_max)
+    base = dict(mesh=spec, n=prob.n, patch=patch_size, halo_max=prob.halo_max, entries_max=prob.entries_max)
     rows = [dict(base, variant="global", k=1, us=t_plain, strain_max=m, strain_rms=r)]
-    for k in [int(x) for x in args.k.split(",")]:
-        if args.iterations % k:
-            continue
-        out = run.tiled(args.iterations, k).numpy().copy()
-        t = time_us(lambda: run.tiled(args.iterations, k), args.device, args.repeats)
-        mk, rk = prob.strain(out)
-        same = " (bit for bit the global pass)" if k == 1 and np.array_equal(out, ref) else ""
-        log(f"  tiled k={k:>2}, {args.iterations // k:>2} launches: {t:.1f} us ({t / t_plain:.3f}x), "
-            f"strain max {mk:.3g} rms {rk:.3g} ({rk / r:.3f}x the global pass's rms){same}")
-        rows.append(dict(base, variant="tiled", k=k, us=t, strain_max=mk, strain_rms=rk, time_ratio=t / t_plain,
-                         rms_ratio=rk / r))
+    positions_kb = 2 * (patch_size + prob.halo_max) * 12 / 1024
+    csr_kb = prob.entries_max * 8 / 1024
+    variants = [("tiled", False)] + ([("tiled+csr", True)] if positions_kb + csr_kb <= SHARED_KB else [])
+    log(f"  shared memory a block: {positions_kb:.1f} KB of positions, {csr_kb:.1f} KB more with the springs"
+        + ("" if len(variants) > 1 else f" (over {SHARED_KB} KB: no tiled+csr)"))
+    for name, csr in variants:
+        for k in [int(x) for x in args.k.split(",")]:
+            if args.iterations % k:
+                continue
+            out = run.tiled(args.iterations, k, csr).numpy().copy()
+            t = time_us(lambda: run.tiled(args.iterations, k, csr), args.device, args.repeats)
+            mk, rk = prob.strain(out)
+            same = " (bit for bit the global pass)" if k == 1 and np.array_equal(out, ref) else ""
+            log(f"  {name:<9} k={k:>2}, {args.iterations // k:>2} launches: {t:.1f} us ({t / t_plain:.3f}x), "
+                f"strain max {mk:.3g} rms {rk:.3g} ({rk / r:.3f}x the global pass's rms){same}")
+            rows.append(dict(base, variant=name, k=k, us=t, strain_max=mk, strain_rms=rk, time_ratio=t / t_plain,
+                             rms_ratio=rk / r))
     return rows
 
 

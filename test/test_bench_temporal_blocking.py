@@ -1,6 +1,6 @@
 """bench.temporal_blocking, the probe of k Jacobi iterations a launch on patches in shared
-memory: its patch-local indices and halos against the global mesh, its k = 1 launch against the
-global Jacobi pass (the same spring corrections in the same order: bit for bit), and k > 1
+memory (the patch's springs there too, or read from global memory): its patch-local indices and
+halos against the global mesh, its k = 1 launch against the global Jacobi pass (the same spring corrections in the same order: bit for bit), and k > 1
 against the block-Jacobi iteration computed on the host in float64 (a halo vertex keeps its
 value from the launch's start)."""
 import numpy as np
@@ -55,16 +55,17 @@ def runner(prob, monkeypatch):
     return tb.Runner(prob, TEST_DEVICE)
 
 
-def test_one_iteration_a_launch_is_the_global_pass(prob, runner):
+@pytest.mark.parametrize("csr_shared", [False, True])
+def test_one_iteration_a_launch_is_the_global_pass(prob, runner, csr_shared):
     plain = runner.plain(6).numpy().copy()
-    tiled = runner.tiled(6, 1).numpy()
+    tiled = runner.tiled(6, 1, csr_shared).numpy()
     np.testing.assert_array_equal(tiled, plain)
     assert prob.strain(plain)[1] < 0.5 * prob.strain(prob.start)[1]  # (and it converges)
 
 
-@pytest.mark.parametrize("k", [2, 5])
-def test_k_iterations_a_launch_are_block_jacobi(prob, runner, k):
-    got = runner.tiled(10, k).numpy()
+@pytest.mark.parametrize("k, csr_shared", [(2, False), (5, False), (5, True)])
+def test_k_iterations_a_launch_are_block_jacobi(prob, runner, k, csr_shared):
+    got = runner.tiled(10, k, csr_shared).numpy().copy()
     want = host_block_jacobi(prob, 10, k)
     size = np.ptp(want, axis=0).max()
     assert np.abs(got - want).max() < 1e-5 * size  # float32 against float64 over 10 iterations
