@@ -11,7 +11,8 @@ launch's start (block Jacobi), so the probe reports the residual after the same 
 iterations beside the time. k = 1 is the global pass (tested: bit for bit). Variant `tiled+csr`
 also holds the patch's springs (patch-local other ends and rest lengths) in shared memory, where
 they fit in 48 KB with the positions (patches up to 256 vertices), so the inner iterations read
-no global memory at all; `tiled` reads them from global memory (cached in L1 after the first).
+no global memory at all; `tiled` reads them from global memory each inner iteration (what the
+L1 cache holds of them after the first is for the GPU to show).
 
 PBD (every compliance 0): no multipliers, so a spring seen by two patches shares no state; equal
 masses; the solver's Jacobi over-relaxation (corrections averaged over a vertex's springs, x1.5).
@@ -32,6 +33,7 @@ from .common import log
 B = 256  # vertices (= threads) a patch, unless a Problem is given another
 RELAXATION = 1.5
 SHARED_KB = 48  # a block's static shared memory without an opt-in
+HALO_ROUND, ENTRIES_ROUND = 128, 256  # tile sizes round up to these (fewer kernels to compile across meshes)
 
 
 def sphere_mesh(spec: str) -> tuple[np.ndarray, np.ndarray]:
@@ -96,9 +98,10 @@ class Problem:
         counts = np.bincount(halo_pairs[:, 0], minlength=self.n_patches)
         self.halo_offsets = np.r_[0, np.cumsum(counts)].astype(np.int32)
         self.halo = halo_pairs[:, 1].astype(np.int32)
-        self.halo_max = int(counts.max())
+        # the tiles' sizes, rounded up so that meshes of similar patches share compiled kernels
+        self.halo_max = -(-int(counts.max()) // HALO_ROUND) * HALO_ROUND
         first = np.minimum(np.arange(self.n_patches + 1) * B, n)
-        self.entries_max = int(np.diff(self.offsets[first]).max())  # CSR entries of the fullest patch
+        self.entries_max = -(-int(np.diff(self.offsets[first]).max()) // ENTRIES_ROUND) * ENTRIES_ROUND
         # patch-local index of each CSR entry's other end: owned j -> j - b B, halo j -> B + its rank
         local = ends[:, 1] - patch * B
         rank = np.searchsorted(halo_pairs[:, 0] * n + halo_pairs[:, 1], patch[outside] * n + ends[outside, 1])
@@ -293,7 +296,7 @@ def probe(spec: str, patch_size: int, args) -> list[dict]:
     t_plain = time_us(lambda: run.plain(args.iterations), args.device, args.repeats)
     m0, r0 = prob.strain(prob.start)
     m, r = prob.strain(ref)
-    log(f"{spec} N={prob.n} springs={prob.n_springs}, patches of {patch_size}: halo max {prob.halo_max} (mean "
+    log(f"{spec} N={prob.n} springs={prob.n_springs}, patches of {patch_size}: halo tile {prob.halo_max} (mean halo "
         f"{np.diff(prob.halo_offsets).mean():.0f}); start strain max {m0:.3g} rms {r0:.3g}")
     log(f"  global Jacobi, {args.iterations} launches: {t_plain:.1f} us, strain max {m:.3g} rms {r:.3g}")
     base = dict(mesh=spec, n=prob.n, patch=patch_size, halo_max=prob.halo_max, entries_max=prob.entries_max)
@@ -322,10 +325,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.temporal_blocking", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cpu")
-    ap.add_argument("--meshes", default="icosphere:4,sphere:100000,sphere:1000000")
-    ap.add_argument("--k", default="1,2,5,10")
+    ap.add_argument("--meshes", default="sphere:100000,sphere:1000000")
+    ap.add_argument("--k", default="1,2,5")
     ap.add_argument("--iterations", type=int, default=10)
-    ap.add_argument("--patch", default=str(B), help="vertices (threads) a patch, e.g. 128,256,512")
+    ap.add_argument("--patch", default="128,256", help="vertices (threads) a patch, e.g. 128,256,512")
     ap.add_argument("--repeats", type=int, default=50)
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)

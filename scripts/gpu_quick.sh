@@ -25,8 +25,8 @@ fi
   --meshes ${SIZES:-icosphere:4,icosphere:5,icosphere:6,sphere:100000,icosphere:7,icosphere:8,sphere:1000000} > "$OUT/sizes.log" 2>&1
 grep -s "ms/frame" "$OUT/sizes.log"
 if [ -n "${TEMPORAL:-}" ]; then  # bench.temporal_blocking: k spring iterations a launch on patches in shared memory
-  timeout ${TEMPORAL_S:-120} python3 -m bench.temporal_blocking --device cuda --meshes ${TEMPORAL:-icosphere:4,sphere:100000,sphere:1000000} \
-    --k 1,2,5,10 --patch ${TEMPORAL_PATCH:-128,256,512} --out "$OUT/r" > "$OUT/temporal.log" 2>&1
+  timeout ${TEMPORAL_S:-150} python3 -m bench.temporal_blocking --device cuda --meshes ${TEMPORAL} \
+    --k ${TEMPORAL_K:-1,2,5} --patch ${TEMPORAL_PATCH:-128,256} --out "$OUT/r" > "$OUT/temporal.log" 2>&1
   grep "launches" "$OUT/temporal.log"
 fi
 if [ "${VARIANTS:-1}" != 0 ]; then
