@@ -69,7 +69,9 @@ def scene_cfg(device: str, subdiv: int, iterations: int, substeps: int, method: 
     # GPU Jacobi: each spring pass forms the next volume step (solver.predicted_volume_max_vertices),
     # on at any size for the predicted series, off for the others (the exact volume sequence)
     if solver_has("predicted_volume_max_vertices"):
-        cfg["solver"]["predicted_volume_max_vertices"] = 2**31 - 1 if predicted_volume else 0
+        from solver.config import PREDICTED_VOLUME_ALWAYS
+
+        cfg["solver"]["predicted_volume_max_vertices"] = PREDICTED_VOLUME_ALWAYS if predicted_volume else 0
     return cfg
 
 

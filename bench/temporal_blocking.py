@@ -28,6 +28,8 @@ import argparse
 import numpy as np
 import warp as wp
 
+from solver.mesh import shell_springs
+
 from .common import log
 
 B = 256  # vertices (= threads) a patch, unless a Problem is given another
@@ -59,18 +61,6 @@ def morton_order(v: np.ndarray) -> np.ndarray:
                       kind="stable")
 
 
-def springs_of(f: np.ndarray) -> np.ndarray:
-    """Structural edges and bending pairs (the two vertices opposite each edge), as the solver's."""
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    opp = np.concatenate([f[:, 2], f[:, 0], f[:, 1]])
-    key = np.sort(e, axis=1)
-    order = np.lexsort((key[:, 1], key[:, 0]))
-    ks, os_ = key[order], opp[order]
-    same = np.all(ks[1:] == ks[:-1], axis=1)
-    bending = np.stack([os_[:-1][same], os_[1:][same]], axis=1)
-    return np.concatenate([np.unique(ks, axis=0), bending[bending[:, 0] != bending[:, 1]]])
-
-
 class Problem:
     """A sphere renumbered in Morton order, its springs' CSR (global and patch-local indices) and
     each patch's halo. Positions start perturbed from the rest shape (a strained state)."""
@@ -82,7 +72,7 @@ class Problem:
         new = np.empty_like(order)
         new[order] = np.arange(len(order))
         v, f = v[order], new[f]
-        s = springs_of(f)
+        s, _ = shell_springs(f)  # the solver's structural + bending springs
         n = len(v)
         self.n, self.n_springs = n, len(s)
         ends = np.concatenate([s, s[:, ::-1]])

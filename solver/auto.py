@@ -12,7 +12,7 @@ import csv
 import re
 from pathlib import Path
 
-from .config import PBD_LIMIT, ConfigError, SimConfig
+from .config import PBD_LIMIT, PREDICTED_VOLUME_ALWAYS, ConfigError, SimConfig
 
 TABLES = Path(__file__).resolve().parents[1] / "bench" / "results"
 
@@ -85,7 +85,7 @@ def resolve(cfg: SimConfig, device_kind: str) -> tuple[SimConfig, str]:
     if row["fidelity"] == "shell":  # the row's whole setting: method, counts, reaction, compliances
         solver.update(method=row["method"], iterations=row["iterations"],
                       # the row's volume step as measured (any size: on; plain: off)
-                      predicted_volume_max_vertices=2**31 - 1 if row.get("predicted_volume") else 0)
+                      predicted_volume_max_vertices=PREDICTED_VOLUME_ALWAYS if row.get("predicted_volume") else 0)
         changes["forces"] = {"reaction_distribution": row["reaction"]}
         if row.get("pbd"):
             changes["shell"] = dict(PBD_LIMIT)

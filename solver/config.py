@@ -99,6 +99,10 @@ class ForceConfig:
     geodesic_radius: float = 1.5  # fraction of the equivalent radius; weights are 0 beyond it
 
 
+# solver.predicted_volume_max_vertices for "at every size" (the largest value ROS and Warp's int32 hold)
+PREDICTED_VOLUME_ALWAYS = 2**31 - 1
+
+
 @dataclass
 class SolverConfig:
     fidelity: str = "shell"  # "shell" (the PBD membrane), "rigid" (one rigid body, rigid.py) or

@@ -193,8 +193,10 @@ def build_topology(faces: np.ndarray, n_vertices: int) -> Topology:
     return topo
 
 
-def _build_topology(faces: np.ndarray, n_vertices: int) -> Topology:
-    # Structural springs = unique edges; bending = the two vertices opposite each shared edge (Fig 1).
+def shell_springs(faces: np.ndarray) -> tuple[np.ndarray, int]:
+    """(S, 2) int64 vertex pairs and how many of them are structural: the unique edges first, then
+    the bending pairs, the two vertices opposite each shared edge (Fig 1); uncoloured."""
+    faces = np.asarray(faces, dtype=np.int64)
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     opp = np.concatenate([faces[:, 2], faces[:, 0], faces[:, 1]])
     key = np.sort(e, axis=1)
@@ -204,12 +206,15 @@ def _build_topology(faces: np.ndarray, n_vertices: int) -> Topology:
     same = np.all(ks[1:] == ks[:-1], axis=1)
     bending = np.stack([os_[:-1][same], os_[1:][same]], axis=1)
     bending = bending[bending[:, 0] != bending[:, 1]]
-    springs = np.concatenate([structural, bending]).astype(np.int64)
+    return np.concatenate([structural, bending]).astype(np.int64), len(structural)
+
+
+def _build_topology(faces: np.ndarray, n_vertices: int) -> Topology:
+    springs, n_struct = shell_springs(faces)
     # Colour all springs together for Gauss-Seidel (one launch a colour on a GPU: 14 colours on an
     # icosphere, where colouring each kind on its own took 9 + 10 = 19), then sort each kind by colour:
     # the structural springs stay the first n_struct (the kernels pick the compliance by index)
     # and colour c is two contiguous runs, colour_offsets[c, 0]: and colour_offsets[c, 1]:.
-    n_struct = len(structural)
     colours = colour_springs_iterated(springs, n_vertices)
     o_s = np.argsort(colours[:n_struct], kind="stable")
     o_b = n_struct + np.argsort(colours[n_struct:], kind="stable")

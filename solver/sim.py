@@ -387,11 +387,15 @@ class BalloonSim(Commands):
         if (self.block_loop or not self.moment_partials) and self.moment_cols.shape[1] != self.n_vertices:
             self.moment_cols = wp.zeros((MOMENT_COLUMNS, self.n_vertices), dtype=wp.float64, device=self.device)
 
+    def _takes_predicted_step(self) -> bool:
+        """Whether the multi-launch constraint loop forms its volume steps in the spring passes
+        (fused Jacobi on a qualifying mesh, with a volume target: not a rubber shell)."""
+        return self.predicted_volume and self.fused and not self.rubber
+
     def _ensure_predicted_buffers(self):
         """The predicted volume step's second gradient and its two pairs of block partials (one
         pair for each Jacobi pass layout), ~12.6 B a vertex, once a frame will take that step."""
-        takes_it = self.predicted_volume and self.fused and not self.block_loop and not self.rubber
-        if takes_it and self.grad_next is None:
+        if self._takes_predicted_step() and not self.block_loop and self.grad_next is None:
             n, dev = self.n_vertices, self.device
             self.grad_next = wp.zeros(n, dtype=wp.vec3, device=dev)
             self.predicted_partials = [wp.zeros((VOLUME_COLUMNS, n_blocks(n, w)), dtype=wp.float64, device=dev)
@@ -676,7 +680,7 @@ class BalloonSim(Commands):
         iterations = self.cfg.solver.iterations
         # volume steps taken; none pending (predict zeroed the multipliers and the residual)
         k, partials, count = 0, self.volume_partials, 0
-        if jacobi and fused and volume and self.predicted_volume:
+        if self._takes_predicted_step():
             grads = (self.grad, self.grad_next)
             for it in range(iterations):
                 partials, count = self._predicted_pass(inv_h2, p_a, p_b, l_a, l_b, it == iterations - 1,

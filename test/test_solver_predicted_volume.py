@@ -19,6 +19,7 @@ import pytest
 import warp as wp
 
 from solver import constraints
+from solver.config import PREDICTED_VOLUME_ALWAYS
 from solver.reduce import TILE, n_blocks
 from solver_scenes import TEST_DEVICE, inflate_then_release, make_sim, mesh_volume
 
@@ -112,7 +113,7 @@ def run_jacobi(predicted: bool, iterations: int, unfused: bool = False, split: b
                fold: bool | None = None):
     sim = make_sim(mesh={"path": "icosphere:3", "size": 0.2},
                    solver={"method": "jacobi", "iterations": iterations, "substeps": 2, "guards": False,
-                           "predicted_volume_max_vertices": 2**31 - 1 if predicted else 0})
+                           "predicted_volume_max_vertices": PREDICTED_VOLUME_ALWAYS if predicted else 0})
     sim.fused = not unfused  # (the CPU's default is the block loop: here the GPU's multi-launch path)
     sim.block_loop = False
     if split is not None:
