@@ -14,12 +14,18 @@ they fit in 48 KB with the positions (patches up to 256 vertices), so the inner 
 no global memory at all; `tiled` reads them from global memory each inner iteration (what the
 L1 cache holds of them after the first is for the GPU to show).
 
+Patch 0 puts a whole small mesh in one block (up to 1024 threads, several vertices each; the
+device's opt-in shared memory, 227 KB on an H100, holds ~9k vertices' two position tiles): no
+halo, so k = 10 is plain Jacobi in one launch. This is the 0.05 ms target's question at 2.6k
+vertices (README): how much of ten dependent spring launches does one launch with ten block
+barriers save?
+
 PBD (every compliance 0): no multipliers, so a spring seen by two patches shares no state; equal
 masses; the solver's Jacobi over-relaxation (corrections averaged over a vertex's springs, x1.5).
 Not the solver: no volume, forces or rotation (what `bench.spring_variants` is to the spring pass).
 
     python -m bench.temporal_blocking [--device cuda] [--meshes sphere:100000,sphere:1000000]
-        [--k 1,2,5,10] [--iterations 10] [--out bench/results]
+        [--k 1,2,5,10] [--iterations 10] [--patch 128,256,0] [--out bench/results]
 """
 from __future__ import annotations
 
@@ -33,6 +39,7 @@ from solver.mesh import shell_springs
 from .common import log
 
 B = 256  # vertices (= threads) a patch, unless a Problem is given another
+MAX_THREADS = 1024  # a block's threads at most: a larger patch gives each thread several vertices
 RELAXATION = 1.5
 SHARED_KB = 48  # a block's static shared memory without an opt-in
 HALO_ROUND, ENTRIES_ROUND = 128, 256  # tile sizes round up to these (fewer kernels to compile across meshes)
@@ -66,8 +73,10 @@ class Problem:
     each patch's halo. Positions start perturbed from the rest shape (a strained state)."""
 
     def __init__(self, spec: str, seed: int = 1, patch_size: int = B):
-        B = self.patch_size = patch_size
+        """patch_size 0: one patch, the whole mesh (no halo)."""
         v, f = sphere_mesh(spec)
+        B = self.patch_size = patch_size or len(v)
+        self.threads = min(B, MAX_THREADS)
         order = morton_order(v)
         new = np.empty_like(order)
         new[order] = np.arange(len(order))
@@ -137,19 +146,24 @@ def jacobi_pass(offsets: wp.array(dtype=int), other: wp.array(dtype=int), rest: 
 _TILED = {}
 
 
-def tiled_kernel(B: int, halo_max: int, k: int, entries_max: int = 0):
+def tiled_kernel(B: int, halo_max: int, k: int, entries_max: int = 0, threads: int = 0):
     """k Jacobi iterations on a patch of B vertices and its halo in shared memory (two tiles,
     read one, write the other); the halo's entries are loaded into both and never written.
     entries_max > 0: the patch's springs (patch-local other ends, rest lengths; at most that many
-    CSR entries) are loaded into shared memory too, so the inner iterations read nothing else."""
-    key = (B, halo_max, k, entries_max)
+    CSR entries) are loaded into shared memory too, so the inner iterations read nothing else.
+    threads (default B): the block's threads; a patch larger than a block (a whole small mesh
+    in one block: no halo, so k iterations a launch are plain Jacobi) gives each thread
+    ceil(B / threads) of its vertices."""
+    threads = threads or B
+    key = (B, halo_max, k, entries_max, threads)
     if key in _TILED:
         return _TILED[key]
     slots = B + halo_max
-    rounds = (halo_max + B - 1) // B
+    per_lane = -(-B // threads)
+    rounds = -(-halo_max // threads)
     csr_shared = entries_max > 0
     csr_slots = max(entries_max, 1)
-    csr_rounds = (entries_max + B - 1) // B
+    csr_rounds = -(-entries_max // threads)
 
     @wp.kernel
     def temporal_blocked(offsets: wp.array(dtype=int), local: wp.array(dtype=int), rest: wp.array(dtype=float),
@@ -158,17 +172,19 @@ def tiled_kernel(B: int, halo_max: int, k: int, entries_max: int = 0):
         patch, lane = wp.tid()
         a = wp.tile_zeros(shape=slots, dtype=wp.vec3, storage="shared")
         b = wp.tile_zeros(shape=slots, dtype=wp.vec3, storage="shared")
-        i = patch * B + lane
-        owned = i < n
-        mine = wp.vec3(0.0)
-        if owned:
-            mine = p_in[i]
-        wp.tile_scatter_masked(a, lane, mine, owned)
-        wp.tile_scatter_masked(b, lane, mine, owned)
+        first = patch * B
+        for v in range(wp.static(per_lane)):
+            li = v * threads + lane
+            owned = li < B and first + li < n
+            mine = wp.vec3(0.0)
+            if owned:
+                mine = p_in[first + li]
+            wp.tile_scatter_masked(a, li, mine, owned)
+            wp.tile_scatter_masked(b, li, mine, owned)
         h0 = halo_offsets[patch]
         count = halo_offsets[patch + 1] - h0
         for r in range(rounds):
-            h = r * B + lane
+            h = r * threads + lane
             has = h < count
             value = wp.vec3(0.0)
             if has:
@@ -176,13 +192,13 @@ def tiled_kernel(B: int, halo_max: int, k: int, entries_max: int = 0):
             wp.tile_scatter_masked(a, B + h, value, has)
             wp.tile_scatter_masked(b, B + h, value, has)
         # the patch's CSR entries are one run: [offsets[first vertex], offsets[one past the last])
-        e0 = offsets[patch * B]
+        e0 = offsets[first]
         if wp.static(csr_shared):
             other_t = wp.tile_zeros(shape=csr_slots, dtype=int, storage="shared")
             rest_t = wp.tile_zeros(shape=csr_slots, dtype=float, storage="shared")
-            entries = offsets[wp.min(patch * B + B, n)] - e0
+            entries = offsets[wp.min(first + B, n)] - e0
             for r in range(csr_rounds):
-                e = r * B + lane
+                e = r * threads + lane
                 has = e < entries
                 j = int(0)
                 length = float(0.0)
@@ -191,42 +207,50 @@ def tiled_kernel(B: int, halo_max: int, k: int, entries_max: int = 0):
                     length = rest[e0 + e]
                 wp.tile_scatter_masked(other_t, e, j, has)
                 wp.tile_scatter_masked(rest_t, e, length, has)
-        s0 = int(0)
-        s1 = int(0)
-        if owned:
-            s0 = int(offsets[i])
-            s1 = int(offsets[i + 1])
         for it in range(k):
-            pi = wp.vec3(0.0)
-            acc = wp.vec3(0.0)
-            if it % 2 == 0:
-                pi = a[lane]
-            else:
-                pi = b[lane]
-            for s in range(s0, s1):
-                j = int(0)
-                length = float(0.0)
-                if wp.static(csr_shared):
-                    j = other_t[s - e0]
-                    length = rest_t[s - e0]
-                else:
-                    j = local[s]
-                    length = rest[s]
-                pj = wp.vec3(0.0)
+            for v in range(wp.static(per_lane)):
+                li = v * threads + lane
+                i = first + li
+                owned = li < B and i < n
+                s0 = int(0)
+                s1 = int(0)
+                pi = wp.vec3(0.0)
+                if owned:
+                    s0 = int(offsets[i])
+                    s1 = int(offsets[i + 1])
+                    if it % 2 == 0:
+                        pi = a[li]
+                    else:
+                        pi = b[li]
+                acc = wp.vec3(0.0)
+                for s in range(s0, s1):
+                    j = int(0)
+                    length = float(0.0)
+                    if wp.static(csr_shared):
+                        j = other_t[s - e0]
+                        length = rest_t[s - e0]
+                    else:
+                        j = local[s]
+                        length = rest[s]
+                    pj = wp.vec3(0.0)
+                    if it % 2 == 0:
+                        pj = a[j]
+                    else:
+                        pj = b[j]
+                    acc = acc + spring_step(pi, pj, length)
+                if s1 > s0:
+                    pi = pi + (relaxation / float(s1 - s0)) * acc
                 if it % 2 == 0:
-                    pj = a[j]
+                    wp.tile_scatter_masked(b, li, pi, owned)
                 else:
-                    pj = b[j]
-                acc = acc + spring_step(pi, pj, length)
-            if s1 > s0:
-                pi = pi + (relaxation / float(s1 - s0)) * acc
-            if it % 2 == 0:
-                wp.tile_scatter_masked(b, lane, pi, owned)
-            else:
-                wp.tile_scatter_masked(a, lane, pi, owned)
-            mine = pi
-        if owned:
-            p_out[i] = mine
+                    wp.tile_scatter_masked(a, li, pi, owned)
+        for v in range(wp.static(per_lane)):
+            li = v * threads + lane
+            if li < B and first + li < n:
+                if wp.static(k % 2 == 1):
+                    p_out[first + li] = b[li]
+                else:
+                    p_out[first + li] = a[li]
 
     _TILED[key] = temporal_blocked
     return temporal_blocked
@@ -261,10 +285,11 @@ class Runner:
         assert iterations % k == 0, (iterations, k)
         self._reset()
         B = self.prob.patch_size
-        kernel = tiled_kernel(B, self.prob.halo_max, k, self.prob.entries_max if csr_shared else 0)
+        threads = self.prob.threads
+        kernel = tiled_kernel(B, self.prob.halo_max, k, self.prob.entries_max if csr_shared else 0, threads)
         launches = iterations // k
         for it in range(launches):
-            wp.launch(kernel, (self.prob.n_patches, B), block_dim=B, device=self.device,
+            wp.launch(kernel, (self.prob.n_patches, threads), block_dim=threads, device=self.device,
                       inputs=[self.offsets, self.local, self.rest, self.halo_offsets, self.halo, RELAXATION,
                               self.prob.n, self.p[it % 2], self.p[1 - it % 2]])
         return self.p[launches % 2]
@@ -278,32 +303,52 @@ def time_us(fn, device: str, repeats: int) -> float:
     return graph_time(device, fn, reps=repeats, replays=5)
 
 
+def shared_limit_kb(device: str, whole: bool) -> float:
+    """Shared memory a block may take: 48 KB for the patch variants (no opt-in, several blocks a
+    multiprocessor); a whole-mesh block may take the device's opt-in maximum (227 KB on an
+    H100; Warp's CPU blocks share a 256 KiB arena)."""
+    d = wp.get_device(device)
+    if not whole:
+        return SHARED_KB
+    return d.max_shared_memory_per_block / 1024 if d.is_cuda else 256.0
+
+
 def probe(spec: str, patch_size: int, args) -> list[dict]:
-    """One mesh and patch size: the global pass, then each k; times and residuals."""
+    """One mesh and patch size (0: the whole mesh in one block): the global pass, then each k;
+    times and residuals."""
+    whole = patch_size == 0
     prob = Problem(spec, patch_size=patch_size)
+    limit = shared_limit_kb(args.device, whole)
+    positions_kb = 2 * (prob.patch_size + prob.halo_max) * 12 / 1024
+    if positions_kb > limit:
+        log(f"{spec}: one block would need {positions_kb:.0f} KB of shared memory for its positions "
+            f"(over {limit:.0f} KB): not run")
+        return []
     run = Runner(prob, args.device)
     ref = run.plain(args.iterations).numpy().copy()  # (a CPU array's numpy() is a view)
     t_plain = time_us(lambda: run.plain(args.iterations), args.device, args.repeats)
     m0, r0 = prob.strain(prob.start)
     m, r = prob.strain(ref)
-    log(f"{spec} N={prob.n} springs={prob.n_springs}, patches of {patch_size}: halo tile {prob.halo_max} (mean halo "
-        f"{np.diff(prob.halo_offsets).mean():.0f}); start strain max {m0:.3g} rms {r0:.3g}")
+    name = "the whole mesh in one block" if whole else f"patches of {patch_size}"
+    log(f"{spec} N={prob.n} springs={prob.n_springs}, {name} ({prob.threads} threads): halo tile {prob.halo_max} "
+        f"(mean halo {np.diff(prob.halo_offsets).mean():.0f}); start strain max {m0:.3g} rms {r0:.3g}")
     log(f"  global Jacobi, {args.iterations} launches: {t_plain:.1f} us, strain max {m:.3g} rms {r:.3g}")
-    base = dict(mesh=spec, n=prob.n, patch=patch_size, halo_max=prob.halo_max, entries_max=prob.entries_max)
+    base = dict(mesh=spec, n=prob.n, patch=prob.patch_size, threads=prob.threads, halo_max=prob.halo_max,
+                entries_max=prob.entries_max)
     rows = [dict(base, variant="global", k=1, us=t_plain, strain_max=m, strain_rms=r)]
-    positions_kb = 2 * (patch_size + prob.halo_max) * 12 / 1024
     csr_kb = prob.entries_max * 8 / 1024
-    variants = [("tiled", False)] + ([("tiled+csr", True)] if positions_kb + csr_kb <= SHARED_KB else [])
+    variants = [("tiled", False)] + ([("tiled+csr", True)] if positions_kb + csr_kb <= limit else [])
     log(f"  shared memory a block: {positions_kb:.1f} KB of positions, {csr_kb:.1f} KB more with the springs"
-        + ("" if len(variants) > 1 else f" (over {SHARED_KB} KB: no tiled+csr)"))
+        + ("" if len(variants) > 1 else f" (over {limit:.0f} KB: no tiled+csr)"))
+    ks = sorted({int(x) for x in args.k.split(",")} | ({args.iterations} if whole else set()))
     for name, csr in variants:
-        for k in [int(x) for x in args.k.split(",")]:
+        for k in ks:
             if args.iterations % k:
                 continue
             out = run.tiled(args.iterations, k, csr).numpy().copy()
             t = time_us(lambda: run.tiled(args.iterations, k, csr), args.device, args.repeats)
             mk, rk = prob.strain(out)
-            same = " (bit for bit the global pass)" if k == 1 and np.array_equal(out, ref) else ""
+            same = " (bit for bit the global pass)" if np.array_equal(out, ref) else ""
             log(f"  {name:<9} k={k:>2}, {args.iterations // k:>2} launches: {t:.1f} us ({t / t_plain:.3f}x), "
                 f"strain max {mk:.3g} rms {rk:.3g} ({rk / r:.3f}x the global pass's rms){same}")
             rows.append(dict(base, variant=name, k=k, us=t, strain_max=mk, strain_rms=rk, time_ratio=t / t_plain,
@@ -318,7 +363,8 @@ def main(argv=None) -> int:
     ap.add_argument("--meshes", default="sphere:100000,sphere:1000000")
     ap.add_argument("--k", default="1,2,5")
     ap.add_argument("--iterations", type=int, default=10)
-    ap.add_argument("--patch", default="128,256", help="vertices (threads) a patch, e.g. 128,256,512")
+    ap.add_argument("--patch", default="128,256",
+                    help="vertices a patch, e.g. 128,256,512 (one thread each); 0: the whole mesh in one block")
     ap.add_argument("--repeats", type=int, default=50)
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)

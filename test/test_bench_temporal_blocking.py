@@ -71,3 +71,17 @@ def test_k_iterations_a_launch_are_block_jacobi(prob, runner, k, csr_shared):
     assert np.abs(got - want).max() < 1e-5 * size  # float32 against float64 over 10 iterations
     # and it is not the global pass: the frozen halo changes the result
     assert np.abs(runner.plain(10).numpy() - want).max() > 1e-4 * size
+
+
+def test_a_whole_mesh_block_is_the_global_pass(monkeypatch):
+    """Patch 0: the whole mesh in one block of up to 1024 threads (several vertices a thread);
+    with no halo, ten iterations in one launch are the ten global passes bit for bit."""
+    if TEST_DEVICE == "cpu":
+        monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)
+    whole = tb.Problem("icosphere:4", patch_size=0)  # 2562 vertices: 3 a thread, the last thread's partly
+    assert (whole.n_patches, whole.threads, whole.halo_max, len(whole.halo)) == (1, 1024, 0, 0)
+    run = tb.Runner(whole, TEST_DEVICE)
+    plain = run.plain(10).numpy().copy()
+    for k in (10, 5):
+        np.testing.assert_array_equal(run.tiled(10, k).numpy(), plain)
+    assert whole.strain(plain)[1] < 0.5 * whole.strain(whole.start)[1]
