@@ -146,34 +146,40 @@ def jacobi_pass(offsets: wp.array(dtype=int), other: wp.array(dtype=int), rest: 
 _TILED = {}
 
 
-def tiled_kernel(B: int, halo_max: int, k: int, entries_max: int = 0, threads: int = 0):
+def tiled_kernel(B: int, halo_max: int, entries_max: int = 0, threads: int = 0):
     """k Jacobi iterations on a patch of B vertices and its halo in shared memory (two tiles,
     read one, write the other); the halo's entries are loaded into both and never written.
+    k is a launch argument, so the compiler does not unroll its loop: one kernel serves every k,
+    and a block of 1024 threads keeps its registers (offline SASS for sm_90: 48 registers at
+    patches of 128 and 256, 80 with the springs in shared memory, 53 for a whole 2.6k mesh at
+    1024 threads; no spills; unrolled, that one spilled 92-272 B).
     entries_max > 0: the patch's springs (patch-local other ends, rest lengths; at most that many
     CSR entries) are loaded into shared memory too, so the inner iterations read nothing else.
     threads (default B): the block's threads; a patch larger than a block (a whole small mesh
     in one block: no halo, so k iterations a launch are plain Jacobi) gives each thread
-    ceil(B / threads) of its vertices."""
+    per_lane = ceil(B / threads) of its vertices (a launch argument too, for the same reason)."""
     threads = threads or B
-    key = (B, halo_max, k, entries_max, threads)
+    key = (B, halo_max, entries_max, threads)
     if key in _TILED:
         return _TILED[key]
     slots = B + halo_max
-    per_lane = -(-B // threads)
     rounds = -(-halo_max // threads)
     csr_shared = entries_max > 0
     csr_slots = max(entries_max, 1)
     csr_rounds = -(-entries_max // threads)
 
-    @wp.kernel
+    # its own module (a new variant compiles alone); launch bounds: a block of 1024 threads must
+    # fit its registers (at most 64 a thread), which the compiler only ensures when told
+    @wp.kernel(module="unique", launch_bounds=threads)
     def temporal_blocked(offsets: wp.array(dtype=int), local: wp.array(dtype=int), rest: wp.array(dtype=float),
                          halo_offsets: wp.array(dtype=int), halo: wp.array(dtype=int), relaxation: float,
-                         n: int, p_in: wp.array(dtype=wp.vec3), p_out: wp.array(dtype=wp.vec3)):
+                         n: int, k: int, per_lane: int, p_in: wp.array(dtype=wp.vec3),
+                         p_out: wp.array(dtype=wp.vec3)):
         patch, lane = wp.tid()
         a = wp.tile_zeros(shape=slots, dtype=wp.vec3, storage="shared")
         b = wp.tile_zeros(shape=slots, dtype=wp.vec3, storage="shared")
         first = patch * B
-        for v in range(wp.static(per_lane)):
+        for v in range(per_lane):
             li = v * threads + lane
             owned = li < B and first + li < n
             mine = wp.vec3(0.0)
@@ -208,7 +214,7 @@ def tiled_kernel(B: int, halo_max: int, k: int, entries_max: int = 0, threads: i
                 wp.tile_scatter_masked(other_t, e, j, has)
                 wp.tile_scatter_masked(rest_t, e, length, has)
         for it in range(k):
-            for v in range(wp.static(per_lane)):
+            for v in range(per_lane):
                 li = v * threads + lane
                 i = first + li
                 owned = li < B and i < n
@@ -244,10 +250,10 @@ def tiled_kernel(B: int, halo_max: int, k: int, entries_max: int = 0, threads: i
                     wp.tile_scatter_masked(b, li, pi, owned)
                 else:
                     wp.tile_scatter_masked(a, li, pi, owned)
-        for v in range(wp.static(per_lane)):
+        for v in range(per_lane):
             li = v * threads + lane
             if li < B and first + li < n:
-                if wp.static(k % 2 == 1):
+                if k % 2 == 1:
                     p_out[first + li] = b[li]
                 else:
                     p_out[first + li] = a[li]
@@ -286,12 +292,12 @@ class Runner:
         self._reset()
         B = self.prob.patch_size
         threads = self.prob.threads
-        kernel = tiled_kernel(B, self.prob.halo_max, k, self.prob.entries_max if csr_shared else 0, threads)
+        kernel = tiled_kernel(B, self.prob.halo_max, self.prob.entries_max if csr_shared else 0, threads)
         launches = iterations // k
         for it in range(launches):
             wp.launch(kernel, (self.prob.n_patches, threads), block_dim=threads, device=self.device,
                       inputs=[self.offsets, self.local, self.rest, self.halo_offsets, self.halo, RELAXATION,
-                              self.prob.n, self.p[it % 2], self.p[1 - it % 2]])
+                              self.prob.n, k, -(-B // threads), self.p[it % 2], self.p[1 - it % 2]])
         return self.p[launches % 2]
 
 
