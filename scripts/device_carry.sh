@@ -1,0 +1,11 @@
+#!/usr/bin/env bash
+# What a device call carries, made from a fresh checkout (both ignored by git): the wheels in
+# .carry1/ .. .carryN/ (../shared/device/carry-wheels.sh, with newton for the Newton probe; it
+# prints the calls to make, back to back) and .baselines/ (the CEO's probes and the two real
+# meshes: ../shared does not travel). The last wheel call carries [".carryN", ".baselines"].
+set -euo pipefail
+cd "$(git rev-parse --show-toplevel)"
+rm -rf .baselines && mkdir -p .baselines/meshes
+cp ../shared/baselines/*.py ../shared/baselines/README.md .baselines/
+cp ../shared/meshes/fandisk.obj ../shared/meshes/stanford-bunny.obj .baselines/meshes/
+../shared/device/carry-wheels.sh newton==1.8.0
