@@ -146,31 +146,32 @@ def jacobi_pass(offsets: wp.array(dtype=int), other: wp.array(dtype=int), rest: 
 _TILED = {}
 
 
-def tiled_kernel(B: int, halo_max: int, entries_max: int = 0, threads: int = 0):
+def tiled_kernel(B: int, halo_max: int, entries_max: int, threads: int):
     """k Jacobi iterations on a patch of B vertices and its halo in shared memory (two tiles,
     read one, write the other); the halo's entries are loaded into both and never written.
     k is a launch argument, so the compiler does not unroll its loop: one kernel serves every k,
-    and a block of 1024 threads keeps its registers (offline SASS for sm_90: 48 registers at
-    patches of 128 and 256, 80 with the springs in shared memory, 53 for a whole 2.6k mesh at
+    and a block of 1024 threads keeps its registers (offline SASS for sm_90: 60-63 registers at
+    patches of 128 and 256, 84 with the springs in shared memory, 56 for a whole 2.6k mesh at
     1024 threads; no spills; unrolled, that one spilled 92-272 B).
     entries_max > 0: the patch's springs (patch-local other ends, rest lengths; at most that many
     CSR entries) are loaded into shared memory too, so the inner iterations read nothing else.
-    threads (default B): the block's threads; a patch larger than a block (a whole small mesh
+    threads: the block's threads (B, or MAX_THREADS for a larger patch); a patch larger than a block (a whole small mesh
     in one block: no halo, so k iterations a launch are plain Jacobi) gives each thread
     per_lane = ceil(B / threads) of its vertices (a launch argument too, for the same reason)."""
-    threads = threads or B
     key = (B, halo_max, entries_max, threads)
     if key in _TILED:
         return _TILED[key]
     slots = B + halo_max
+    row_slots = B + 1
     rounds = -(-halo_max // threads)
     csr_shared = entries_max > 0
     csr_slots = max(entries_max, 1)
     csr_rounds = -(-entries_max // threads)
 
-    # its own module (a new variant compiles alone); launch bounds: a block of 1024 threads must
-    # fit its registers (at most 64 a thread), which the compiler only ensures when told
-    @wp.kernel(module="unique", launch_bounds=threads)
+    # its own module (a new variant compiles alone); launch bounds (threads, 1 block): a block of
+    # 1024 threads must fit its registers (at most 64 a thread), which the compiler only ensures
+    # when told, and with "1 block" it does not spill smaller blocks to raise their occupancy
+    @wp.kernel(module="unique", launch_bounds=(threads, 1))
     def temporal_blocked(offsets: wp.array(dtype=int), local: wp.array(dtype=int), rest: wp.array(dtype=float),
                          halo_offsets: wp.array(dtype=int), halo: wp.array(dtype=int), relaxation: float,
                          n: int, k: int, per_lane: int, p_in: wp.array(dtype=wp.vec3),
@@ -178,7 +179,17 @@ def tiled_kernel(B: int, halo_max: int, entries_max: int = 0, threads: int = 0):
         patch, lane = wp.tid()
         a = wp.tile_zeros(shape=slots, dtype=wp.vec3, storage="shared")
         b = wp.tile_zeros(shape=slots, dtype=wp.vec3, storage="shared")
+        # the patch's CSR row starts (row[li + 1]: one past vertex li's last entry), read from
+        # global memory once: the inner iterations read only shared memory in tiled+csr
+        row = wp.tile_zeros(shape=row_slots, dtype=int, storage="shared")
         first = patch * B
+        for v in range(per_lane + 1):
+            li = v * threads + lane
+            has = li <= B
+            start = int(0)
+            if has:
+                start = offsets[wp.min(first + li, n)]
+            wp.tile_scatter_masked(row, li, start, has)
         for v in range(per_lane):
             li = v * threads + lane
             owned = li < B and first + li < n
@@ -198,11 +209,11 @@ def tiled_kernel(B: int, halo_max: int, entries_max: int = 0, threads: int = 0):
             wp.tile_scatter_masked(a, B + h, value, has)
             wp.tile_scatter_masked(b, B + h, value, has)
         # the patch's CSR entries are one run: [offsets[first vertex], offsets[one past the last])
-        e0 = offsets[first]
+        e0 = row[0]
         if wp.static(csr_shared):
             other_t = wp.tile_zeros(shape=csr_slots, dtype=int, storage="shared")
             rest_t = wp.tile_zeros(shape=csr_slots, dtype=float, storage="shared")
-            entries = offsets[wp.min(first + B, n)] - e0
+            entries = row[B] - e0
             for r in range(csr_rounds):
                 e = r * threads + lane
                 has = e < entries
@@ -216,14 +227,13 @@ def tiled_kernel(B: int, halo_max: int, entries_max: int = 0, threads: int = 0):
         for it in range(k):
             for v in range(per_lane):
                 li = v * threads + lane
-                i = first + li
-                owned = li < B and i < n
+                owned = li < B and first + li < n
                 s0 = int(0)
                 s1 = int(0)
                 pi = wp.vec3(0.0)
                 if owned:
-                    s0 = int(offsets[i])
-                    s1 = int(offsets[i + 1])
+                    s0 = row[li]
+                    s1 = row[li + 1]
                     if it % 2 == 0:
                         pi = a[li]
                     else:
@@ -325,7 +335,7 @@ def probe(spec: str, patch_size: int, args) -> list[dict]:
     whole = patch_size == 0
     prob = Problem(spec, patch_size=patch_size)
     limit = shared_limit_kb(args.device, whole)
-    positions_kb = 2 * (prob.patch_size + prob.halo_max) * 12 / 1024
+    positions_kb = (2 * (prob.patch_size + prob.halo_max) * 12 + (prob.patch_size + 1) * 4) / 1024  # + row starts
     if positions_kb > limit:
         log(f"{spec}: one block would need {positions_kb:.0f} KB of shared memory for its positions "
             f"(over {limit:.0f} KB): not run")
@@ -344,7 +354,7 @@ def probe(spec: str, patch_size: int, args) -> list[dict]:
     rows = [dict(base, variant="global", k=1, us=t_plain, strain_max=m, strain_rms=r)]
     csr_kb = prob.entries_max * 8 / 1024
     variants = [("tiled", False)] + ([("tiled+csr", True)] if positions_kb + csr_kb <= limit else [])
-    log(f"  shared memory a block: {positions_kb:.1f} KB of positions, {csr_kb:.1f} KB more with the springs"
+    log(f"  shared memory a block: {positions_kb:.1f} KB of positions and row starts, {csr_kb:.1f} KB more with the springs"
         + ("" if len(variants) > 1 else f" (over {limit:.0f} KB: no tiled+csr)"))
     ks = sorted({int(x) for x in args.k.split(",")} | ({args.iterations} if whole else set()))
     for name, csr in variants:
