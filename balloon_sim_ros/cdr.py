@@ -94,31 +94,19 @@ def _gather_rows(table, corners, dtype, width, offset):
     return np.take(table, corners, axis=0, out=out, mode="clip")
 
 
-def triangle_list_marker_cdr(*, stamp_sec, stamp_nanosec, frame_id, ns, id, vertices, triangles,
-                             colors=None, color=(1.0, 1.0, 1.0, 1.0), scale=(1.0, 1.0, 1.0),
-                             action=0, pose=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0),
-                             lifetime_ns=0, frame_locked=False):
-    """CDR bytes of a ``visualization_msgs/msg/Marker`` of type TRIANGLE_LIST.
+def write_marker(w, *, stamp_sec, stamp_nanosec, frame_id, ns, id, type, action=0,
+                 pose=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0), scale=(1.0, 1.0, 1.0),
+                 color=(1.0, 1.0, 1.0, 1.0), points=_EMPTY, colors=_EMPTY, lifetime_ns=0,
+                 frame_locked=False):
+    """Append one ``visualization_msgs/msg/Marker`` to the CdrWriter ``w``.
 
-    vertices:  (N,3) float, metres, in ``frame_id``.
-    triangles: (F,3) int indices into ``vertices``; the marker gets F*3 points
-               (one per triangle corner, as RViz expects).
-    colors:    optional per-vertex (N,4) float RGBA in 0..1, expanded to one
-               color per point; None -> empty ``colors`` (``color`` is used).
-    color:     RGBA 0..1 of the whole marker.  scale: (x,y,z), unitless for triangle lists.
-    pose:      (x, y, z [m], qx, qy, qz, qw) of the marker frame.
-    lifetime_ns: 0 = forever.  Other Marker fields (texture, uv, text, mesh) are empty.
-    Returns bytes for ``publisher.publish()`` on a Marker publisher.
+    points: (P,3) float64 metres (Point[]); colors: (P,4) float32 RGBA 0..1 or empty.
+    pose: (x, y, z [m], qx, qy, qz, qw); scale: (x, y, z); color: RGBA 0..1 of the whole
+    marker; lifetime_ns: 0 = forever. Texture, uv, text and mesh fields are written empty.
     """
-    corners = np.asarray(triangles, dtype=np.intp).reshape(-1)
-    points = _gather_rows(vertices, corners, np.float64, 3, 0)
-    point_colors = (_EMPTY if colors is None else
-                    _gather_rows(colors, corners, np.float32, 4, points.nbytes))
-
-    w = CdrWriter()
     w.header(stamp_sec, stamp_nanosec, frame_id)
     w.string(ns)
-    w.scalars("i", id, TRIANGLE_LIST, action)
+    w.scalars("i", id, type, action)
     w.scalars("d", *pose)                        # Pose: Point xyz, Quaternion xyzw
     w.scalars("d", *scale)                       # Vector3
     w.scalars("f", *color)                       # ColorRGBA
@@ -126,8 +114,8 @@ def triangle_list_marker_cdr(*, stamp_sec, stamp_nanosec, frame_id, ns, id, vert
     w.scalars("i", sec)                          # Duration
     w.scalars("I", nanosec)
     w.scalars("?", frame_locked)
-    w.sequence(points, "f8")                     # points: Point[]
-    w.sequence(point_colors, "f4")               # colors: ColorRGBA[]
+    w.sequence(np.asarray(points, np.float64).reshape(-1, 3), "f8")   # points: Point[]
+    w.sequence(np.asarray(colors, np.float32).reshape(-1, 4), "f4")   # colors: ColorRGBA[]
     w.string("")                                 # texture_resource
     w.header(0, 0, "")                           # texture: CompressedImage header,
     w.string("")                                 #   format,
@@ -138,4 +126,36 @@ def triangle_list_marker_cdr(*, stamp_sec, stamp_nanosec, frame_id, ns, id, vert
     w.string("")                                 # mesh_file: filename,
     w.sequence(_EMPTY, "u1")                     #   data
     w.scalars("?", False)                        # mesh_use_embedded_materials
+
+
+def marker_array_cdr(markers):
+    """CDR bytes of a ``visualization_msgs/msg/MarkerArray``: ``markers`` is a list of keyword
+    dicts for ``write_marker``."""
+    w = CdrWriter()
+    w.scalars("I", len(markers))
+    for m in markers:
+        write_marker(w, **m)
+    return w.getvalue()
+
+
+def triangle_list_marker_cdr(*, stamp_sec, stamp_nanosec, frame_id, ns, id, vertices, triangles,
+                             colors=None, **marker):
+    """CDR bytes of a ``visualization_msgs/msg/Marker`` of type TRIANGLE_LIST.
+
+    vertices:  (N,3) float, metres, in ``frame_id``.
+    triangles: (F,3) int indices into ``vertices``; the marker gets F*3 points
+               (one per triangle corner, as RViz expects).
+    colors:    optional per-vertex (N,4) float RGBA in 0..1, expanded to one
+               color per point; None -> empty ``colors`` (``color`` is used).
+    marker:    the other Marker fields of ``write_marker`` (color, scale, action, pose,
+               lifetime_ns, frame_locked).
+    Returns bytes for ``publisher.publish()`` on a Marker publisher.
+    """
+    corners = np.asarray(triangles, dtype=np.intp).reshape(-1)
+    points = _gather_rows(vertices, corners, np.float64, 3, 0)
+    point_colors = (_EMPTY if colors is None else
+                    _gather_rows(colors, corners, np.float32, 4, points.nbytes))
+    w = CdrWriter()
+    write_marker(w, stamp_sec=stamp_sec, stamp_nanosec=stamp_nanosec, frame_id=frame_id, ns=ns,
+                 id=id, type=TRIANGLE_LIST, points=points, colors=point_colors, **marker)
     return w.getvalue()

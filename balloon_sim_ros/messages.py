@@ -13,7 +13,8 @@ Conventions (REP 103: SI units, z up):
 * Float64 ``volume``: enclosed volume in m^3.
 * MarkerArray ``markers`` (world frame, ns 'balloon'): id 0 outlet SPHERE, id 1 thrust ARROW
   from the outlet along the force on the balloon (length = |thrust| * thrust_scale m/N; DELETE
-  while there is no thrust), id 2 CoM trail LINE_STRIP (DELETE while it has < 2 points).
+  while there is no thrust), id 2 CoM trail LINE_STRIP (DELETE while it has < 2 points);
+  built straight to CDR bytes by ``marker_array_cdr``.
 * Marker ``mesh`` (world frame, ns 'balloon_mesh', id 0): TRIANGLE_LIST, 3 points per face,
   built straight to CDR bytes by ``cdr.triangle_list_marker_cdr``.
 * Clock ``/clock``: the sim time.
@@ -25,12 +26,13 @@ from typing import Iterable
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, PoseStamped, TwistStamped
+from geometry_msgs.msg import PoseStamped, TwistStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import FluidPressure
-from std_msgs.msg import ColorRGBA, Float64, Header
+from std_msgs.msg import Float64, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
+from .cdr import marker_array_cdr as marker_array_cdr_raw
 from .cdr import triangle_list_marker_cdr
 
 NS_PER_S = 1_000_000_000
@@ -107,49 +109,46 @@ def clock(ns: int) -> Clock:
     return Clock(clock=stamp(ns))
 
 
-def _point(xyz) -> Point:
-    return Point(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2]))
+def _rgba(r, g, b, a):
+    return (float(r), float(g), float(b), float(a))
 
 
-def _marker(ns: int, frame_id: str, mid: int, mtype: int, rgba) -> Marker:
-    m = Marker(header=header(ns, frame_id), ns=MARKER_NS, id=mid, type=mtype, action=Marker.ADD)
-    m.pose.orientation.w = 1.0
-    m.color = ColorRGBA(r=float(rgba[0]), g=float(rgba[1]), b=float(rgba[2]), a=float(rgba[3]))
-    return m
+def marker_array_cdr(state, ns: int, frame_id: str, trail: Iterable = (), *,
+                     thrust_scale: float = 1.0, outlet_diameter: float = 0.015) -> bytes:
+    """CDR bytes of the MarkerArray (publish with ``publisher.publish(bytes)``): outlet sphere,
+    thrust arrow (from the outlet, along the force on the balloon; length |thrust| *
+    thrust_scale m/N) and the CoM trail (points in time order), all in the world frame.
 
+    Built with numpy straight to bytes: from Point objects a 300-point trail cost ~1 ms to
+    build and ~0.7 ms for each of publishing and recording."""
+    sec, nanosec = divmod(int(ns), NS_PER_S)
+    common = dict(stamp_sec=sec, stamp_nanosec=nanosec, frame_id=frame_id, ns=MARKER_NS)
+    d = float(outlet_diameter)
+    outlet_xyz = tuple(float(c) for c in state.outlet_position)
+    outlet = dict(common, id=OUTLET_ID, type=Marker.SPHERE, pose=outlet_xyz + (0.0, 0.0, 0.0, 1.0),
+                  scale=(d, d, d), color=_rgba(1.0, 0.85, 0.1, 1.0))
 
-def marker_array(state, ns: int, frame_id: str, trail: Iterable = (), *,
-                 thrust_scale: float = 1.0, outlet_diameter: float = 0.015) -> MarkerArray:
-    """Outlet sphere, thrust arrow (from the outlet, along the force on the balloon) and the CoM
-    trail (points in time order), all in the world frame."""
-    out = MarkerArray()
-
-    outlet = _marker(ns, frame_id, OUTLET_ID, Marker.SPHERE, (1.0, 0.85, 0.1, 1.0))
-    outlet.pose.position = _point(state.outlet_position)
-    outlet.scale.x = outlet.scale.y = outlet.scale.z = float(outlet_diameter)
-    out.markers.append(outlet)
-
-    arrow = _marker(ns, frame_id, THRUST_ID, Marker.ARROW, (1.0, 0.2, 0.1, 1.0))
+    arrow = dict(common, id=THRUST_ID, type=Marker.ARROW, color=_rgba(1.0, 0.2, 0.1, 1.0),
+                 scale=(0.0, 0.0, 0.0))
     thrust = np.asarray(state.thrust, dtype=np.float64)
     length = float(np.linalg.norm(thrust)) * thrust_scale
     if length > 1e-6 and np.all(np.isfinite(thrust)):
-        start = np.asarray(state.outlet_position, dtype=np.float64)
-        arrow.points = [_point(start), _point(start + thrust * thrust_scale)]
+        start = np.asarray(outlet_xyz)
+        arrow['points'] = np.stack([start, start + thrust * thrust_scale])
         shaft = min(0.01, 0.1 * length)
-        arrow.scale.x, arrow.scale.y, arrow.scale.z = shaft, 2.0 * shaft, min(0.03, 0.3 * length)
+        arrow['scale'] = (shaft, 2.0 * shaft, min(0.03, 0.3 * length))
     else:
-        arrow.action = Marker.DELETE
-    out.markers.append(arrow)
+        arrow['action'] = Marker.DELETE
 
-    line = _marker(ns, frame_id, TRAIL_ID, Marker.LINE_STRIP, (0.2, 0.9, 0.3, 1.0))
-    points = [_point(p) for p in trail]
+    line = dict(common, id=TRAIL_ID, type=Marker.LINE_STRIP, color=_rgba(0.2, 0.9, 0.3, 1.0),
+                scale=(0.0, 0.0, 0.0))
+    points = np.array(list(trail), dtype=np.float64).reshape(-1, 3)
     if len(points) >= 2:
-        line.points = points
-        line.scale.x = 0.005
+        line['points'] = points
+        line['scale'] = (0.005, 0.0, 0.0)
     else:
-        line.action = Marker.DELETE
-    out.markers.append(line)
-    return out
+        line['action'] = Marker.DELETE
+    return marker_array_cdr_raw([outlet, arrow, line])
 
 
 # ---- mesh ---------------------------------------------------------------------------------------

@@ -318,13 +318,14 @@ class BalloonNode(Node):
         for pub, msg in ((self.pub_pose, M.pose_stamped(st, ns, world)),
                          (self.pub_twist, M.twist_stamped(st, ns, world)),
                          (self.pub_pressure, M.fluid_pressure(st, ns, body)),
-                         (self.pub_volume, M.volume(st)),
-                         (self.pub_markers, M.marker_array(
-                             st, ns, world, self._trail if self.values['trail_length'] > 0 else (),
-                             thrust_scale=self.values['thrust_scale'],
-                             outlet_diameter=0.1 * self.values['mesh.size']))):
+                         (self.pub_volume, M.volume(st))):
             pub.publish(msg)
             self._record_msg(pub.topic_name, msg)
+        markers = M.marker_array_cdr(
+            st, ns, world, self._trail if self.values['trail_length'] > 0 else (),
+            thrust_scale=self.values['thrust_scale'], outlet_diameter=0.1 * self.values['mesh.size'])
+        self.pub_markers.publish(markers)
+        self._record(self.pub_markers.topic_name, markers)
 
     def _publish_mesh(self, ns: int):
         x = self.sim.vertices()

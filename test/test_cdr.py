@@ -176,3 +176,77 @@ def test_publish_raw_bytes_end_to_end():
         assert len(received[0].points) == 3 * len(kw["triangles"])
     finally:
         rclpy.shutdown(context=context)
+
+
+# ---- the state MarkerArray (messages.marker_array_cdr) ------------------------------------------
+def _marker_array_reference(state, ns, frame_id, trail, thrust_scale, outlet_diameter):
+    """The MarkerArray of messages.py's docstring built the slow way, from message objects."""
+    from geometry_msgs.msg import Point
+    from visualization_msgs.msg import MarkerArray
+
+    from balloon_sim_ros import messages as M
+
+    def marker(mid, mtype, rgba):
+        m = Marker(ns=M.MARKER_NS, id=mid, type=mtype, action=Marker.ADD)
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, M.NS_PER_S)
+        m.header.frame_id = frame_id
+        m.pose.orientation.w = 1.0
+        m.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+        return m
+
+    def point(p):
+        return Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+
+    outlet = marker(M.OUTLET_ID, Marker.SPHERE, (1.0, 0.85, 0.1, 1.0))
+    outlet.pose.position = point(state.outlet_position)
+    outlet.scale.x = outlet.scale.y = outlet.scale.z = float(outlet_diameter)
+    arrow = marker(M.THRUST_ID, Marker.ARROW, (1.0, 0.2, 0.1, 1.0))
+    f = np.asarray(state.thrust, float)
+    length = float(np.linalg.norm(f)) * thrust_scale
+    if np.all(np.isfinite(f)) and length > 1e-6:
+        start = np.asarray(state.outlet_position, float)
+        arrow.points = [point(start), point(start + f * thrust_scale)]
+        shaft = min(0.01, 0.1 * length)
+        arrow.scale.x, arrow.scale.y, arrow.scale.z = shaft, 2 * shaft, min(0.03, 0.3 * length)
+    else:
+        arrow.action = Marker.DELETE
+    line = marker(M.TRAIL_ID, Marker.LINE_STRIP, (0.2, 0.9, 0.3, 1.0))
+    if len(trail) >= 2:
+        line.points = [point(p) for p in trail]
+        line.scale.x = 0.005
+    else:
+        line.action = Marker.DELETE
+    return MarkerArray(markers=[outlet, arrow, line])
+
+
+MARKER_ARRAY_CASES = {
+    "thrust_and_trail": dict(thrust=(0.01, -0.02, 0.5), trail=300, frame_id="world"),
+    "no_thrust_short_trail": dict(thrust=(0.0, 0.0, 0.0), trail=1, frame_id="odom"),
+    "nan_thrust_no_trail": dict(thrust=(np.nan, 0.0, 0.0), trail=0, frame_id="w"),
+    "two_points": dict(thrust=(1e-3, 0.0, 0.0), trail=2, frame_id="balloon/world_frame"),
+}
+
+
+@pytest.mark.parametrize("name", list(MARKER_ARRAY_CASES))
+def test_marker_array_identical_to_rclpy(name, writers):
+    from types import SimpleNamespace
+
+    from visualization_msgs.msg import MarkerArray
+
+    from balloon_sim_ros import messages as M
+
+    case = MARKER_ARRAY_CASES[name]
+    rng = np.random.default_rng(3)
+    state = SimpleNamespace(outlet_position=rng.normal(size=3), thrust=np.array(case["thrust"]))
+    trail = [rng.normal(size=3) for _ in range(case["trail"])]
+    ns = 7 * M.NS_PER_S + 123_456_789
+    args = (state, ns, case["frame_id"], trail)
+    ours = M.marker_array_cdr(*args, thrust_scale=2.0, outlet_diameter=0.012)
+    ref = bytearray(serialize_message(_marker_array_reference(*args, 2.0, 0.012)))
+    (w,) = writers
+    for offset, n in w.padding:  # Fast CDR's uninitialised gaps (see test_bytes_identical_to_rclpy)
+        ref[offset:offset + n] = bytes(n)
+    assert ours == bytes(ref)
+    back = deserialize_message(ours, MarkerArray)
+    assert [m.id for m in back.markers] == [M.OUTLET_ID, M.THRUST_ID, M.TRAIL_ID]
+    assert len(back.markers[2].points) == (case["trail"] if case["trail"] >= 2 else 0)

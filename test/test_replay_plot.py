@@ -109,10 +109,10 @@ class FakeNode:
             if (self.segment, self.frame) in self.tamper:
                 st.pressure += self.tamper[(self.segment, self.frame)]
             msgs = {'pose': M.pose_stamped(st, ns, 'world'), 'twist': M.twist_stamped(st, ns, 'world'),
-                    'pressure': M.fluid_pressure(st, ns, 'balloon'), 'volume': M.volume(st),
-                    'markers': M.marker_array(st, ns, 'world', self.trail, outlet_diameter=0.012)}
+                    'pressure': M.fluid_pressure(st, ns, 'balloon'), 'volume': M.volume(st)}
             for role, msg in msgs.items():
                 self.write(role, serialize_message(msg))
+            self.write('markers', M.marker_array_cdr(st, ns, 'world', self.trail, outlet_diameter=0.012))
             self.recorded['pressure'].append(msgs['pressure'].fluid_pressure)
             p = msgs['pose'].pose.position
             self.recorded['pose'].append((p.x, p.y, p.z))
