@@ -120,7 +120,7 @@ def marker_array_cdr(state, ns: int, frame_id: str, trail: Iterable = (), *,
     thrust_scale m/N) and the CoM trail (points in time order), all in the world frame.
 
     Built with numpy straight to bytes: from Point objects a 300-point trail cost ~1 ms to
-    build and ~0.7 ms for each of publishing and recording."""
+    build and ~0.7 ms each to serialise for the topic and for the bag."""
     sec, nanosec = divmod(int(ns), NS_PER_S)
     common = dict(stamp_sec=sec, stamp_nanosec=nanosec, frame_id=frame_id, ns=MARKER_NS)
     d = float(outlet_diameter)

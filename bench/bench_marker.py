@@ -69,7 +69,8 @@ def state_markers(rng, trail_points=300):
     trail = [rng.normal(size=3) for _ in range(trail_points)]
 
     def objects():
-        # The node before messages.marker_array_cdr: objects, serialised to publish and to record.
+        # The node before messages.marker_array_cdr: objects, serialised to publish and to record
+        # (points only: a lower bound; the former builder set every field and took ~2.4 ms).
         ms = []
         for mid, mtype in ((0, Marker.SPHERE), (1, Marker.ARROW), (2, Marker.LINE_STRIP)):
             m = Marker(ns="balloon", id=mid, type=mtype)

@@ -10,6 +10,7 @@ cp ../shared/baselines/*.py ../shared/baselines/README.md .baselines/
 cp ../shared/meshes/fandisk.obj ../shared/meshes/stanford-bunny.obj .baselines/meshes/
 ../shared/device/carry-wheels.sh newton==1.8.0
 # The joined parts' sha256 beside the last part, for scripts/device_install.sh to check.
-last=$(ls -d .carry[0-9] | sort -V | tail -1)
-cat $(ls -d .carry[0-9] | sort -V | sed 's|$|/part.*|') | sha256sum > "$last/wheels.sha256"
+parts=$(ls -d .carry[0-9]* | sort -V)  # .carry1 .. .carry10 ..., in order
+last=$(echo "$parts" | tail -1)
+cat $(echo "$parts" | sed 's|$|/part.*|') | sha256sum > "$last/wheels.sha256"
 echo "Install in the last call: scripts/device_install.sh $last  (sha256 in $last/wheels.sha256)"

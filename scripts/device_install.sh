@@ -17,8 +17,22 @@ mkdir -p /tmp/carry && cp "$last"/part.* /tmp/carry/
 want=$(cut -d' ' -f1 "$last/wheels.sha256")
 got=$(cat /tmp/carry/part.* | sha256sum | cut -d' ' -f1)
 [ "$got" = "$want" ] || { echo "wheel parts: sha256 $got, expected $want (a part missing: start again from call 1)" >&2; exit 1; }
-cat /tmp/carry/part.* | tar -C /tmp -x && rm -rf /tmp/carry
+cat /tmp/carry/part.* | tar -C /tmp -x  # (set -e stops on a failed pipeline's last command: tar)
+rm -rf /tmp/carry
+shopt -s nullglob
+wheels=(/tmp/wheels/*.whl)
+[ ${#wheels[@]} -gt 0 ] || { echo "no wheels in the parts" >&2; exit 1; }
 mkdir -p /tmp/site
-for w in /tmp/wheels/*.whl; do "${PYTHON:-python3}" -m zipfile -e "$w" /tmp/site && rm "$w"; done
-"${PYTHON:-python3}" -c "import sys; sys.path.insert(0, '/tmp/site'); import warp, trimesh; print('installed: warp', warp.__version__, '| trimesh', trimesh.__version__)"
+for w in "${wheels[@]}"; do
+  "${PYTHON:-python3}" -m zipfile -e "$w" /tmp/site
+  rm "$w"
+done
+# every wheel unpacked: one dist-info each, and the packages the runs import load
+infos=(/tmp/site/*.dist-info)
+[ ${#infos[@]} -eq ${#wheels[@]} ] || { echo "${#wheels[@]} wheels but ${#infos[@]} dist-info in /tmp/site" >&2; exit 1; }
+"${PYTHON:-python3}" -c "
+import importlib, importlib.util, sys
+sys.path.insert(0, '/tmp/site')
+names = [n for n in ('warp', 'trimesh', 'newton') if importlib.util.find_spec(n)]
+print('installed:', ', '.join(f'{n} {importlib.import_module(n).__version__}' for n in names))"
 mem after
