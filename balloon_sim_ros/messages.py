@@ -32,8 +32,7 @@ from sensor_msgs.msg import FluidPressure
 from std_msgs.msg import Float64, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from .cdr import marker_array_cdr as marker_array_cdr_raw
-from .cdr import triangle_list_marker_cdr
+from . import cdr
 
 NS_PER_S = 1_000_000_000
 MARKER_NS = 'balloon'
@@ -62,10 +61,15 @@ def sim_time_ns(frames: int, dt: float) -> int:
     return round(frames * Fraction(dt) * NS_PER_S)
 
 
-def stamp(ns: int) -> Time:
+def stamp_parts(ns: int) -> tuple[int, int]:
+    """(sec, nanosec) of a sim time in ns, for a Time field or a CDR-built header."""
     if ns < 0:
         raise ValueError(f'sim time must be >= 0, got {ns} ns')
-    sec, nanosec = divmod(int(ns), NS_PER_S)
+    return divmod(int(ns), NS_PER_S)
+
+
+def stamp(ns: int) -> Time:
+    sec, nanosec = stamp_parts(ns)
     return Time(sec=sec, nanosec=nanosec)
 
 
@@ -109,10 +113,6 @@ def clock(ns: int) -> Clock:
     return Clock(clock=stamp(ns))
 
 
-def _rgba(r, g, b, a):
-    return (float(r), float(g), float(b), float(a))
-
-
 def marker_array_cdr(state, ns: int, frame_id: str, trail: Iterable = (), *,
                      thrust_scale: float = 1.0, outlet_diameter: float = 0.015) -> bytes:
     """CDR bytes of the MarkerArray (publish with ``publisher.publish(bytes)``): outlet sphere,
@@ -121,14 +121,14 @@ def marker_array_cdr(state, ns: int, frame_id: str, trail: Iterable = (), *,
 
     Built with numpy straight to bytes: from Point objects a 300-point trail cost ~1 ms to
     build and ~0.7 ms each to serialise for the topic and for the bag."""
-    sec, nanosec = divmod(int(ns), NS_PER_S)
+    sec, nanosec = stamp_parts(ns)
     common = dict(stamp_sec=sec, stamp_nanosec=nanosec, frame_id=frame_id, ns=MARKER_NS)
     d = float(outlet_diameter)
     outlet_xyz = tuple(float(c) for c in state.outlet_position)
     outlet = dict(common, id=OUTLET_ID, type=Marker.SPHERE, pose=outlet_xyz + (0.0, 0.0, 0.0, 1.0),
-                  scale=(d, d, d), color=_rgba(1.0, 0.85, 0.1, 1.0))
+                  scale=(d, d, d), color=(1.0, 0.85, 0.1, 1.0))
 
-    arrow = dict(common, id=THRUST_ID, type=Marker.ARROW, color=_rgba(1.0, 0.2, 0.1, 1.0),
+    arrow = dict(common, id=THRUST_ID, type=Marker.ARROW, color=(1.0, 0.2, 0.1, 1.0),
                  scale=(0.0, 0.0, 0.0))
     thrust = np.asarray(state.thrust, dtype=np.float64)
     length = float(np.linalg.norm(thrust)) * thrust_scale
@@ -140,7 +140,7 @@ def marker_array_cdr(state, ns: int, frame_id: str, trail: Iterable = (), *,
     else:
         arrow['action'] = Marker.DELETE
 
-    line = dict(common, id=TRAIL_ID, type=Marker.LINE_STRIP, color=_rgba(0.2, 0.9, 0.3, 1.0),
+    line = dict(common, id=TRAIL_ID, type=Marker.LINE_STRIP, color=(0.2, 0.9, 0.3, 1.0),
                 scale=(0.0, 0.0, 0.0))
     points = np.array(list(trail), dtype=np.float64).reshape(-1, 3)
     if len(points) >= 2:
@@ -148,7 +148,7 @@ def marker_array_cdr(state, ns: int, frame_id: str, trail: Iterable = (), *,
         line['scale'] = (0.005, 0.0, 0.0)
     else:
         line['action'] = Marker.DELETE
-    return marker_array_cdr_raw([outlet, arrow, line])
+    return cdr.marker_array_cdr([outlet, arrow, line])
 
 
 # ---- mesh ---------------------------------------------------------------------------------------
@@ -192,8 +192,8 @@ def normal_colors(vertices, faces, alpha: float = 0.85) -> np.ndarray:
 
 def mesh_marker_cdr(vertices, faces, ns: int, frame_id: str, colors=None) -> bytes:
     """CDR bytes of the TRIANGLE_LIST Marker (publish with ``publisher.publish(bytes)``)."""
-    sec, nanosec = divmod(int(ns), NS_PER_S)
-    return triangle_list_marker_cdr(stamp_sec=sec, stamp_nanosec=nanosec, frame_id=frame_id,
+    sec, nanosec = stamp_parts(ns)
+    return cdr.triangle_list_marker_cdr(stamp_sec=sec, stamp_nanosec=nanosec, frame_id=frame_id,
                                     ns=MESH_NS, id=0, vertices=vertices, triangles=faces,
                                     colors=colors, color=(0.95, 0.35, 0.35, 0.85))
 
