@@ -128,11 +128,10 @@ def spring_step(pi: wp.vec3, pj: wp.vec3, rest: float):
     return wp.vec3(0.0)
 
 
-@wp.kernel
-def jacobi_pass(offsets: wp.array(dtype=int), other: wp.array(dtype=int), rest: wp.array(dtype=float),
-                relaxation: float, p_in: wp.array(dtype=wp.vec3), p_out: wp.array(dtype=wp.vec3)):
-    """One global Jacobi iteration, one thread a vertex."""
-    i = wp.tid()
+@wp.func
+def jacobi_vertex(offsets: wp.array(dtype=int), other: wp.array(dtype=int), rest: wp.array(dtype=float),
+                  relaxation: float, p_in: wp.array(dtype=wp.vec3), i: int):
+    """Vertex i after one Jacobi iteration (its springs' corrections averaged, over-relaxed)."""
     pi = p_in[i]
     acc = wp.vec3(0.0)
     for s in range(offsets[i], offsets[i + 1]):
@@ -140,7 +139,70 @@ def jacobi_pass(offsets: wp.array(dtype=int), other: wp.array(dtype=int), rest: 
     count = offsets[i + 1] - offsets[i]
     if count > 0:
         pi = pi + (relaxation / float(count)) * acc
-    p_out[i] = pi
+    return pi
+
+
+@wp.kernel
+def jacobi_pass(offsets: wp.array(dtype=int), other: wp.array(dtype=int), rest: wp.array(dtype=float),
+                relaxation: float, p_in: wp.array(dtype=wp.vec3), p_out: wp.array(dtype=wp.vec3)):
+    """One global Jacobi iteration, one thread a vertex."""
+    i = wp.tid()
+    p_out[i] = jacobi_vertex(offsets, other, rest, relaxation, p_in, i)
+
+
+# A grid-wide barrier, what Warp has not got (README, "What the small-mesh target would take"):
+# every block's thread 0 fences its block's writes, counts itself in at sync[0] and spins on
+# the generation sync[1], which the last block to arrive bumps (CUDA cooperative groups' grid
+# sync does the same). It is only safe while every block of the launch is resident at once
+# (Runner.grid launches at most one block a multiprocessor). A block that waits ~2 s (2^32
+# cycles) marks sync[2] and goes on, so a launch that cannot be co-resident returns (wrong,
+# and reported) instead of hanging the device. On the CPU the blocks run one after another, so
+# only one block is allowed there: its fibers' barrier.
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+__syncthreads();
+if (threadIdx.x == 0) {
+    volatile unsigned int* s = (volatile unsigned int*)sync.data;
+    unsigned int gen = s[1];
+    __threadfence();
+    if (atomicAdd((unsigned int*)&s[0], 1u) == (unsigned int)(blocks - 1)) {
+        atomicExch((unsigned int*)&s[0], 0u);
+        __threadfence();
+        atomicAdd((unsigned int*)&s[1], 1u);
+    } else {
+        long long t0 = clock64();
+        while (s[1] == gen && s[2] == 0u) {
+            if (clock64() - t0 > 4294967296LL) atomicExch((unsigned int*)&s[2], 1u);
+        }
+    }
+    __threadfence();
+}
+__syncthreads();
+#else
+WP_TILE_SYNC();
+#endif
+""")
+def grid_barrier(sync: wp.array(dtype=wp.int32), blocks: int):
+    """All threads of all `blocks` blocks meet here; writes before it are seen by every block after it."""
+    ...
+
+
+@wp.kernel
+def grid_jacobi(offsets: wp.array(dtype=int), other: wp.array(dtype=int), rest: wp.array(dtype=float),
+                relaxation: float, n: int, k: int, threads: int, blocks: int, sync: wp.array(dtype=wp.int32),
+                p_a: wp.array(dtype=wp.vec3), p_b: wp.array(dtype=wp.vec3)):
+    """k global Jacobi iterations in one launch of `blocks` blocks of `threads`, a grid barrier
+    between them: iteration it reads p_a and writes p_b when it is even, the other way when odd
+    (so the result is in p_b for odd k, in p_a for even k)."""
+    block, lane = wp.tid()
+    for it in range(k):
+        if it > 0:
+            grid_barrier(sync, blocks)
+        for i in range(block * threads + lane, n, blocks * threads):
+            if it % 2 == 0:
+                p_b[i] = jacobi_vertex(offsets, other, rest, relaxation, p_a, i)
+            else:
+                p_a[i] = jacobi_vertex(offsets, other, rest, relaxation, p_b, i)
 
 
 _TILED = {}
@@ -284,6 +346,7 @@ class Runner:
         self.halo_offsets, self.halo = arr(prob.halo_offsets), arr(prob.halo)
         self.p = [wp.array(prob.start, dtype=wp.vec3, device=device) for _ in range(2)]
         self.start = wp.array(prob.start, dtype=wp.vec3, device=device)
+        self.sync = wp.zeros(3, dtype=wp.int32, device=device)  # grid barrier: arrivals, generation, aborted
 
     def _reset(self):
         wp.copy(self.p[0], self.start)
@@ -309,6 +372,36 @@ class Runner:
                       inputs=[self.offsets, self.local, self.rest, self.halo_offsets, self.halo, RELAXATION,
                               self.prob.n, k, -(-B // threads), self.p[it % 2], self.p[1 - it % 2]])
         return self.p[launches % 2]
+
+
+    def grid_blocks(self, threads: int = B) -> int:
+        """Blocks for Runner.grid: one a multiprocessor at most (all resident at once, which the
+        grid barrier needs), fewer for a mesh that fills fewer; one on the CPU."""
+        d = wp.get_device(self.device)
+        if d.is_cpu:
+            return 1
+        return max(1, min(d.sm_count, -(-self.prob.n // threads)))
+
+    def grid(self, iterations: int, k: int, threads: int = B, blocks: int | None = None):
+        """iterations // k launches of grid_jacobi (k global iterations each, grid barriers
+        between them); the same arithmetic as `plain`, so the same bits when the barrier holds."""
+        assert iterations % k == 0, (iterations, k)
+        blocks = blocks or self.grid_blocks(threads)
+        if wp.get_device(self.device).is_cpu and blocks != 1:
+            raise ValueError("the CPU runs a launch's blocks one after another: a grid barrier needs one block there")
+        self._reset()
+        cur, nxt = self.p
+        for _ in range(iterations // k):
+            wp.launch(grid_jacobi, (blocks, threads), block_dim=threads, device=self.device,
+                      inputs=[self.offsets, self.other, self.rest, RELAXATION, self.prob.n, k, threads, blocks,
+                              self.sync, cur, nxt])
+            if k % 2:
+                cur, nxt = nxt, cur
+        return cur
+
+    def grid_aborted(self) -> bool:
+        """Whether a grid barrier gave up waiting (its blocks were not all resident)."""
+        return bool(self.sync.numpy()[2])
 
 
 def time_us(fn, device: str, repeats: int) -> float:
@@ -372,6 +465,40 @@ def probe(spec: str, patch_size: int, args) -> list[dict]:
     return rows
 
 
+def probe_grid(spec: str, args) -> list[dict]:
+    """One mesh: k global Jacobi iterations a launch of grid_jacobi (grid barriers between them),
+    k = 1 (ten launches, no barrier) up to the whole count in one launch, against the global
+    pass: each must give its bits (the same arithmetic; a barrier that let a block read stale
+    positions would not). What one grid barrier costs against one launch boundary of a CUDA graph."""
+    prob = Problem(spec, patch_size=B)  # the patches are not used: the global mesh and springs
+    run = Runner(prob, args.device)
+    ref = run.plain(args.iterations).numpy().copy()
+    t_plain = time_us(lambda: run.plain(args.iterations), args.device, args.repeats)
+    blocks = run.grid_blocks()
+    log(f"{spec} N={prob.n}: grid_jacobi on {blocks} blocks of {B} threads; global Jacobi, "
+        f"{args.iterations} launches: {t_plain:.1f} us")
+    base = dict(mesh=spec, n=prob.n, patch=0, threads=B, blocks=blocks, halo_max=0, entries_max=0)
+    rows = [dict(base, variant="global", k=1, us=t_plain)]
+    for k in sorted({int(x) for x in args.k.split(",")} | {args.iterations}):
+        if args.iterations % k:
+            continue
+        out = run.grid(args.iterations, k).numpy().copy()
+        aborted = run.grid_aborted()
+        same = np.array_equal(out, ref)
+        t = time_us(lambda: run.grid(args.iterations, k), args.device, args.repeats)
+        aborted = aborted or run.grid_aborted()
+        launches = args.iterations // k
+        barriers = launches * (k - 1)
+        per = (t - t_plain) / (args.iterations - launches) if launches < args.iterations else float("nan")
+        log(f"  grid      k={k:>2}, {launches:>2} launches, {barriers:>2} grid barriers: {t:.1f} us "
+            f"({t / t_plain:.3f}x); {'bit for bit the global pass' if same else 'NOT the global pass'}"
+            + (f"; a barrier costs {per:+.2f} us against a launch boundary" if launches < args.iterations else "")
+            + ("; A BARRIER TIMED OUT" if aborted else ""))
+        rows.append(dict(base, variant="grid", k=k, us=t, time_ratio=t / t_plain, bitwise=bool(same),
+                         aborted=bool(aborted), us_per_barrier_vs_launch=per))
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.temporal_blocking", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -382,6 +509,8 @@ def main(argv=None) -> int:
     ap.add_argument("--patch", default="128,256",
                     help="vertices a patch, e.g. 128,256,512 (one thread each); 0: the whole mesh in one block")
     ap.add_argument("--repeats", type=int, default=50)
+    ap.add_argument("--grid", action="store_true",
+                    help="also k global iterations a launch of several blocks with grid barriers between them")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     wp.config.quiet = True
@@ -396,6 +525,8 @@ def main(argv=None) -> int:
     for spec in args.meshes.split(","):
         for patch_size in [int(x) for x in args.patch.split(",")]:
             rows += probe(spec, patch_size, args)
+        if args.grid:
+            rows += probe_grid(spec, args)
     if args.out:
         from pathlib import Path
 

@@ -2,7 +2,7 @@
 # One short device call (when little device time is left): the CUDA solver tests (TESTS=0: not),
 # Newton's XPBD and the plain-PBD probe (PROBES=0: not) on the same icospheres (ratios from one
 # run), with AB_MESHES the A/B of bench.ab (the tree against .carry_ab's solvers; the tree alone without it), our default
-# path (SIZES=0: not) at each size, with TEMPORAL=MESHES the temporal-blocking probe (TEMPORAL_SMALL=MESHES: with a whole mesh in one block), then the spring-pass variants (VARIANTS=0: not), the spring pass's load chain and arithmetic (LOAD_CHAIN=0: not), the block loop by width (BLOCK_WIDTH=0: not) (and with CROSSOVER=1 the block-loop crossover). After the wheels are installed in /tmp/site
+# path (SIZES=0: not) at each size, with TEMPORAL=MESHES the temporal-blocking probe and its grid-barrier launches (TEMPORAL_SMALL=MESHES: with a whole mesh in one block), then the spring-pass variants (VARIANTS=0: not), the spring pass's load chain and arithmetic (LOAD_CHAIN=0: not), the block loop by width (BLOCK_WIDTH=0: not) (and with CROSSOVER=1 the block-loop crossover). After the wheels are installed in /tmp/site
 # (../shared/device/README.md); results under $OUT, most important first.
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
@@ -26,13 +26,13 @@ fi
 grep -s "ms/frame" "$OUT/sizes.log"
 if [ -n "${TEMPORAL:-}" ]; then  # bench.temporal_blocking: k spring iterations a launch on patches in shared memory
   timeout ${TEMPORAL_S:-150} python3 -m bench.temporal_blocking --device cuda --meshes ${TEMPORAL} \
-    --k ${TEMPORAL_K:-1,2,5} --patch ${TEMPORAL_PATCH:-128,256} --out "$OUT/r" > "$OUT/temporal.log" 2>&1
-  grep "launches" "$OUT/temporal.log"
+    --k ${TEMPORAL_K:-1,2,5} --patch ${TEMPORAL_PATCH:-128,256} --grid --out "$OUT/r" > "$OUT/temporal.log" 2>&1
+  grep "launches\|blocks of\|Traceback\|Error" "$OUT/temporal.log"
 fi
 if [ -n "${TEMPORAL_SMALL:-}" ]; then  # the same probe with a whole small mesh in one block (patch 0) beside patches of 256
   timeout ${TEMPORAL_SMALL_S:-90} python3 -m bench.temporal_blocking --device cuda --meshes ${TEMPORAL_SMALL} \
-    --k 1,2,5 --patch 0,256 --out "$OUT/r/small" > "$OUT/temporal_small.log" 2>&1
-  grep "launches\|not run" "$OUT/temporal_small.log"
+    --k 1,2,5 --patch 0,256 --grid --out "$OUT/r/small" > "$OUT/temporal_small.log" 2>&1
+  grep "launches\|not run\|blocks of\|Traceback\|Error" "$OUT/temporal_small.log"
 fi
 if [ "${VARIANTS:-1}" != 0 ]; then
   timeout 90 python3 -m bench.spring_variants --meshes icosphere:4,sphere:100000,sphere:1000000 --out "$OUT/r" \

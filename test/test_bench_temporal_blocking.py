@@ -85,3 +85,21 @@ def test_a_whole_mesh_block_is_the_global_pass(monkeypatch):
     for k in (10, 5):
         np.testing.assert_array_equal(run.tiled(10, k).numpy(), plain)
     assert whole.strain(plain)[1] < 0.5 * whole.strain(whole.start)[1]
+
+
+def test_grid_launches_are_the_global_pass(monkeypatch):
+    """grid_jacobi: k global iterations a launch, a grid barrier between them (one block on the
+    CPU, one a multiprocessor on a GPU): the global pass's arithmetic, so its bits for every k;
+    a barrier that let a block read another's stale positions would change them."""
+    if TEST_DEVICE == "cpu":
+        monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)
+    prob = tb.Problem("icosphere:4")
+    run = tb.Runner(prob, TEST_DEVICE)
+    plain = run.plain(10).numpy().copy()
+    for k in (1, 2, 5, 10):
+        np.testing.assert_array_equal(run.grid(10, k).numpy(), plain)
+        assert not run.grid_aborted()
+    assert run.grid_blocks() == (1 if TEST_DEVICE == "cpu" else min(wp.get_device(TEST_DEVICE).sm_count, 11))
+    if TEST_DEVICE == "cpu":
+        with pytest.raises(ValueError, match="one block"):
+            run.grid(10, 5, blocks=2)
