@@ -150,7 +150,7 @@ def jacobi_pass(offsets: wp.array(dtype=int), other: wp.array(dtype=int), rest: 
     p_out[i] = jacobi_vertex(offsets, other, rest, relaxation, p_in, i)
 
 
-# A grid-wide barrier, what Warp has not got (README, "What the small-mesh target would take"):
+# A grid-wide barrier, which Warp has not got (README, "What the large-mesh targets would take", on 2.6k):
 # every block's thread 0 fences its block's writes, counts itself in at sync[0] and spins on
 # the generation sync[1], which the last block to arrive bumps (CUDA cooperative groups' grid
 # sync does the same). It is only safe while every block of the launch is resident at once
