@@ -20,12 +20,16 @@ halo, so k = 10 is plain Jacobi in one launch. This is the 0.05 ms target's ques
 vertices (README): how much of ten dependent spring launches does one launch with ten block
 barriers save?
 
+--grid: k global iterations (no patches, no halo) in one launch of one block a multiprocessor,
+a grid-wide barrier between them, against one launch an iteration: the same bits, so only the
+time differs; what a grid barrier costs against a launch boundary in a CUDA graph.
+
 PBD (every compliance 0): no multipliers, so a spring seen by two patches shares no state; equal
 masses; the solver's Jacobi over-relaxation (corrections averaged over a vertex's springs, x1.5).
 Not the solver: no volume, forces or rotation (what `bench.spring_variants` is to the spring pass).
 
     python -m bench.temporal_blocking [--device cuda] [--meshes sphere:100000,sphere:1000000]
-        [--k 1,2,5,10] [--iterations 10] [--patch 128,256,0] [--out bench/results]
+        [--k 1,2,5,10] [--iterations 10] [--patch 128,256,0] [--grid] [--out bench/results]
 """
 from __future__ import annotations
 
