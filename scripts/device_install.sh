@@ -31,8 +31,17 @@ done
 infos=(/tmp/site/*.dist-info)
 [ ${#infos[@]} -eq ${#wheels[@]} ] || { echo "${#wheels[@]} wheels but ${#infos[@]} dist-info in /tmp/site" >&2; exit 1; }
 "${PYTHON:-python3}" -c "
-import importlib, importlib.util, sys
+import importlib, importlib.metadata, importlib.util, sys
 sys.path.insert(0, '/tmp/site')
-names = [n for n in ('warp', 'trimesh', 'newton') if importlib.util.find_spec(n)]
-print('installed:', ', '.join(f'{n} {importlib.import_module(n).__version__}' for n in names))"
+# the solver and its CUDA tests need the first four (session 17: a carry without the geodesic
+# libraries failed 85 tests on import); newton only for its probe
+need = ['warp', 'trimesh', 'pygeodesic.geodesic', 'potpourri3d']
+missing = [n for n in need if importlib.util.find_spec(n.split('.')[0]) is None]
+if missing:
+    sys.exit('not carried: ' + ', '.join(missing) + ' (scripts/device_carry.sh)')
+names = need + [n for n in ('newton',) if importlib.util.find_spec(n)]
+for n in names:
+    importlib.import_module(n)
+dists = {'warp': 'warp-lang', 'pygeodesic.geodesic': 'pygeodesic'}
+print('installed:', ', '.join(f'{n} {importlib.metadata.version(dists.get(n, n))}' for n in names))"
 mem after
