@@ -52,7 +52,7 @@ BUDGETS_MS = (1.0, 5.0, 16.0)
 
 def scene_cfg(device: str, subdiv: int, iterations: int, substeps: int, method: str = "gauss_seidel",
               reaction: str = "geodesic", fidelity: str = "shell", pbd: bool = False,
-              predicted_volume: bool = False) -> dict:
+              predicted_volume: bool = False, volume_every: int = 1) -> dict:
     from .common import geodesic_method
 
     n = 10 * 4 ** subdiv + 2
@@ -72,13 +72,16 @@ def scene_cfg(device: str, subdiv: int, iterations: int, substeps: int, method: 
         from solver.config import PREDICTED_VOLUME_ALWAYS
 
         cfg["solver"]["predicted_volume_max_vertices"] = PREDICTED_VOLUME_ALWAYS if predicted_volume else 0
+    if volume_every != 1:  # solver.volume_every: a volume step after every k-th spring pass
+        cfg["solver"]["volume_every"] = volume_every
     return cfg
 
 
 def run_scene(device: str, subdiv: int, iterations: int, substeps: int, method: str = "gauss_seidel",
               reaction: str = "geodesic", frames: int = FRAMES, fidelity: str = "shell", pbd: bool = False,
-              predicted_volume: bool = False) -> dict:
-    sim = make_sim(scene_cfg(device, subdiv, iterations, substeps, method, reaction, fidelity, pbd, predicted_volume))
+              predicted_volume: bool = False, volume_every: int = 1) -> dict:
+    sim = make_sim(scene_cfg(device, subdiv, iterations, substeps, method, reaction, fidelity, pbd, predicted_volume,
+                             volume_every))
     x = sim.mesh.vertices
     target = OUTLET_DIR * 0.5 * SIZE
     outlet = int(np.argmin(np.linalg.norm(x - target, axis=1)))
@@ -211,14 +214,18 @@ def recommend(points: list[dict], device_name: str) -> str:
             best_r = min(rigid, key=lambda p: p["error"])
             s2 += (f", and the rigid-body fidelity reached error {best_r['error']:.2g} at {best_r['ms_frame']:.2g} ms "
                    f"(substeps {best_r['substeps']}) where no shell deformation matters")
-        pred = {(p["iterations"], p["substeps"]): p for p in points if p["series"] == "jacobi_predicted"}
-        both = [k for k in pred if k in jac and math.isfinite(jac[k]["error"]) and math.isfinite(pred[k]["error"])]
-        if both:  # solver.predicted_volume_max_vertices against the exact volume sequence at the same settings
-            err = [pred[k]["error"] / max(jac[k]["error"], 1e-300) for k in both]
-            ms = [pred[k]["ms_frame"] / jac[k]["ms_frame"] for k in both]
-            s2 += (f"; Jacobi with the predicted volume step gave {np.median(err):.3g}x plain Jacobi's error "
-                   f"(median; {min(err):.3g}-{max(err):.3g}x) at {np.median(ms):.3g}x its frame time "
-                   f"(median of {len(both)} settings)")
+        # Jacobi variants against plain Jacobi at the same settings: solver.predicted_volume_max_vertices
+        # (the predicted volume step) and solver.volume_every = 2
+        for series, what in (("jacobi_predicted", "the predicted volume step"),
+                             ("jacobi_volume2", "a volume step every 2nd pass")):
+            var = {(p["iterations"], p["substeps"]): p for p in points if p["series"] == series}
+            both = [k for k in var if k in jac and math.isfinite(jac[k]["error"]) and math.isfinite(var[k]["error"])]
+            if both:
+                err = [var[k]["error"] / max(jac[k]["error"], 1e-300) for k in both]
+                ms = [var[k]["ms_frame"] / jac[k]["ms_frame"] for k in both]
+                s2 += (f"; Jacobi with {what} gave {np.median(err):.3g}x plain Jacobi's error "
+                       f"(median; {min(err):.3g}-{max(err):.3g}x) at {np.median(ms):.3g}x its frame time "
+                       f"(median of {len(both)} settings)")
         s2 += "."
     return (s1 + " " + s2).strip()
 
@@ -243,6 +250,9 @@ def sweep_plan(ctx, base_sub: int, resolutions: list[int]) -> list[dict]:
             if ctx.is_cuda and solver_has("predicted_volume_max_vertices"):  # it acts on the GPU's fused Jacobi pass only
                 plan.append(dict(series="jacobi_predicted", subdiv=base_sub, method="jacobi", reaction="geodesic",
                                  iterations=i, substeps=s, predicted_volume=True))
+            if full and solver_has("volume_every") and i > 1:  # a volume step every 2nd pass (what blocking needs)
+                plan.append(dict(series="jacobi_volume2", subdiv=base_sub, method="jacobi", reaction="geodesic",
+                                 iterations=i, substeps=s, volume_every=2))
     if solver_has("fidelity"):  # the solver's rigid-body fidelity: no shell at all
         for s in subs_all:
             plan.append(dict(series="rigid", subdiv=base_sub, method="-", reaction="uniform", iterations=1,
@@ -256,7 +266,7 @@ def sweep_plan(ctx, base_sub: int, resolutions: list[int]) -> list[dict]:
                                  iterations=i, substeps=s))
     # base grid first, then the other series, then other resolutions; cheap first within each, so
     # a tight budget drops the costliest points of the least central series
-    prio = {"base": 0, "rigid": 1, "jacobi": 2, "uniform": 3, "pbd": 3, "jacobi_predicted": 3}
+    prio = {"base": 0, "rigid": 1, "jacobi": 2, "uniform": 3, "pbd": 3, "jacobi_predicted": 3, "jacobi_volume2": 3}
     plan.sort(key=lambda p: (prio.get(p["series"], 4), p["iterations"] * p["substeps"] * 4 ** p["subdiv"]))
     return plan
 
@@ -326,7 +336,8 @@ def run(ctx) -> dict:
             out = run_scene(dev, p["subdiv"], p["iterations"], p["substeps"],
                             p["method"] if p["method"] != "-" else "gauss_seidel", p["reaction"],
                             fidelity=p.get("fidelity", "shell"), pbd=p.get("pbd", False),
-                            predicted_volume=p.get("predicted_volume", False))
+                            predicted_volume=p.get("predicted_volume", False),
+                            volume_every=p.get("volume_every", 1))
         except Exception as exc:  # keep the sweep going; the point is reported as failed
             log(f"  {label(p)} failed: {type(exc).__name__}: {exc}")
             points.append({**p, "stable": False, "error": math.inf, "failure": f"{type(exc).__name__}: {exc}"[:200]})

@@ -118,6 +118,8 @@ def _short(series: str) -> str:
         return " ico" + series.split(":")[1]
     if series == "jacobi_predicted":
         return " jpv"
+    if series == "jacobi_volume2":
+        return " jv2"
     return " " + series[:3]
 
 
@@ -139,6 +141,7 @@ def speed_accuracy_chart(data: dict, path: Path) -> Path:
         name = {"base": f"GS geodesic icosphere:{sel[0]['subdiv']}" if sel else "base",
                 "jacobi": "Jacobi geodesic", "uniform": "GS uniform (simple PBD)",
                 "jacobi_predicted": "Jacobi geodesic, predicted volume step",
+                "jacobi_volume2": "Jacobi geodesic, a volume step every 2nd pass",
                 "pbd": "GS geodesic, PBD limit (compliance 0)",
                 "rigid": "rigid body, no shell (solver.fidelity rigid)"}.get(s, f"GS geodesic {s}")
         ax.scatter([p["ms_frame"] for p in sel], [p["error"] for p in sel], s=[8 + 4 * math.log2(p["substeps"] * 2) ** 2

@@ -33,6 +33,7 @@ def load_table(path: Path) -> tuple[list[dict], dict]:
         rows.append({"fidelity": "rigid" if row["series"] == "rigid" else "shell",
                      "pbd": row.get("pbd") == "True",  # the PBD limit: every compliance 0
                      "predicted_volume": row.get("predicted_volume") == "True",  # solver.predicted_volume_max_vertices
+                     "volume_every": int(float(row.get("volume_every") or 1)),  # solver.volume_every (older tables: 1)
                      "subdiv": int(row["subdiv"]), "method": row["method"], "reaction": row["reaction"],
                      "iterations": int(row["iterations"]), "substeps": int(row["substeps"]),
                      "ms": float(row["ms_frame"]), "error": float(row["error"])})
@@ -85,7 +86,8 @@ def resolve(cfg: SimConfig, device_kind: str) -> tuple[SimConfig, str]:
     if row["fidelity"] == "shell":  # the row's whole setting: method, counts, reaction, compliances
         solver.update(method=row["method"], iterations=row["iterations"],
                       # the row's volume step as measured (any size: on; plain: off)
-                      predicted_volume_max_vertices=PREDICTED_VOLUME_ALWAYS if row.get("predicted_volume") else 0)
+                      predicted_volume_max_vertices=PREDICTED_VOLUME_ALWAYS if row.get("predicted_volume") else 0,
+                      volume_every=row.get("volume_every", 1))
         changes["forces"] = {"reaction_distribution": row["reaction"]}
         if row.get("pbd"):
             changes["shell"] = dict(PBD_LIMIT)
@@ -97,9 +99,10 @@ def resolve(cfg: SimConfig, device_kind: str) -> tuple[SimConfig, str]:
     if family == "cuda" and device_kind != "cuda" and path.name != f"speed_accuracy_{device_kind}.csv":
         mesh_note += " (measured on another GPU: this one has no table of its own)"
     chosen = cfg.replace(**changes)
+    variant = ((" (PBD limit)" if row.get("pbd") else "") + (" (predicted volume step)" if row.get("predicted_volume") else "")
+               + (f" (a volume step every {row['volume_every']} passes)" if row.get("volume_every", 1) > 1 else ""))
     text = (f"fidelity auto chose {row['fidelity']}"
-            + (f" {row['method']}{' (PBD limit)' if row.get('pbd') else ''}"
-               f"{' (predicted volume step)' if row.get('predicted_volume') else ''} {row['reaction']} reaction "
+            + (f" {row['method']}{variant} {row['reaction']} reaction "
                f"icosphere:{row['subdiv']}" if row["fidelity"] == "shell" else "")
             + f", {row['substeps']} substeps" + (f" x {row['iterations']} iterations" if row["fidelity"] == "shell" else "")
             + f": {row['ms']:.3g} ms/frame, error {row['error']:.3g} on {meta.get('device_name', '?')}"

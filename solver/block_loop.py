@@ -290,6 +290,7 @@ def _substep_kernel(block_sums: bool):
         min_area_fraction: float,  # 0: no area floor
         iterations: int,
         jacobi: int,  # 1: Jacobi passes p_a -> p_b -> p_a ...; 0: coloured Gauss-Seidel in p_a
+        volume_every: int,  # a volume step after every this many spring passes, and after the last
         team: Team,
         mass_rest: wp.array(dtype=float),
         geodesic_factor: wp.array(dtype=float),
@@ -406,6 +407,8 @@ def _substep_kernel(block_sums: bool):
                             worst = wp.max(worst, strain)
                             s += r[2]
                     block_barrier(team)
+            if last == 0 and (it + 1) % volume_every != 0:
+                continue  # (solver.volume_every: no volume step after this pass)
             if jacobi != 0 and odd == 0:
                 dlam = volume_phase(params, inv_dt2_64, inv_mass_rest, face_offsets, face_pair, b, lam_v, p_b, grad,
                                     sums, lane, team)

@@ -136,6 +136,12 @@ class SolverConfig:
     #                                     methods). H100: 1.56x faster at 642 vertices, slower from 2.6k on
     #                                     (one multiprocessor does all the work); Jacobi's split pass
     #                                     is faster without it (0.181 against 0.229 ms at 642)
+    volume_every: int = 1  # a volume step after every this many spring passes (and after the
+    #                        last): 1 = every iteration. A blocked spring pass (temporal blocking)
+    #                        could take it only once a launch. CPU, icosphere 3-4 (session 17): at 2
+    #                        Jacobi's error against the converged reference did not change, at 5 its
+    #                        CoM error rose up to ~20% in a fast inflation. GPU Jacobi's predicted
+    #                        volume step needs 1
     cpu_threads: int = 0  # CPU: threads that share each substep (the block loop); 0 = one per usable
     #                       core, at most 2 (what was measured: 2 cores), from 2000 vertices on. Sums
     #                       are added in an order that depends on the count: results agree to rounding
@@ -257,6 +263,9 @@ class SimConfig:
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             raise ConfigError("solver.predicted_volume_max_vertices must be an integer >= 0 (0: never), "
                               f"got {value!r}")
+        value = self.solver.volume_every
+        if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 1000:
+            raise ConfigError(f"solver.volume_every must be an integer in 1..1000, got {value!r}")
         value = self.solver.cpu_threads
         if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 256:
             raise ConfigError(f"solver.cpu_threads must be an integer in 0..256 (0: automatic), got {value!r}")

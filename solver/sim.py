@@ -202,7 +202,8 @@ class BalloonSim(Commands):
         # (its gradients and block partials alternate between two buffers: a pass reads one, writes
         # the other). This says the mesh qualifies; a frame takes it on the fused multi-launch path
         # only (a GPU's; on the CPU when a test switches that on), which allocates its buffers.
-        self.predicted_volume = cfg.solver.method == "jacobi" and n <= cfg.solver.predicted_volume_max_vertices
+        self.predicted_volume = (cfg.solver.method == "jacobi" and n <= cfg.solver.predicted_volume_max_vertices
+                                 and cfg.solver.volume_every == 1)  # (it forms a step every pass)
         self.grad_next, self.predicted_partials = None, None
         # A whole substep (forces, rigid step, predict, the constraint loop, area floor, finish,
         # volume and pressure) in one launch of one block (block_loop.py): on the CPU always
@@ -521,7 +522,8 @@ class BalloonSim(Commands):
                         self.d_rest_length, self.d_jacobi_scale, self.d_springs, self.d_colour_offsets,
                         self.d_face_offsets, self.d_face_pair, self.d_pair_area,
                         self.cfg.shell.min_area_fraction, self.cfg.solver.iterations,
-                        int(self.cfg.solver.method == "jacobi"), team, self.d_mass, self.d_geo,
+                        int(self.cfg.solver.method == "jacobi"), self.cfg.solver.volume_every, team,
+                        self.d_mass, self.d_geo,
                         self.d_corner_dm_inv, self.d_corner_area0, self.control, self.body, self.x, self.v,
                         self.normal, self.weight_cols, self.weight_sum, self.outlet_frame, self.moment_cols,
                         self.moment_sums, self.v_forced, p_a, p_b, self.p_pred, l_a, l_b, self.grad,
@@ -688,6 +690,7 @@ class BalloonSim(Commands):
                 p_a, p_b, l_a, l_b = p_b, p_a, l_b, l_a
                 k += 1
             return p_a, (grads[iterations % 2], partials, count, k)
+        every = self.cfg.solver.volume_every
         for it in range(iterations):
             last = it == iterations - 1
             if jacobi:
@@ -695,9 +698,10 @@ class BalloonSim(Commands):
                 self._jacobi_pass(inv_h2, p_a, p_b, l_a, l_b, last, *pending)
                 p_a, p_b, l_a, l_b = p_b, p_a, l_b, l_a
                 k += 1
+                count = 0  # (taken: the next pass applies only a step formed after this one)
             else:
                 self._gauss_seidel_sweep(inv_h2, p_a, l_a, last)
-            if not volume:
+            if not volume or (not last and (it + 1) % every != 0):  # solver.volume_every
                 continue
             if not fused:
                 self._project_volume(p_a, inv_h2)

@@ -54,6 +54,10 @@ CASES += [("gauss_seidel", 3, False, "", {"shell": {"min_area_fraction": 0.0}, "
           ("jacobi", 4, False, "", {"solver": {"damping": 3.0, "substeps": 3}}),
           ("gauss_seidel", 4, False, "", {"outlet": {"flow_model": "bernoulli"}, "shell": {"shape_frequency": 0.0}}),
           ("gauss_seidel", 2, False, "", {"solver": {"guards": True, "substeps": 1, "max_substeps": 8}})]
+# solver.volume_every: volume steps after passes 2, 4 and the last (odd count), after the last only
+CASES += [("jacobi", 5, False, "", {"solver": {"volume_every": 2}}),
+          ("gauss_seidel", 5, False, "", {"solver": {"volume_every": 2}}),
+          ("jacobi", 4, True, "", {"solver": {"volume_every": 9}})]
 
 
 @pytest.mark.parametrize("method, iterations, spin, scene, sections", CASES)
