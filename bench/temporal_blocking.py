@@ -377,7 +377,6 @@ class Runner:
                               self.prob.n, k, -(-B // threads), self.p[it % 2], self.p[1 - it % 2]])
         return self.p[launches % 2]
 
-
     def grid_blocks(self, threads: int = B) -> int:
         """Blocks for Runner.grid: one a multiprocessor at most (all resident at once, which the
         grid barrier needs), fewer for a mesh that fills fewer; one on the CPU."""
@@ -492,11 +491,11 @@ def probe_grid(spec: str, args) -> list[dict]:
         t = time_us(lambda: run.grid(args.iterations, k), args.device, args.repeats)
         aborted = aborted or run.grid_aborted()
         launches = args.iterations // k
-        barriers = launches * (k - 1)
-        per = (t - t_plain) / (args.iterations - launches) if launches < args.iterations else float("nan")
+        barriers = args.iterations - launches  # (k - 1 a launch: each stands where a launch boundary stood)
+        per = (t - t_plain) / barriers if barriers else float("nan")
         log(f"  grid      k={k:>2}, {launches:>2} launches, {barriers:>2} grid barriers: {t:.1f} us "
             f"({t / t_plain:.3f}x); {'bit for bit the global pass' if same else 'NOT the global pass'}"
-            + (f"; a barrier costs {per:+.2f} us against a launch boundary" if launches < args.iterations else "")
+            + (f"; a barrier costs {per:+.2f} us against a launch boundary" if barriers else "")
             + ("; A BARRIER TIMED OUT" if aborted else ""))
         rows.append(dict(base, variant="grid", k=k, us=t, time_ratio=t / t_plain, bitwise=bool(same),
                          aborted=bool(aborted), us_per_barrier_vs_launch=per))

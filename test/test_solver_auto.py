@@ -93,46 +93,42 @@ def test_auto_applies_the_whole_measured_setting(tmp_path):
     assert "uniform reaction" in why
 
 
-def test_auto_applies_a_predicted_volume_row(tmp_path):
-    """A row measured with the predicted volume step (the GPU sweep's jacobi_predicted series)
-    builds a sim with it on at any size; a plain Jacobi row with it off, as it was measured."""
+TABLE_HEAD = ("# device_name: test\n"
+              "series,subdiv,method,reaction,iterations,substeps,n_vertices,ms_frame,stable,error,pbd,fidelity,"
+              "predicted_volume,volume_every\n")
+
+
+def resolve_from(tmp_path, rows: str, head: str = TABLE_HEAD):
+    """fidelity auto on a 3.5 ms budget (error 0.1, no margin) over a GPU table of these rows."""
     from solver.auto import resolve
 
     table = tmp_path / "t.csv"
-    head = ("# device_name: test\n"
-            "series,subdiv,method,reaction,iterations,substeps,n_vertices,ms_frame,stable,error,pbd,fidelity,"
-            "predicted_volume\n")
-    table.write_text(head + "jacobi,3,jacobi,geodesic,3,4,642,2.0,True,0.05,,,\n"
-                     "jacobi_predicted,3,jacobi,geodesic,3,4,642,1.9,True,0.05,,,True\n")
+    table.write_text(head + rows)
     base = {"mesh": {"path": "icosphere:2", "size": 0.2},
             "solver": {"fidelity": "auto", "error_tolerance": 0.1, "auto_margin": 1.0, "frame_budget_ms": 3.5,
                        "auto_table": str(table)}}
-    chosen, why = resolve(SimConfig.from_dict(base), "cuda")
+    return resolve(SimConfig.from_dict(base), "cuda")
+
+
+def test_auto_applies_a_predicted_volume_row(tmp_path):
+    """A row measured with the predicted volume step (the GPU sweep's jacobi_predicted series)
+    builds a sim with it on at any size; a plain Jacobi row with it off, as it was measured."""
+    chosen, why = resolve_from(tmp_path, "jacobi,3,jacobi,geodesic,3,4,642,2.0,True,0.05,,,,\n"
+                                         "jacobi_predicted,3,jacobi,geodesic,3,4,642,1.9,True,0.05,,,True,\n")
     assert chosen.solver.predicted_volume_max_vertices >= 10**9 and chosen.solver.method == "jacobi"
     assert "predicted volume" in why
-    table.write_text(head + "jacobi,3,jacobi,geodesic,3,4,642,2.0,True,0.05,,,\n"
-                     "jacobi_predicted,3,jacobi,geodesic,3,4,642,2.1,True,0.05,,,True\n")
-    chosen, why = resolve(SimConfig.from_dict(base), "cuda")
+    chosen, why = resolve_from(tmp_path, "jacobi,3,jacobi,geodesic,3,4,642,2.0,True,0.05,,,,\n"
+                                         "jacobi_predicted,3,jacobi,geodesic,3,4,642,2.1,True,0.05,,,True,\n")
     assert chosen.solver.predicted_volume_max_vertices == 0 and "predicted" not in why
 
 
 def test_auto_applies_a_volume_every_row(tmp_path):
     """A row of the sweep's jacobi_volume2 series builds a sim with a volume step every 2nd pass,
     as it was measured; a table without the column (older sweeps) means every pass."""
-    from solver.auto import resolve
-
-    table = tmp_path / "t.csv"
-    head = ("# device_name: test\n"
-            "series,subdiv,method,reaction,iterations,substeps,n_vertices,ms_frame,stable,error,pbd,fidelity,"
-            "predicted_volume,volume_every\n")
-    table.write_text(head + "jacobi,3,jacobi,geodesic,4,4,642,2.0,True,0.05,,,,\n"
-                     "jacobi_volume2,3,jacobi,geodesic,4,4,642,1.8,True,0.05,,,,2\n")
-    base = {"mesh": {"path": "icosphere:2", "size": 0.2},
-            "solver": {"fidelity": "auto", "error_tolerance": 0.1, "auto_margin": 1.0, "frame_budget_ms": 3.5,
-                       "auto_table": str(table)}}
-    chosen, why = resolve(SimConfig.from_dict(base), "cuda")
+    chosen, why = resolve_from(tmp_path, "jacobi,3,jacobi,geodesic,4,4,642,2.0,True,0.05,,,,\n"
+                                         "jacobi_volume2,3,jacobi,geodesic,4,4,642,1.8,True,0.05,,,,2\n")
     assert chosen.solver.volume_every == 2 and chosen.solver.method == "jacobi"
     assert "every 2 passes" in why
-    table.write_text(head.replace(",volume_every", "") + "jacobi,3,jacobi,geodesic,4,4,642,2.0,True,0.05,,,\n")
-    chosen, why = resolve(SimConfig.from_dict(base), "cuda")
+    chosen, why = resolve_from(tmp_path, "jacobi,3,jacobi,geodesic,4,4,642,2.0,True,0.05,,,\n",
+                               head=TABLE_HEAD.replace(",volume_every", ""))
     assert chosen.solver.volume_every == 1 and "every" not in why

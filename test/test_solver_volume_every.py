@@ -67,7 +67,8 @@ def test_a_step_every_second_pass_is_as_accurate(iterations):
 @pytest.mark.parametrize("method", ["jacobi", "gauss_seidel"])
 def test_the_fused_gpu_sequence_skips_the_same_steps(method):
     """The GPU's fused multi-launch sequence (block partials; Jacobi: the step applied inside the
-    next pass, or by close_substep after the last) against the block loop, k = 2, 5 iterations:
+    next pass, or by close_substep after the last) against the device's default path (on the CPU
+    the block loop), k = 2, 5 iterations:
     the same to float32 rounding (the sums' order differs), and unlike k = 1."""
     sims = []
     for every, fused in ((2, False), (2, True), (1, True)):
