@@ -37,13 +37,16 @@ def main(argv=None) -> int:
                     help="wall-clock budget in minutes; optional points are skipped to stay inside it "
                          "(default for 'all': 7 on cuda, 4.5 on cpu --quick, none otherwise)")
     ap.add_argument("--no-charts", action="store_true", help="write CSV/JSON only")
-    args = ap.parse_args(argv)
+    args, extra = ap.parse_known_args(argv)
 
-    if args.part in ("stability", "membrane"):  # stand-alone suites with their own options
+    if args.part in ("stability", "membrane"):  # stand-alone suites: their own options pass through
         from . import membrane_curve, stability
 
         rest = ["--device", args.device, "--out", args.out] + (["--quick"] if args.quick and args.part == "stability" else [])
+        rest += (["--no-charts"] if args.no_charts and args.part == "stability" else []) + extra
         return (stability.main if args.part == "stability" else membrane_curve.main)(rest)
+    if extra:
+        ap.error(f"unrecognized arguments: {' '.join(extra)}")
 
     if args.part == "chart":
         from . import charts

@@ -1235,6 +1235,39 @@ def charts(rows: list[dict], meta: dict, out: Path) -> list[Path]:
 CSV_SKIP = {"series", "cycles", "traceback", "extrapolated_1h", "extrapolated_1h_values", "first_cycle", "last_cycle"}
 
 
+def parse_overrides(items: list[str]) -> list[tuple[str, str, object]]:
+    """--set SECTION.KEY=VALUE -> (section, key, value), the value read as YAML reads it (2 -> int,
+    0.5 -> float, true -> bool); a key SimConfig does not know fails here, before any run."""
+    import yaml
+
+    from solver.config import SimConfig
+
+    out = []
+    for item in items:
+        name, eq, text = item.partition("=")
+        sec, dot, key = name.partition(".")
+        if not eq or not dot:
+            raise SystemExit(f"--set wants SECTION.KEY=VALUE, got {item!r}")
+        value = yaml.safe_load(text)
+        SimConfig.from_dict({sec: {key: value}}).validate()  # (unknown keys and bad values raise)
+        out.append((sec, key, value))
+    return out
+
+
+def apply_overrides(cases: list[dict], meta: dict, overrides: list[tuple[str, str, object]]) -> None:
+    """Every case's config takes the overrides (over what its variant set), and the results'
+    tag names them, so they land beside the default suite's files instead of over them."""
+    if not overrides:
+        return
+    meta["overrides"] = {f"{sec}.{key}": val for sec, key, val in overrides}
+    meta["device_tag"] += "".join(f"_{key}{val}" for _, key, val in overrides)
+    for c in cases:
+        for sec, key, val in overrides:
+            c["cfg"].setdefault(sec, {})[key] = val
+            if sec == "solver" and key in c:  # (the row's own copy of a solver setting)
+                c[key] = val
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench stability", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -1244,7 +1277,11 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=None, help="worker processes (default: 2 on cpu, 1 on cuda)")
     ap.add_argument("--axes", default=None, help="comma list to run only some axes (e.g. map,iterations)")
     ap.add_argument("--no-charts", action="store_true")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="a config override for every run (repeatable), e.g. solver.volume_every=2; the "
+                         "results are tagged with it (stability_<device>_<key><value>) beside the default's")
     args = ap.parse_args(argv)
+    overrides = parse_overrides(args.set)
 
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
     for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -1262,6 +1299,7 @@ def main(argv=None) -> int:
     meta["tolerances"] = {"strain": TOL_STRAIN, "volume": TOL_VOLUME, "drift": TOL_DRIFT,
                           "fail_strain": FAIL_STRAIN, "fail_inverted_share": FAIL_INVERTED, "fail_energy": FAIL_ENERGY}
     cases = build_cases(args.device, args.quick)
+    apply_overrides(cases, meta, overrides)
     if args.axes:
         keep = set(args.axes.split(","))
         cases = [c for c in cases if c["axis"] in keep or c["axis"].split("_")[0] in keep]
