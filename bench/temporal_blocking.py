@@ -1,11 +1,11 @@
 """Temporal blocking probe: k Jacobi spring iterations a launch on a patch held in shared memory,
 against one global Jacobi pass a launch, on the same springs (structural + bending).
 
-Why (README, "What the large-mesh targets would take"): at 655k-1M vertices the Jacobi frame runs
-at the access-count memory limit, and the 1.5 ms (1M) and 0.15 ms (100k) targets sit at the
-compulsory-traffic limit, below one pass over the data an iteration. A block that holds its
-patch (B vertices, consecutive in Morton order) and the patch's halo (the other ends of its
-springs) in shared memory can take k iterations for one read of the positions and one write.
+Why (the README's targets table; docs/PERFORMANCE_HISTORY.md, "What the large-mesh targets would
+take"): at 655k-1M vertices the Jacobi frame runs at the access-count memory limit, and the
+1.5 ms (1M) and 0.15 ms (100k) targets sit at the compulsory-traffic limit, below one pass over
+the data an iteration. A block that holds its patch (B vertices, consecutive in Morton order) and
+the patch's halo (the other ends of its springs) in shared memory can take k iterations for one read of the positions and one write.
 The iteration changes: for the k inner iterations a halo vertex keeps its value from the
 launch's start (block Jacobi), so the probe reports the residual after the same number of
 iterations beside the time. k = 1 is the global pass (tested: bit for bit). Variant `tiled+csr`
@@ -70,6 +70,25 @@ def morton_order(v: np.ndarray) -> np.ndarray:
 
     return np.argsort(spread(q[:, 0]) | (spread(q[:, 1]) << np.uint64(1)) | (spread(q[:, 2]) << np.uint64(2)),
                       kind="stable")
+
+
+def outside_share(v: np.ndarray, f: np.ndarray, patch_size: int = B) -> float:
+    """Share of the CSR entries (each spring twice) whose other end lies outside the entry's patch
+    of `patch_size` consecutive vertices: the halo a blocked pass reads frozen, in this numbering."""
+    s, _ = shell_springs(f)
+    ends = np.concatenate([s, s[:, ::-1]])
+    return float(np.mean(ends[:, 0] // patch_size != ends[:, 1] // patch_size))
+
+
+def numbering_shares(spec: str, patch_size: int = B) -> dict:
+    """outside_share in the solver's own numbering (solver.mesh: reverse Cuthill-McKee for large
+    icospheres, the spiral for Fibonacci spheres) and in Morton order (what the probe uses)."""
+    v, f = sphere_mesh(spec)
+    order = morton_order(v)
+    new = np.empty_like(order)
+    new[order] = np.arange(len(order))
+    return {"mesh": spec, "vertices": len(v), "patch": patch_size, "solver_numbering": outside_share(v, f, patch_size),
+            "morton": outside_share(v[order], new[f], patch_size)}
 
 
 class Problem:
@@ -154,7 +173,8 @@ def jacobi_pass(offsets: wp.array(dtype=int), other: wp.array(dtype=int), rest: 
     p_out[i] = jacobi_vertex(offsets, other, rest, relaxation, p_in, i)
 
 
-# A grid-wide barrier, which Warp has not got (README, "What the large-mesh targets would take", on 2.6k):
+# A grid-wide barrier, which Warp has not got (docs/PERFORMANCE_HISTORY.md, "What the large-mesh
+# targets would take", on 2.6k):
 # every block's thread 0 fences its block's writes, counts itself in at sync[0] and spins on
 # the generation sync[1], which the last block to arrive bumps (CUDA cooperative groups' grid
 # sync does the same). It is only safe while every block of the launch is resident at once
@@ -514,8 +534,18 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=50)
     ap.add_argument("--grid", action="store_true",
                     help="also k global iterations a launch of several blocks with grid barriers between them")
+    ap.add_argument("--numbering", action="store_true",
+                    help="only print, for each mesh and patch size, the share of spring ends outside their patch "
+                         "in the solver's numbering and in Morton order (no kernels)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
+    if args.numbering:
+        for spec in args.meshes.split(","):
+            for patch_size in [int(x) for x in args.patch.split(",") if int(x) > 0]:
+                r = numbering_shares(spec, patch_size)
+                log(f"{spec} ({r['vertices']} vertices), patches of {patch_size}: spring ends outside their patch "
+                    f"{r['solver_numbering']:.0%} in the solver's numbering, {r['morton']:.0%} in Morton order")
+        return 0
     wp.config.quiet = True
     wp.init()
     if wp.get_device(args.device).is_cpu:

@@ -103,3 +103,17 @@ def test_grid_launches_are_the_global_pass(monkeypatch):
     if TEST_DEVICE == "cpu":
         with pytest.raises(ValueError, match="one block"):
             run.grid(10, 5, blocks=2)
+
+
+def test_morton_patches_keep_most_springs_inside():
+    """The README's reason the solver's numbering makes poor patches: at 41k vertices (reverse
+    Cuthill-McKee) most spring ends leave a 256-vertex range, in Morton order under a quarter do.
+    The share is counted here independently of outside_share, spring by spring."""
+    from bench.temporal_blocking import numbering_shares, sphere_mesh
+    from solver.mesh import shell_springs
+
+    r = numbering_shares("icosphere:6", 256)
+    _, f = sphere_mesh("icosphere:6")
+    s, _ = shell_springs(f)
+    assert r["solver_numbering"] == pytest.approx(np.mean(s[:, 0] // 256 != s[:, 1] // 256))
+    assert r["morton"] < 0.25 < 0.5 < r["solver_numbering"]

@@ -1,7 +1,7 @@
 """solver.volume_every: a volume step after every k-th spring pass (and after the last).
 
-What a temporally blocked spring pass would do (README, "What the large-mesh targets would
-take"): a launch of k inner spring iterations can take the global volume step once. The block
+What a temporally blocked spring pass would do (docs/PERFORMANCE_HISTORY.md, "What the
+large-mesh targets would take"): a launch of k inner spring iterations can take the global volume step once. The block
 loop and the multi-launch sequence skip the same steps (bit for bit on the CPU:
 test_solver_block_loop.py's volume_every cases). Here: the default, the checks on the value, and
 the accuracy of k = 2 against the scene converged (60 iterations, a step after each), which on
