@@ -22,7 +22,7 @@ in between. `apply_volume` applies the last pending correction.
 import warp as wp
 
 from .approx import length_approx
-from .reduce import TILE
+from .reduce import TILE, block_partial
 from .types import Body, Params
 
 # forward only: nothing differentiates through the solver (halves the kernels' compile time)
@@ -215,6 +215,20 @@ def take_volume_step(params: Params, inv_dt2: float, body: Body, sums: wp.array2
     return dlam_v
 
 
+@wp.func
+def volume_block_partials(share: wp.float64, weight: wp.float64, width: int, blk: int, lane: int,
+                          partials: wp.array2d(dtype=wp.float64)):
+    """partials[:, blk] = this block's sums of a volume step's shares (V | w |grad V|^2); every
+    thread of the block calls it. Width 1 (the CPU's one-thread blocks, no tile ops there): the
+    thread's own values."""
+    if width == 1:
+        partials[0, blk] = share
+        partials[1, blk] = weight
+    else:
+        block_partial(share, 0, blk, lane, partials)
+        block_partial(weight, 1, blk, lane, partials)
+
+
 @wp.kernel
 def volume_partials(
     # Model:
@@ -237,17 +251,7 @@ def volume_partials(
     if i < p.shape[0]:
         g, share, weight = volume_terms(p, face_offsets, face_pair, inv_mass_rest, body[0].mass_scale, i)
         grad[i] = g
-    if width == 1:  # CPU: one thread per block, the partial is the vertex's own value
-        partials[0, blk] = share
-        partials[1, blk] = weight
-    else:
-        # each total is read (lane 0 is the one that counts) before the next tile op starts, so
-        # no later tile op can overwrite a shared result that is still to be read
-        total_share = wp.tile_sum(wp.tile(share))[0]
-        total_weight = wp.tile_sum(wp.tile(weight))[0]
-        if lane == 0:
-            partials[0, blk] = total_share
-            partials[1, blk] = total_weight
+    volume_block_partials(share, weight, width, blk, lane, partials)
 
 
 @wp.func
@@ -366,6 +370,17 @@ SPLIT_LANES = 4  # threads a vertex in project_springs_split
 SPLIT_VERTICES = TILE // SPLIT_LANES  # vertices a block of TILE threads
 
 
+@wp.func
+def vertex_lanes_total(value: wp.vec3, lane: int):
+    """The sum of `value` over the SPLIT_LANES lanes of this thread's vertex, in a block of TILE
+    threads (a tile sum over each vertex's lanes; every thread of the block must call it)."""
+    lanes = wp.tile_zeros(shape=(wp.static(TILE),), dtype=wp.vec3, storage="shared")
+    lanes[lane] = value
+    return wp.tile_extract(wp.tile_sum(wp.tile_reshape(lanes, shape=(wp.static(SPLIT_VERTICES),
+                                                                     wp.static(SPLIT_LANES))), axis=1),
+                           lane // wp.static(SPLIT_LANES))
+
+
 @wp.kernel
 def project_springs_split(
     # Model:
@@ -412,12 +427,7 @@ def project_springs_split(
                                        lane % wp.static(SPLIT_LANES), wp.static(SPLIT_LANES))
         if report != 0:
             wp.atomic_max(residual, 0, worst)
-    # every thread of the block takes part in the tile ops (none returns early)
-    lanes = wp.tile_zeros(shape=(wp.static(TILE),), dtype=wp.vec3, storage="shared")
-    lanes[lane] = dp
-    total = wp.tile_extract(wp.tile_sum(wp.tile_reshape(lanes, shape=(wp.static(SPLIT_VERTICES),
-                                                                      wp.static(SPLIT_LANES))), axis=1),
-                            lane // wp.static(SPLIT_LANES))
+    total = vertex_lanes_total(dp, lane)  # (every thread of the block: none returns early)
     if i < p_in.shape[0] and lane % wp.static(SPLIT_LANES) == 0:
         p_out[i] = p_i + total
 
@@ -502,15 +512,7 @@ def project_springs_predicted(
         p_out[i] = p_i + dp
         if report != 0:
             wp.atomic_max(residual, 0, worst)
-    if width == 1:  # CPU: one thread per block
-        partials_out[0, blk] = share
-        partials_out[1, blk] = weight
-    else:
-        total_share = wp.tile_sum(wp.tile(share))[0]
-        total_weight = wp.tile_sum(wp.tile(weight))[0]
-        if lane == 0:
-            partials_out[0, blk] = total_share
-            partials_out[1, blk] = total_weight
+    volume_block_partials(share, weight, width, blk, lane, partials_out)
 
 
 @wp.kernel
@@ -564,27 +566,15 @@ def project_springs_split_predicted(
         if report != 0:
             wp.atomic_max(residual, 0, worst)
     # every thread of the block takes part in the tile ops (none returns early)
-    lanes = wp.tile_zeros(shape=(wp.static(TILE),), dtype=wp.vec3, storage="shared")
-    lanes[lane] = dp
-    total = wp.tile_extract(wp.tile_sum(wp.tile_reshape(lanes, shape=(wp.static(SPLIT_VERTICES),
-                                                                      wp.static(SPLIT_LANES))), axis=1),
-                            lane // wp.static(SPLIT_LANES))
-    g_lanes = wp.tile_zeros(shape=(wp.static(TILE),), dtype=wp.vec3, storage="shared")
-    g_lanes[lane] = g
-    g_total = wp.tile_extract(wp.tile_sum(wp.tile_reshape(g_lanes, shape=(wp.static(SPLIT_VERTICES),
-                                                                          wp.static(SPLIT_LANES))), axis=1),
-                              lane // wp.static(SPLIT_LANES)) * (1.0 / 6.0)
+    total = vertex_lanes_total(dp, lane)
+    g_total = vertex_lanes_total(g, lane) * (1.0 / 6.0)
     share = wp.float64(0.0)
     weight = wp.float64(0.0)
     if i < p_in.shape[0] and sub == 0:
         share, weight = predicted_shares(p_i, total, g_total, inv_mass_rest[i], b.mass_scale)
         grad_out[i] = g_total
         p_out[i] = p_i + total
-    total_share = wp.tile_sum(wp.tile(share))[0]
-    total_weight = wp.tile_sum(wp.tile(weight))[0]
-    if lane == 0:
-        partials_out[0, blk] = total_share
-        partials_out[1, blk] = total_weight
+    volume_block_partials(share, weight, wp.static(TILE), blk, lane, partials_out)
 
 
 @wp.kernel
