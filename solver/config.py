@@ -140,7 +140,9 @@ class SolverConfig:
     #                        last): 1 = every iteration. A blocked spring pass (temporal blocking)
     #                        could take it only once a launch. CPU, icosphere 3-4 (session 17): at 2
     #                        Jacobi's error against the converged reference did not change, at 5 its
-    #                        CoM error rose up to ~20% in a fast inflation. GPU Jacobi's predicted
+    #                        CoM error rose up to ~20% in a fast inflation. The CPU stability suite
+    #                        at 2 (session 18): the default method's hardest release (200 kPa) went
+    #                        from saved to a transient inversion, hence 1. GPU Jacobi's predicted
     #                        volume step needs 1
     cpu_threads: int = 0  # CPU: threads that share each substep (the block loop); 0 = one per usable
     #                       core, at most 2 (what was measured: 2 cores), from 2000 vertices on. Sums
