@@ -72,8 +72,8 @@ def scene_cfg(device: str, subdiv: int, iterations: int, substeps: int, method: 
         from solver.config import PREDICTED_VOLUME_ALWAYS
 
         cfg["solver"]["predicted_volume_max_vertices"] = PREDICTED_VOLUME_ALWAYS if predicted_volume else 0
-    if volume_every != 1:  # solver.volume_every: a volume step after every k-th spring pass
-        cfg["solver"]["volume_every"] = volume_every
+    if solver_has("volume_every"):  # a volume step after every k-th spring pass; set even at 1, since
+        cfg["solver"]["volume_every"] = volume_every  # the solver's own default for Jacobi is 2
     return cfg
 
 

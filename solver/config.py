@@ -130,20 +130,22 @@ class SolverConfig:
     #                                (V after the pass to first order, the gradient at its input): no
     #                                volume_partials launch an iteration (constraints.py); 0 = never.
     #                                H100 (session 13): 11-13% faster at 2.6k and 10k vertices, 12%
-    #                                slower at 41k, 27% at 164k
+    #                                slower at 41k, 27% at 164k. Only at volume_every 1: Jacobi's
+    #                                default cadence, 2, was faster still (H100, session 18: 0.1599
+    #                                against 0.1729 ms at 2.6k, 0.1782 against 0.1865 at 10k)
     block_loop_max_vertices: int = 1024  # CUDA, Gauss-Seidel: up to this many vertices a substep runs
     #                                     as one launch of one block (block_loop.py; the CPU always, both
     #                                     methods). H100: 1.56x faster at 642 vertices, slower from 2.6k on
     #                                     (one multiprocessor does all the work); Jacobi's split pass
     #                                     is faster without it (0.181 against 0.229 ms at 642)
-    volume_every: int = 1  # a volume step after every this many spring passes (and after the
-    #                        last): 1 = every iteration. A blocked spring pass (temporal blocking)
-    #                        could take it only once a launch. CPU, icosphere 3-4 (session 17): at 2
-    #                        Jacobi's error against the converged reference did not change, at 5 its
-    #                        CoM error rose up to ~20% in a fast inflation. The CPU stability suite
-    #                        at 2 (session 18): the default method's hardest release (200 kPa) went
-    #                        from saved to a transient inversion, hence 1. GPU Jacobi's predicted
-    #                        volume step needs 1
+    volume_every: int = 0  # a volume step after every this many spring passes (and after the
+    #                        last); 0 = by method: 2 for Jacobi, 1 for Gauss-Seidel (volume_cadence).
+    #                        Jacobi at 2 (session 18): its 304 CPU stability verdicts all unchanged,
+    #                        its error against the converged reference within 3% (session 17), and
+    #                        0.82-0.95x the GPU frame from 2.6k to 1M vertices (H100). Gauss-Seidel
+    #                        at 2 lost the default variant's hardest release (200 kPa) to a
+    #                        transient inversion, so it stays 1. At 5 Jacobi's CoM error rose up to
+    #                        ~20% in a fast inflation. GPU Jacobi's predicted volume step needs 1
     cpu_threads: int = 0  # CPU: threads that share each substep (the block loop); 0 = one per usable
     #                       core, at most 2 (what was measured: 2 cores), from 2000 vertices on. Sums
     #                       are added in an order that depends on the count: results agree to rounding
@@ -153,6 +155,14 @@ class SolverConfig:
     max_spring_residual: float = 0.25  # |C| / L0 above this rejects the frame (an under-converged
     #                                    step over-stretches the shell long before it goes non-finite)
     max_folded_fraction: float = 0.01  # share of triangles allowed to fold over within a frame
+
+
+VOLUME_EVERY_BY_METHOD = {"jacobi": 2, "gauss_seidel": 1}  # solver.volume_every 0 (see SolverConfig)
+
+
+def volume_cadence(solver: SolverConfig) -> int:
+    """Spring passes a volume step: solver.volume_every, or for 0 the method's default."""
+    return solver.volume_every or VOLUME_EVERY_BY_METHOD[solver.method]
 
 
 @dataclass
@@ -266,8 +276,8 @@ class SimConfig:
             raise ConfigError("solver.predicted_volume_max_vertices must be an integer >= 0 (0: never), "
                               f"got {value!r}")
         value = self.solver.volume_every
-        if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 1000:
-            raise ConfigError(f"solver.volume_every must be an integer in 1..1000, got {value!r}")
+        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 1000:
+            raise ConfigError(f"solver.volume_every must be an integer in 0..1000 (0: by method), got {value!r}")
         value = self.solver.cpu_threads
         if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 256:
             raise ConfigError(f"solver.cpu_threads must be an integer in 0..256 (0: automatic), got {value!r}")

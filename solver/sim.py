@@ -17,7 +17,7 @@ import numpy as np
 import warp as wp
 
 from . import block_loop, constraints, forces, gas, guards, membrane, reduce, rotation
-from .config import GASES, R_GAS, SimConfig
+from .config import GASES, R_GAS, SimConfig, volume_cadence
 from .guards import DivergenceError
 from .geodesic import equivalent_radius, geodesic_distances, geodesic_factor
 from .mesh import ShellMesh, build_topology, load_mesh, lumped_masses
@@ -202,8 +202,9 @@ class BalloonSim(Commands):
         # (its gradients and block partials alternate between two buffers: a pass reads one, writes
         # the other). This says the mesh qualifies; a frame takes it on the fused multi-launch path
         # only (a GPU's; on the CPU when a test switches that on), which allocates its buffers.
+        self.volume_every = volume_cadence(cfg.solver)  # spring passes a volume step (solver.volume_every)
         self.predicted_volume = (cfg.solver.method == "jacobi" and n <= cfg.solver.predicted_volume_max_vertices
-                                 and cfg.solver.volume_every == 1)  # (it forms a step every pass)
+                                 and self.volume_every == 1)  # (it forms a step every pass)
         self.grad_next, self.predicted_partials = None, None
         # A whole substep (forces, rigid step, predict, the constraint loop, area floor, finish,
         # volume and pressure) in one launch of one block (block_loop.py): on the CPU always
@@ -522,7 +523,7 @@ class BalloonSim(Commands):
                         self.d_rest_length, self.d_jacobi_scale, self.d_springs, self.d_colour_offsets,
                         self.d_face_offsets, self.d_face_pair, self.d_pair_area,
                         self.cfg.shell.min_area_fraction, self.cfg.solver.iterations,
-                        int(self.cfg.solver.method == "jacobi"), self.cfg.solver.volume_every, team,
+                        int(self.cfg.solver.method == "jacobi"), self.volume_every, team,
                         self.d_mass, self.d_geo,
                         self.d_corner_dm_inv, self.d_corner_area0, self.control, self.body, self.x, self.v,
                         self.normal, self.weight_cols, self.weight_sum, self.outlet_frame, self.moment_cols,
@@ -690,7 +691,7 @@ class BalloonSim(Commands):
                 p_a, p_b, l_a, l_b = p_b, p_a, l_b, l_a
                 k += 1
             return p_a, (grads[iterations % 2], partials, count, k)
-        every = self.cfg.solver.volume_every
+        every = self.volume_every
         for it in range(iterations):
             last = it == iterations - 1
             if jacobi:

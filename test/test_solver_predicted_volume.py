@@ -113,6 +113,7 @@ def run_jacobi(predicted: bool, iterations: int, unfused: bool = False, split: b
                fold: bool | None = None):
     sim = make_sim(mesh={"path": "icosphere:3", "size": 0.2},
                    solver={"method": "jacobi", "iterations": iterations, "substeps": 2, "guards": False,
+                           "volume_every": 1,  # (a step every pass: what the predicted step forms)
                            "predicted_volume_max_vertices": PREDICTED_VOLUME_ALWAYS if predicted else 0})
     sim.fused = not unfused  # (the CPU's default is the block loop: here the GPU's multi-launch path)
     sim.block_loop = False
@@ -170,14 +171,16 @@ def test_predicted_volume_limit_picks_jacobi_meshes_by_size():
 
     assert SimConfig().solver.predicted_volume_max_vertices == 20_000
     small = {"path": "icosphere:2", "size": 0.2}  # 162 vertices
-    assert make_sim(mesh=small, solver={"method": "jacobi"}).predicted_volume
-    assert not make_sim(mesh=small, solver={"method": "jacobi", "predicted_volume_max_vertices": 161}).predicted_volume
-    assert make_sim(mesh=small, solver={"method": "jacobi", "predicted_volume_max_vertices": 162}).predicted_volume
-    assert not make_sim(mesh=small, solver={"method": "jacobi", "predicted_volume_max_vertices": 0}).predicted_volume
-    assert not make_sim(mesh=small, solver={"method": "gauss_seidel"}).predicted_volume
+    every_pass = {"volume_every": 1}  # (Jacobi's default cadence, 2, switches the predicted step off)
+    jacobi = {**every_pass, "method": "jacobi"}
+    assert make_sim(mesh=small, solver=jacobi).predicted_volume
+    assert not make_sim(mesh=small, solver={**jacobi, "predicted_volume_max_vertices": 161}).predicted_volume
+    assert make_sim(mesh=small, solver={**jacobi, "predicted_volume_max_vertices": 162}).predicted_volume
+    assert not make_sim(mesh=small, solver={**jacobi, "predicted_volume_max_vertices": 0}).predicted_volume
+    assert not make_sim(mesh=small, solver={**every_pass, "method": "gauss_seidel"}).predicted_volume
     # its buffers exist once a frame takes the step: the fused multi-launch path (a GPU's), not
     # the CPU's block loop
-    sim = make_sim(mesh=small, solver={"method": "jacobi", "guards": False})
+    sim = make_sim(mesh=small, solver={**jacobi, "guards": False})
     sim.step()
     assert (sim.grad_next is None) == (sim.block_loop or not sim.fused)
     sim.fused, sim.block_loop = True, False

@@ -25,15 +25,25 @@ def run(iterations: int, every: int = 1, method: str = "jacobi"):
     return sim
 
 
-def test_every_pass_by_default_and_bad_values_refused():
-    assert SimConfig().solver.volume_every == 1
-    for bad in (0, -2, 1.5, True, "2", 1001):
+def test_the_default_cadence_is_the_methods_and_bad_values_are_refused():
+    """0 (the default): every 2nd pass for Jacobi, every pass for Gauss-Seidel (README: the
+    stability suite kept all of Jacobi's verdicts at 2 and lost one of Gauss-Seidel's); an
+    explicit value wins for both."""
+    from solver.config import volume_cadence
+
+    assert SimConfig().solver.volume_every == 0
+    cadence = lambda **solver: volume_cadence(SimConfig.from_dict({"solver": solver}).solver)  # noqa: E731
+    assert cadence(method="jacobi") == 2 and cadence(method="gauss_seidel") == 1
+    assert cadence(method="jacobi", volume_every=1) == 1 and cadence(method="gauss_seidel", volume_every=3) == 3
+    small = {"path": "icosphere:2", "size": 0.2}
+    assert make_sim(mesh=small, solver={"method": "jacobi"}).volume_every == 2
+    assert make_sim(mesh=small).volume_every == 1  # (Gauss-Seidel, the default method)
+    for bad in (-1, -2, 1.5, True, "2", 1001):
         with pytest.raises(ConfigError, match="volume_every"):
             SimConfig.from_dict({"solver": {"volume_every": bad}})
-    # the GPU's predicted volume step forms a step in every pass: off when steps are skipped
-    small = {"path": "icosphere:2", "size": 0.2}
-    assert make_sim(mesh=small, solver={"method": "jacobi"}).predicted_volume
-    assert not make_sim(mesh=small, solver={"method": "jacobi", "volume_every": 2}).predicted_volume
+    # the GPU's predicted volume step forms a step in every pass: only at a cadence of 1
+    assert make_sim(mesh=small, solver={"method": "jacobi", "volume_every": 1}).predicted_volume
+    assert not make_sim(mesh=small, solver={"method": "jacobi"}).predicted_volume
 
 
 @functools.lru_cache(maxsize=1)
