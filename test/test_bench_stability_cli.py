@@ -13,7 +13,7 @@ def test_overrides_parse_as_yaml_values_and_reject_bad_ones():
     with pytest.raises(ConfigError, match="unknown parameter"):
         stability.parse_overrides(["solver.volume_evry=2"])
     with pytest.raises(ConfigError, match="volume_every"):
-        stability.parse_overrides(["solver.volume_every=0"])
+        stability.parse_overrides(["solver.volume_every=-1"])
     with pytest.raises(SystemExit, match="SECTION.KEY=VALUE"):
         stability.parse_overrides(["volume_every=2"])
 
