@@ -5,7 +5,8 @@ Why (the README's targets table; docs/PERFORMANCE_HISTORY.md, "What the large-me
 take"): at 655k-1M vertices the Jacobi frame runs at the access-count memory limit, and the
 1.5 ms (1M) and 0.15 ms (100k) targets sit at the compulsory-traffic limit, below one pass over
 the data an iteration. A block that holds its patch (B vertices, consecutive in Morton order) and
-the patch's halo (the other ends of its springs) in shared memory can take k iterations for one read of the positions and one write.
+the patch's halo (the other ends of its springs) in shared memory can take k iterations for one
+read of the positions and one write.
 The iteration changes: for the k inner iterations a halo vertex keeps its value from the
 launch's start (block Jacobi), so the probe reports the residual after the same number of
 iterations beside the time. k = 1 is the global pass (tested: bit for bit). Variant `tiled+csr`
@@ -72,6 +73,14 @@ def morton_order(v: np.ndarray) -> np.ndarray:
                       kind="stable")
 
 
+def morton_renumbered(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The mesh with its vertices in Morton order (faces renumbered to match)."""
+    order = morton_order(v)
+    new = np.empty_like(order)
+    new[order] = np.arange(len(order))
+    return v[order], new[f]
+
+
 def outside_share(v: np.ndarray, f: np.ndarray, patch_size: int = B) -> float:
     """Share of the CSR entries (each spring twice) whose other end lies outside the entry's patch
     of `patch_size` consecutive vertices: the halo a blocked pass reads frozen, in this numbering."""
@@ -84,11 +93,8 @@ def numbering_shares(spec: str, patch_size: int = B) -> dict:
     """outside_share in the solver's own numbering (solver.mesh: reverse Cuthill-McKee for large
     icospheres, the spiral for Fibonacci spheres) and in Morton order (what the probe uses)."""
     v, f = sphere_mesh(spec)
-    order = morton_order(v)
-    new = np.empty_like(order)
-    new[order] = np.arange(len(order))
     return {"mesh": spec, "vertices": len(v), "patch": patch_size, "solver_numbering": outside_share(v, f, patch_size),
-            "morton": outside_share(v[order], new[f], patch_size)}
+            "morton": outside_share(*morton_renumbered(v, f), patch_size)}
 
 
 class Problem:
@@ -100,10 +106,7 @@ class Problem:
         v, f = sphere_mesh(spec)
         B = self.patch_size = patch_size or len(v)
         self.threads = min(B, MAX_THREADS)
-        order = morton_order(v)
-        new = np.empty_like(order)
-        new[order] = np.arange(len(order))
-        v, f = v[order], new[f]
+        v, f = morton_renumbered(v, f)
         s, _ = shell_springs(f)  # the solver's structural + bending springs
         n = len(v)
         self.n, self.n_springs = n, len(s)
