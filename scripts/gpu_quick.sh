@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One short device call (when little device time is left): the CUDA solver tests (TESTS=0: not),
 # Newton's XPBD and the plain-PBD probe (PROBES=0: not) on the same icospheres (ratios from one
-# run), with AB_MESHES the A/B of bench.ab (the tree against .carry_ab's solvers; the tree alone without it), our default
+# run), with NEWTON_PEER=MESHES Newton's XPBD on our meshes beside our default path (bench.newton_peer), with AB_MESHES the A/B of bench.ab (the tree against .carry_ab's solvers; the tree alone without it), our default
 # path (SIZES=0: not) at each size, with TEMPORAL=MESHES the temporal-blocking probe and its grid-barrier launches (TEMPORAL_SMALL=MESHES: with a whole mesh in one block), then the spring-pass variants (VARIANTS=0: not), the spring pass's load chain and arithmetic (LOAD_CHAIN=0: not), the block loop by width (BLOCK_WIDTH=0: not) (and with CROSSOVER=1 the block-loop crossover). After the wheels are installed in /tmp/site
 # (../shared/device/README.md); results under $OUT, most important first.
 set -uo pipefail
@@ -16,6 +16,11 @@ fi
 [ "${PROBES:-1}" = 0 ] || (cd .baselines && timeout ${NEWTON_S:-150} python3 newton_probe.py cuda ${PROBE_SUBS:-4 5 6 7}; timeout 40 python3 pbd_probe.py cuda 4 5 6 7 8) \
   > "$OUT/probes.log" 2>&1
 grep -s "ms/frame" "$OUT/probes.log"
+if [ -n "${NEWTON_PEER:-}" ]; then  # Newton's XPBD on our meshes (NEWTON_PEER=MESHES), beside our default path
+  timeout ${NEWTON_PEER_S:-200} python3 -m bench.newton_peer --device cuda --meshes "$NEWTON_PEER" --out "$OUT/r" \
+    > "$OUT/newton_peer.log" 2>&1
+  grep "ms/frame\|Traceback\|Error" "$OUT/newton_peer.log"
+fi
 if [ -n "${AB_MESHES:-}" ]; then  # the tree's solver against .carry_ab's (python -m bench.ab prepare REV), interleaved
   timeout ${AB_S:-300} python3 -m bench.ab run --device cuda --meshes "$AB_MESHES" --methods ${AB_METHODS:-jacobi,gauss_seidel} --rounds ${AB_ROUNDS:-2} \
     --timeout ${AB_ROUND_S:-120} --out "$OUT/r" > "$OUT/ab.log" 2>&1
