@@ -144,7 +144,7 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default="cuda")
     ap.add_argument("--meshes", default=MESHES, help="comma-separated mesh specs (icosphere:N, sphere:N, a path)")
     ap.add_argument("--methods", default="jacobi,gauss_seidel")
-    ap.add_argument("--frames", type=int, default=200, help="frames a round (each side)")
+    ap.add_argument("--frames", type=int, default=None, help="frames a round, each side (200 on CUDA, 20 on the CPU)")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--out", type=Path, default=REPO / "bench" / "results")
     a = ap.parse_args(argv)
@@ -158,7 +158,7 @@ def main(argv=None) -> int:
     rows = []
     for mesh in [m for m in a.meshes.split(",") if m]:
         log(f"{mesh}: building Newton's model and ours")
-        rows += measure(mesh, methods, a.device, a.frames if a.device != "cpu" else 5, a.rounds)
+        rows += measure(mesh, methods, a.device, a.frames or (20 if a.device == "cpu" else 200), a.rounds)
         r = rows[-1]
         log(f"{mesh}: {r['n_vertices']} vertices, {r['n_springs']} springs; ms/frame newton-xpbd "
             + f"{r['ms_newton_xpbd']:.3f} " + " ".join(f"{m} {r[f'ms_ours_{m}']:.3f}" for m in methods))
