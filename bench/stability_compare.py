@@ -18,10 +18,18 @@ RANK = {"stable": 0, "saved": 1, "degraded": 2, "failed": 3}
 
 
 def load(path: str) -> tuple[dict, dict]:
-    """(rows by (variant, axis, x), meta) of a stability_<tag>.json or .json.gz."""
-    with (gzip.open(path, "rt") if path.endswith(".gz") else open(path)) as fh:
-        d = json.load(fh)
-    return {(r["variant"], r["axis"], str(r["x"])): r for r in d["rows"]}, d["meta"]
+    """(rows by (variant, axis, x), meta) of a stability_<tag>.json or .json.gz; SystemExit with
+    the reason for a file that is missing, not JSON (or gzip) or not a stability suite's."""
+    try:
+        with (gzip.open(path, "rt") if path.endswith(".gz") else open(path)) as fh:
+            d = json.load(fh)
+        return {(r["variant"], r["axis"], str(r["x"])): r for r in d["rows"]}, d["meta"]
+    except OSError as e:  # (a missing file, or a .gz that is not gzip)
+        raise SystemExit(f"stability_compare: cannot read {path}: {e}") from None
+    except (ValueError, EOFError) as e:
+        raise SystemExit(f"stability_compare: {path} is not JSON: {e}") from None
+    except (KeyError, TypeError) as e:
+        raise SystemExit(f"stability_compare: {path} is not a stability suite's results (no {e})") from None
 
 
 def compare(a: dict, b: dict) -> dict:

@@ -47,3 +47,19 @@ def test_compare_ranks_statuses_run_by_run(tmp_path):
         json.dump({"meta": {"commit": "x"}, "rows": [{"variant": "v", "axis": "a", "x": 1, "status": "stable"}]}, fh)
     got, meta = sc.load(str(path))
     assert meta["commit"] == "x" and got[("v", "a", "1")]["status"] == "stable"
+
+
+def test_compare_names_a_missing_corrupt_or_foreign_file(tmp_path):
+    from bench import stability_compare as sc
+
+    with pytest.raises(SystemExit, match="cannot read .*nope.json"):
+        sc.load(str(tmp_path / "nope.json"))
+    (tmp_path / "cut.json").write_text('{"meta": {}, "rows": [')
+    with pytest.raises(SystemExit, match="is not JSON"):
+        sc.load(str(tmp_path / "cut.json"))
+    (tmp_path / "plain.json.gz").write_text("{}")  # named .gz, not gzip
+    with pytest.raises(SystemExit, match="cannot read"):
+        sc.load(str(tmp_path / "plain.json.gz"))
+    (tmp_path / "other.json").write_text('{"rows": [{"variant": "v"}]}')
+    with pytest.raises(SystemExit, match="not a stability suite's results"):
+        sc.load(str(tmp_path / "other.json"))
