@@ -138,6 +138,25 @@ def measure(mesh: str, methods: list[str], device: str, frames: int, rounds: int
     return [row]
 
 
+def peer_rows(meshes: list[str], device: str, frames: int, rounds: int = 3,
+              allows=lambda mesh: True) -> tuple[list[dict], list[str]]:
+    """measure() over `meshes` for both methods, for bench.speed; (rows, notes). `allows(mesh)`
+    False skips a mesh (the run's time budget); without newton installed, no rows and one note."""
+    if not has_module("newton"):
+        return [], ["newton not installed (pip install newton==1.8.0): no Newton on our meshes"]
+    rows, notes = [], []
+    for mesh in meshes:
+        if not allows(mesh):
+            notes.append(f"{mesh}: skipped (time budget)")
+            continue
+        try:
+            rows += measure(mesh, ["jacobi", "gauss_seidel"], device, frames, rounds)
+        except Exception as e:  # (a Newton release whose builder moved: the note says so, the run goes on)
+            notes.append(f"{mesh}: Newton's model failed: {type(e).__name__}: {e}")
+            log(f"  {notes[-1]}")
+    return rows, notes
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.newton_peer", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -5,7 +5,9 @@
     and a free-fall cross-check of both against 1/2 g t^2;
 (c) roofline: bytes a frame must move (perf.traffic) / the device copy bandwidth of this run;
 (d) the CEO's probes (.baselines/pbd_probe.py, newton_probe.py) as subprocesses on the same
-    subdivisions, ours / probe.
+    subdivisions (their own icospheres, trimesh's numbering), ours / probe;
+(e) where newton is installed, Newton's XPBD on the very meshes and springs our solver loads
+    (bench.newton_peer), rounds interleaved with ours: ours / Newton on one mesh.
 """
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ import time
 
 import numpy as np
 
-from . import perf
+from . import newton_peer, perf
 from .common import ensure_baselines, log, make_sim, print_table, set_guards, still_air, write_csv, write_json
 from .numpy_reference import NumpyBalloon
 from .scaling import measure
@@ -206,6 +208,13 @@ def probes(ctx, subs) -> tuple[list[dict], list[dict], list[str]]:
     return all_rows, comp, notes
 
 
+def _peer_cost_s(mesh: str, is_cuda: bool) -> float:
+    """Estimated seconds of one newton_peer mesh (both models built, 3 rounds): Newton's builder
+    and our set-up grow with the mesh (~80 s at 1M vertices on this host's CPU)."""
+    n = 10 * 4 ** int(mesh.split(":")[1]) + 2
+    return (20 if is_cuda else 40) + 80 * n / 1e6
+
+
 def run(ctx) -> dict:
     log(f"== speed baselines on {ctx.meta['device_name']} ==")
     bw = perf.copy_bandwidth(ctx.device)
@@ -218,6 +227,14 @@ def run(ctx) -> dict:
                                         "ms_reduce", "ms_gather", "ms_newton-xpbd", "ours_gs_over_probe_best",
                                         "ours_jacobi_over_probe_best", "ours_gs_over_newton", "ours_jacobi_over_newton")
                             if any(k in r for r in probe_cmp)], "(d) ours vs the probes (ms/frame)")
+    log("(e) Newton's XPBD on our meshes")
+    peer, peer_notes = newton_peer.peer_rows(
+        [f"icosphere:{s}" for s in subs], ctx.device, 200 if ctx.is_cuda else 20,
+        allows=lambda mesh: ctx.budget.allows(_peer_cost_s(mesh, ctx.is_cuda), f"newton_peer {mesh}"))
+    notes += peer_notes
+    print_table(peer, ["mesh", "n_vertices", "ms_newton_xpbd", "ms_ours_jacobi", "ms_ours_gauss_seidel",
+                       "ours_jacobi_over_newton", "ours_gauss_seidel_over_newton"],
+                "(e) ours (full model) vs Newton's XPBD (springs only) on our meshes (ms/frame)")
     for n in notes:
         print("note:", n, flush=True)
     log("(a) simple PBD (uniform reaction) vs geodesic")
@@ -248,9 +265,9 @@ def run(ctx) -> dict:
                 f"(c) roofline (copy bandwidth {bw['bandwidth_GBps']:.1f} GB/s)")
     rows = ([{"table": "simple_pbd", **r} for r in spbd] + [{"table": "numpy", **r} for r in nps]
             + [{"table": "roofline", **r} for r in roof] + [{"table": "probe_compare", **r} for r in probe_cmp]
-            + [{"table": "probe_raw", **r} for r in probe_rows])
+            + [{"table": "probe_raw", **r} for r in probe_rows] + [{"table": "newton_peer", **r} for r in peer])
     payload = {"bandwidth": bw, "simple_pbd": spbd, "numpy": nps, "free_fall": ff, "roofline": roof,
-               "probes_raw": probe_rows, "probes": probe_cmp, "notes": notes,
+               "probes_raw": probe_rows, "probes": probe_cmp, "newton_peer": peer, "notes": notes,
                "scene": "timing scene of scaling (iterations 10, substeps 1); probes: their own scenes "
                         "(plain Jacobi PBD, no forces/rotation/gas), 10 iterations"}
     write_csv(ctx.out, "speed", ctx.meta, rows)

@@ -30,3 +30,25 @@ def test_add_springs_appends_what_add_spring_would_for_every_pair():
         expect = float(np.sqrt(np.sum((v[i].astype(np.float32) - v[j].astype(np.float32)) ** 2)))
         assert abs(b.spring_rest_length[1 + k] - expect) <= 1e-6 * expect
     assert min(b.spring_rest_length[1:]) > 0.0  # no spring joins a vertex to itself
+
+
+def test_peer_rows_say_why_a_mesh_has_no_newton_row(monkeypatch):
+    from bench import newton_peer
+
+    monkeypatch.setattr(newton_peer, "has_module", lambda name: False)
+    rows, notes = newton_peer.peer_rows(["icosphere:2"], "cpu", 5)
+    assert rows == [] and "newton not installed" in notes[0]
+
+    monkeypatch.setattr(newton_peer, "has_module", lambda name: True)
+    calls = []
+    monkeypatch.setattr(newton_peer, "measure", lambda mesh, *a: calls.append(mesh) or [{"mesh": mesh}])
+    rows, notes = newton_peer.peer_rows(["icosphere:2", "icosphere:3"], "cpu", 5,
+                                        allows=lambda mesh: mesh == "icosphere:2")
+    assert calls == ["icosphere:2"] and rows == [{"mesh": "icosphere:2"}]
+    assert notes == ["icosphere:3: skipped (time budget)"]
+
+    def broken(mesh, *a):
+        raise AttributeError("'ModelBuilder' object has no attribute 'spring_indices'")
+    monkeypatch.setattr(newton_peer, "measure", broken)
+    rows, notes = newton_peer.peer_rows(["icosphere:2"], "cpu", 5)
+    assert rows == [] and "Newton's model failed: AttributeError" in notes[0]
