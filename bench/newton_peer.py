@@ -138,10 +138,10 @@ def measure(mesh: str, methods: list[str], device: str, frames: int, rounds: int
     return [row]
 
 
-def peer_rows(meshes: list[str], device: str, frames: int, rounds: int = 3,
-              allows=lambda mesh: True) -> tuple[list[dict], list[str]]:
-    """measure() over `meshes` for both methods, for bench.speed; (rows, notes). `allows(mesh)`
-    False skips a mesh (the run's time budget); without newton installed, no rows and one note."""
+def peer_rows(meshes: list[str], device: str, frames: int, rounds: int = 3, allows=lambda mesh: True,
+              methods: tuple[str, ...] = ("jacobi", "gauss_seidel")) -> tuple[list[dict], list[str]]:
+    """measure() over `meshes` (main, bench.speed); (rows, notes). `allows(mesh)` False skips a
+    mesh (the run's time budget); without newton installed, no rows and one note."""
     if not has_module("newton"):
         return [], ["newton not installed (pip install newton==1.8.0): no Newton on our meshes"]
     rows, notes = [], []
@@ -150,9 +150,9 @@ def peer_rows(meshes: list[str], device: str, frames: int, rounds: int = 3,
             notes.append(f"{mesh}: skipped (time budget)")
             continue
         try:
-            rows += measure(mesh, ["jacobi", "gauss_seidel"], device, frames, rounds)
-        except Exception as e:  # (a Newton release whose builder moved: the note says so, the run goes on)
-            notes.append(f"{mesh}: Newton's model failed: {type(e).__name__}: {e}")
+            rows += measure(mesh, list(methods), device, frames, rounds)
+        except Exception as e:  # (e.g. a Newton release whose builder moved: the note says so, the run goes on)
+            notes.append(f"{mesh}: not measured: {type(e).__name__}: {e}")
             log(f"  {notes[-1]}")
     return rows, notes
 
@@ -167,6 +167,9 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--out", type=Path, default=REPO / "bench" / "results")
     a = ap.parse_args(argv)
+    bad = sorted(set(a.methods.split(",")) - {"jacobi", "gauss_seidel"})
+    if bad:
+        ap.error(f"--methods: unknown {', '.join(bad)} (jacobi, gauss_seidel)")
     if not has_module("newton"):
         log("newton is not installed here (pip install newton==1.8.0): nothing to compare")
         return 2
@@ -174,13 +177,17 @@ def main(argv=None) -> int:
 
     wp.init()
     methods = [m for m in a.methods.split(",") if m]
+    frames = a.frames or (20 if a.device == "cpu" else 200)
     rows = []
     for mesh in [m for m in a.meshes.split(",") if m]:
         log(f"{mesh}: building Newton's model and ours")
-        rows += measure(mesh, methods, a.device, a.frames or (20 if a.device == "cpu" else 200), a.rounds)
-        r = rows[-1]
-        log(f"{mesh}: {r['n_vertices']} vertices, {r['n_springs']} springs; ms/frame newton-xpbd "
-            + f"{r['ms_newton_xpbd']:.3f} " + " ".join(f"{m} {r[f'ms_ours_{m}']:.3f}" for m in methods))
+        got, _ = peer_rows([mesh], a.device, frames, a.rounds, methods=tuple(methods))  # (failures logged)
+        rows += got
+        for r in got:
+            log(f"{mesh}: {r['n_vertices']} vertices, {r['n_springs']} springs; ms/frame newton-xpbd "
+                + f"{r['ms_newton_xpbd']:.3f} " + " ".join(f"{m} {r[f'ms_ours_{m}']:.3f}" for m in methods))
+    if not rows:
+        return 1
     cols = ["mesh", "n_vertices", "n_springs", "ms_newton_xpbd"] + [f"ms_ours_{m}" for m in methods] \
         + [f"ours_{m}_over_newton" for m in methods]
     print_table(rows, cols, "ours (full model, default path) and Newton's XPBD (springs only), ms/frame")

@@ -232,9 +232,10 @@ def run(ctx) -> dict:
         [f"icosphere:{s}" for s in subs], ctx.device, 200 if ctx.is_cuda else 20,
         allows=lambda mesh: ctx.budget.allows(_peer_cost_s(mesh, ctx.is_cuda), f"newton_peer {mesh}"))
     notes += peer_notes
-    print_table(peer, ["mesh", "n_vertices", "ms_newton_xpbd", "ms_ours_jacobi", "ms_ours_gauss_seidel",
-                       "ours_jacobi_over_newton", "ours_gauss_seidel_over_newton"],
-                "(e) ours (full model) vs Newton's XPBD (springs only) on our meshes (ms/frame)")
+    if peer:
+        print_table(peer, ["mesh", "n_vertices", "ms_newton_xpbd", "ms_ours_jacobi", "ms_ours_gauss_seidel",
+                           "ours_jacobi_over_newton", "ours_gauss_seidel_over_newton"],
+                    "(e) ours (full model) vs Newton's XPBD (springs only) on our meshes (ms/frame)")
     for n in notes:
         print("note:", n, flush=True)
     log("(a) simple PBD (uniform reaction) vs geodesic")

@@ -51,4 +51,4 @@ def test_peer_rows_say_why_a_mesh_has_no_newton_row(monkeypatch):
         raise AttributeError("'ModelBuilder' object has no attribute 'spring_indices'")
     monkeypatch.setattr(newton_peer, "measure", broken)
     rows, notes = newton_peer.peer_rows(["icosphere:2"], "cpu", 5)
-    assert rows == [] and "Newton's model failed: AttributeError" in notes[0]
+    assert rows == [] and "not measured: AttributeError" in notes[0]
