@@ -111,7 +111,7 @@ class BalloonNode(Node):
         self._anchor = None  # (wall s, total_frames) the schedule counts from
         self._run_wall0 = None
         self._run_frames0 = 0
-        self._lag_warned_at = -1e9
+        self._lag_warned_at = -1e9  # (< 0: not warned yet)
         self._retry_warned_at = -1e9
 
         # Bag (after the solver: a bad mesh must not leave an empty bag behind).
@@ -270,10 +270,9 @@ class BalloonNode(Node):
         behind = (self._anchor[1] + (now - self._anchor[0]) * rtf / dt - self.total_frames) * dt / rtf
         if behind > LAG_WARN_S:
             if now - self._lag_warned_at > 5.0:
+                first = self._lag_warned_at < 0.0
                 self._lag_warned_at = now
-                self.get_logger().warning(
-                    f'falling behind real time: achieved real-time factor {self.achieved_rtf():.2f} '
-                    f'(requested {rtf:g}); sim time now runs slower than requested')
+                self.get_logger().warning(_lag_warning(self.achieved_rtf(), rtf, self.sim.cfg.solver, first))
             self._anchor = (now, self.total_frames)  # no sprint to catch up
 
     def run(self, executor):
@@ -541,6 +540,18 @@ def _make_simulator(cfg, mesh=None):
 def _divergence_error():
     import solver
     return getattr(solver, 'DivergenceError', ())
+
+
+def _lag_warning(achieved: float, requested: float, solver_cfg, first: bool) -> str:
+    """The falling-behind warning; the first one also names the settings that buy the time back."""
+    text = (f'falling behind real time: achieved real-time factor {achieved:.2f} (requested {requested:g}); '
+            'sim time now runs slower than requested')
+    if first and solver_cfg.fidelity == 'shell':  # (auto chose its setting for the budget already)
+        text += (f' (this device at {solver_cfg.substeps} substeps x {solver_cfg.iterations} iterations: '
+                 'fewer solver.substeps or solver.iterations, a coarser mesh.path, or solver.fidelity: auto '
+                 'with solver.frame_budget_ms choose a cheaper setting; README "Which setting for which '
+                 'frame budget")')
+    return text
 
 
 def _next_tick(previous_target: int, now_ns: int, rate_hz: float) -> int:
