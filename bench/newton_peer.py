@@ -25,10 +25,9 @@ import numpy as np
 
 from .common import REPO, has_module, load_mesh_cached, log, make_sim, metadata, print_table, write_csv, write_json
 from .scaling import steady_scene
-from .scenes import SIZE, timing_cfg
+from .scenes import SIZE, TIMING_ITERATIONS, timing_cfg
 
 MESHES = "icosphere:4,sphere:100000,sphere:1000000"
-ITERATIONS = 10  # the probe's and the timed scene's (bench.scenes.TIMING_ITERATIONS)
 SPRING_KE = 1.0e3  # N/m, the probe's stiffness
 PARTICLE_MASS = 1.0e-3  # kg, the probe's
 
@@ -49,7 +48,7 @@ def add_springs(builder, pairs: np.ndarray, positions: np.ndarray, ke: float) ->
 class NewtonSprings:
     """Newton's XPBD on the mesh's springs; `frame()` advances one frame (one substep)."""
 
-    def __init__(self, vertices: np.ndarray, pairs: np.ndarray, device: str, iterations: int = ITERATIONS):
+    def __init__(self, vertices: np.ndarray, pairs: np.ndarray, device: str, iterations: int = TIMING_ITERATIONS):
         import newton
         import warp as wp
 
@@ -111,6 +110,8 @@ def measure(mesh: str, methods: list[str], device: str, frames: int, rounds: int
     from . import perf
 
     shell = load_mesh_cached(mesh, SIZE)
+    # (not the sims' Topology.springs: those are sorted by colour, which would scatter Newton's
+    # per-spring accesses; shell_springs gives the same pairs in edge order, as the probe has them)
     pairs, n_structural = shell_springs(shell.faces)
     t0 = time.perf_counter()
     peer = NewtonSprings(shell.vertices, pairs, device)
