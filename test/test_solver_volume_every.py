@@ -1,8 +1,9 @@
 """solver.volume_every: a volume step after every k-th spring pass (and after the last).
 
 What a temporally blocked spring pass would do (docs/PERFORMANCE_HISTORY.md, "What the
-large-mesh targets would take"): a launch of k inner spring iterations can take the global volume step once. The block
-loop and the multi-launch sequence skip the same steps (bit for bit on the CPU:
+large-mesh targets would take"): a launch of k inner spring iterations can take the global
+volume step once. The block loop and the multi-launch sequence skip the same steps (bit for bit
+on the CPU:
 test_solver_block_loop.py's volume_every cases). Here: the default, the checks on the value, and
 the accuracy of k = 2 against the scene converged (60 iterations, a step after each), which on
 the CPU measured the same as k = 1 (session 17: RMS vertex error 0.0030 for both at 10
