@@ -19,8 +19,9 @@ Per constraint iteration:
   Jacobi springs: per vertex CSR offsets 8 + own position 12 + inverse mass 4 + new position 12,
       per incident spring (2S entries) other/index/inverse mass/position/rest/scale/lambda
       4+4+4+12+4+4+4, + lambda out 4 S  ->  36 N + 76 S  (compulsory: 32 N + 32 S)
-  volume (both): gradient gather (per vertex 52 B, per face entry 2 positions + pair 32 B),
-      column sum 16 N, projection 40 N  ->  108 N + 32 (3F)  (compulsory: 104 N + 8 (3F))
+  volume step (both): gradient gather (per vertex 52 B, per face entry 2 positions + pair 32 B),
+      column sum 16 N, projection 40 N  ->  108 N + 32 (3F)  (compulsory: 104 N + 8 (3F)), taken
+      after every solver.volume_every-th pass and after the last (Jacobi's default: every 2nd)
 Per substep outside the iterations: surface pass, force pass (with its 22-column moment table,
 unless it adds the table's block partials itself), its column sums, predict, finish, the closing volume gradient: see `traffic` below.
 Time at the memory limit = bytes / (device copy bandwidth, read + write counted);
@@ -107,8 +108,17 @@ def copy_bandwidth(device: str, nbytes: int | None = None, reps: int | None = No
     return res
 
 
+def volume_steps(iterations: int, every: int) -> int:
+    """Volume steps in a substep of `iterations` spring passes at solver.volume_every `every`:
+    after passes every, 2 every, ... and after the last, ceil(iterations / every)."""
+    return -(-iterations // every)
+
+
 def traffic(sim, method: str | None = None) -> dict:
-    """Bytes moved per constraint iteration and per frame (both models; see module doc)."""
+    """Bytes moved per constraint iteration (springs and the volume steps, averaged over the
+    passes) and per frame (both models; see module doc)."""
+    from solver.config import VOLUME_EVERY_BY_METHOD
+
     cfg = sim.cfg.solver
     method = method or cfg.method
     n = sim.n_vertices
@@ -131,11 +141,16 @@ def traffic(sim, method: str | None = None) -> dict:
     closing_a, closing_c = 52 * n + 32 * fe + 16 * n, 48 * n + 8 * fe + 16 * n
     sub_a = surface_a + forces_a + predict + finish + zero_lam + closing_a
     sub_c = surface_c + forces_c + predict + finish + zero_lam + closing_c
-    it_a, it_c = spr_a + vol_a, spr_c + vol_c
-    frame_a = cfg.substeps * (cfg.iterations * it_a + sub_a) + 24 * n
-    frame_c = cfg.substeps * (cfg.iterations * it_c + sub_c) + 24 * n
+    # volume steps a substep: one after every volume_every-th spring pass and one after the last
+    # (sim._iterate), none for a rubber shell (its gas is a pressure force); the closing
+    # gradient is in closing_* above
+    steps = 0 if getattr(sim, "rubber", False) else volume_steps(cfg.iterations, cfg.volume_every or VOLUME_EVERY_BY_METHOD[method])
+    spring_a, spring_c = cfg.iterations * spr_a + steps * vol_a, cfg.iterations * spr_c + steps * vol_c
+    it_a, it_c = spring_a / cfg.iterations, spring_c / cfg.iterations  # averaged over the passes
+    frame_a = cfg.substeps * (spring_a + sub_a) + 24 * n
+    frame_c = cfg.substeps * (spring_c + sub_c) + 24 * n
     return {"n_vertices": n, "n_springs": s, "n_faces": sim.n_faces,
-            "n_colours": len(sim.colour_offsets) - 1,
+            "n_colours": len(sim.colour_offsets) - 1, "volume_steps_per_substep": steps,
             "bytes_iter_access": it_a, "bytes_iter_compulsory": it_c,
             "bytes_iter_springs_access": spr_a, "bytes_iter_volume_access": vol_a,
             "bytes_substep_other_access": sub_a, "bytes_substep_other_compulsory": sub_c,
