@@ -109,9 +109,11 @@ def copy_bandwidth(device: str, nbytes: int | None = None, reps: int | None = No
 
 
 def volume_steps(iterations: int, every: int) -> int:
-    """Volume steps in a substep of `iterations` spring passes at solver.volume_every `every`:
-    after passes every, 2 every, ... and after the last, ceil(iterations / every)."""
-    return -(-iterations // every)
+    """Volume steps in a substep of `iterations` spring passes at solver.volume_every `every`
+    (after passes every, 2 every, ... and after the last: ceil(iterations / every))."""
+    from solver.config import volume_step_after
+
+    return sum(volume_step_after(it, iterations, every) for it in range(iterations))
 
 
 def traffic(sim, method: str | None = None) -> dict:

@@ -407,7 +407,7 @@ def _substep_kernel(block_sums: bool):
                             worst = wp.max(worst, strain)
                             s += r[2]
                     block_barrier(team)
-            if last == 0 and (it + 1) % volume_every != 0:
+            if last == 0 and (it + 1) % volume_every != 0:  # config.volume_step_after's test, inline
                 continue  # (solver.volume_every: no volume step after this pass)
             if jacobi != 0 and odd == 0:
                 dlam = volume_phase(params, inv_dt2_64, inv_mass_rest, face_offsets, face_pair, b, lam_v, p_b, grad,

@@ -165,6 +165,15 @@ def volume_cadence(solver: SolverConfig) -> int:
     return solver.volume_every or VOLUME_EVERY_BY_METHOD[solver.method]
 
 
+def volume_step_after(it: int, iterations: int, every: int) -> bool:
+    """Whether a volume step follows spring pass `it` (0-based) of `iterations` at a cadence of
+    `every` (volume_cadence): after every `every`-th pass and after the last. The multi-launch
+    sequence (sim._iterate) and the bench's byte count take it from here; the block loop's kernel
+    has the same test inline (a Warp function called from Python costs ~60 us), held to this one
+    bit for bit by test_solver_block_loop.py's volume_every cases."""
+    return it == iterations - 1 or (it + 1) % every == 0
+
+
 @dataclass
 class SimConfig:
     mesh: MeshConfig = field(default_factory=MeshConfig)

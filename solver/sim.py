@@ -17,7 +17,7 @@ import numpy as np
 import warp as wp
 
 from . import block_loop, constraints, forces, gas, guards, membrane, reduce, rotation
-from .config import GASES, R_GAS, SimConfig, volume_cadence
+from .config import GASES, R_GAS, SimConfig, volume_cadence, volume_step_after
 from .guards import DivergenceError
 from .geodesic import equivalent_radius, geodesic_distances, geodesic_factor
 from .mesh import ShellMesh, build_topology, load_mesh, lumped_masses
@@ -702,7 +702,7 @@ class BalloonSim(Commands):
                 count = 0  # (taken: the next pass applies only a step formed after this one)
             else:
                 self._gauss_seidel_sweep(inv_h2, p_a, l_a, last)
-            if not volume or (not last and (it + 1) % every != 0):  # solver.volume_every
+            if not volume or not volume_step_after(it, iterations, every):  # solver.volume_every
                 continue
             if not fused:
                 self._project_volume(p_a, inv_h2)
