@@ -3,7 +3,8 @@
 # ../shared/device/README.md). Usage on the device:  scripts/gpu_session.sh STAGE...
 #   tests      the solver tests on CUDA (BALLOON_TEST_DEVICE=cuda)   -> $OUT/cuda_tests.log
 #   bench      python -m bench perf|all --device cuda (scaling, probes, Newton[, accuracy]) -> $OUT/bench.tgz
-#   profile    python -m bench.kernel_profile (each kernel's device time per frame) -> $OUT/profile.tgz
+#   profile    python -m bench.kernel_profile (each kernel's device time per frame) and bench.frame_split
+#              (fixed + per-iteration cost from graph frame times) -> $OUT/profile.tgz
 #   stability  python -m bench.stability --device cuda --quick --jobs N -> $OUT/stability.tgz (H200: 137 s with 8 jobs)
 # Limits (s) and knobs from the environment: TEST_S, BENCH_S, BENCH_PART, BENCH_MIN, STAB_S, STAB_JOBS;
 # pass BENCH_COMMIT=<sha of this checkout> too: the device copy's .git can be stale.
@@ -27,8 +28,12 @@ for stage in "$@"; do
     profile)
       { timeout ${PROF_S:-200} python3 -m bench.kernel_profile --meshes icosphere:4,sphere:100000 --out "$OUT/prof"
         timeout ${PROF_S:-200} python3 -m bench.kernel_profile --meshes sphere:1000000 --methods jacobi:fused,gauss_seidel \
-          --out "$OUT/prof1m"; } > "$OUT/profile.log" 2>&1
-      tar -C "$OUT" -czf "$OUT/profile.tgz" prof prof1m profile.log && rm -rf "$OUT/prof" "$OUT/prof1m" ;;
+          --out "$OUT/prof1m"
+        timeout ${PROF_S:-200} python3 -m bench.frame_split --meshes icosphere:4,sphere:100000 --methods jacobi,gauss_seidel \
+          --out "$OUT/split"
+        timeout ${PROF_S:-200} python3 -m bench.frame_split --meshes sphere:1000000 --iterations 1,5,10,20 --rounds 1 \
+          --out "$OUT/split1m"; } > "$OUT/profile.log" 2>&1
+      tar -C "$OUT" -czf "$OUT/profile.tgz" prof prof1m split split1m profile.log && rm -rf "$OUT/prof" "$OUT/prof1m" "$OUT/split" "$OUT/split1m" ;;
     stability)
       timeout ${STAB_S:-560} python3 -m bench.stability --device cuda --quick --jobs ${STAB_JOBS:-8} --no-charts --out "$OUT/stab" \
         > "$OUT/stability.log" 2>&1

@@ -1,0 +1,38 @@
+"""bench.frame_split: the line ms = fixed + n * per_iteration through frame times at several
+iteration counts. The fit against exact lines and a curve that is not one; the runner against
+the sims it builds (each at the count it reports)."""
+import pytest
+
+from bench import frame_split
+
+
+def test_fit_line_recovers_an_exact_line_and_flags_a_curve():
+    line = frame_split.fit_line([1, 2, 5, 10, 20], [0.075 + 0.0089 * n for n in (1, 2, 5, 10, 20)])
+    assert line["fixed_ms"] == pytest.approx(0.075, rel=1e-9)
+    assert line["per_iteration_ms"] == pytest.approx(0.0089, rel=1e-9)
+    assert line["max_residual_ms"] < 1e-12 and line["fit_ok"]
+    kinked = frame_split.fit_line([1, 2, 5, 10, 20], [0.1, 0.1, 0.1, 0.1, 1.0])  # flat, then a jump
+    assert not kinked["fit_ok"]
+    with pytest.raises(ValueError):
+        frame_split.fit_line([10, 10], [0.1, 0.2])
+
+
+def test_split_times_a_sim_at_each_count_it_reports(monkeypatch):
+    from bench import perf
+
+    seen = []
+
+    def fake_time_frames(sim, device, frames, warmup=10, per_frame=True):
+        seen.append(sim.cfg.solver.iterations)
+        return {"ms_mean": 1.0 + 0.5 * sim.cfg.solver.iterations}  # a known line
+
+    monkeypatch.setattr(perf, "time_frames", fake_time_frames)
+    rows, summary = frame_split.split("icosphere:2", "jacobi", "cpu", [1, 3, 6], frames=2, rounds=2)
+    assert seen == [1, 3, 6, 1, 3, 6]  # interleaved rounds, each sim at its count
+    assert [r["iterations"] for r in rows] == [1, 3, 6] and rows[0]["n_vertices"] == 162
+    assert summary["fixed_ms"] == pytest.approx(1.0) and summary["per_iteration_ms"] == pytest.approx(0.5)
+
+
+def test_the_cli_refuses_a_single_count(tmp_path):
+    with pytest.raises(SystemExit):
+        frame_split.main(["--device", "cpu", "--iterations", "10", "--out", str(tmp_path)])
