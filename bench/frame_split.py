@@ -14,6 +14,8 @@ frame by up to 2x. A line that fits badly (max residual above 10% of the smalles
 so in `fit_ok`.
 
     python -m bench.frame_split --device cuda [--meshes icosphere:4,sphere:100000] [--iterations 1,2,5,10,20]
+    python -m bench.frame_split --from-csv bench/results/speed_accuracy_<device>.csv   # the same lines
+        through a speed/accuracy sweep's frame times (each series at 1 substep; nothing is run)
 """
 from __future__ import annotations
 
@@ -69,6 +71,24 @@ def split(mesh: str, method: str, device: str, counts: list[int], frames: int, r
     return rows, summary
 
 
+def split_sweep(path: Path) -> list[dict]:
+    """The line through each series of a speed/accuracy CSV (bench/accuracy.py) at 1 substep."""
+    import csv
+
+    with open(path) as fh:
+        rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))
+    out = []
+    for series in dict.fromkeys(r["series"] for r in rows):
+        pts = sorted((int(r["iterations"]), float(r["ms_frame"])) for r in rows
+                     if r["series"] == series and r["substeps"] == "1" and r["ms_frame"])
+        if len({n for n, _ in pts}) < 2:
+            continue
+        first = next(r for r in rows if r["series"] == series)
+        out.append({"series": series, "method": first["method"], "n_vertices": int(first["n_vertices"]),
+                    "iterations": [n for n, _ in pts], **fit_line(*zip(*pts))})
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.frame_split", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -79,7 +99,14 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--out", default=str(REPO / "bench" / "results"))
+    ap.add_argument("--from-csv", type=Path, help="fit a speed/accuracy sweep's frame times instead of running")
     args = ap.parse_args(argv)
+    if args.from_csv:
+        for s in split_sweep(args.from_csv):
+            log(f"{s['series']} ({s['method']}, {s['n_vertices']} vertices, iterations {s['iterations']}): fixed "
+                f"{s['fixed_ms']:.4f} ms + {s['per_iteration_ms'] * 1e3:.2f} us an iteration; worst residual "
+                f"{s['max_residual_ms'] * 1e3:.2f} us" + ("" if s["fit_ok"] else "; NOT A LINE"))
+        return 0
     counts = sorted({int(x) for x in args.iterations.split(",")})
     if len(counts) < 2 or counts[0] < 1:
         ap.error("--iterations needs at least two counts >= 1")

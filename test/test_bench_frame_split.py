@@ -36,3 +36,16 @@ def test_split_times_a_sim_at_each_count_it_reports(monkeypatch):
 def test_the_cli_refuses_a_single_count(tmp_path):
     with pytest.raises(SystemExit):
         frame_split.main(["--device", "cpu", "--iterations", "10", "--out", str(tmp_path)])
+
+
+def test_split_sweep_fits_each_series_at_one_substep_only(tmp_path):
+    csv = tmp_path / "speed_accuracy_x.csv"
+    lines = ["# device: cpu", "series,method,n_vertices,iterations,substeps,ms_frame"]
+    for n in (1, 5, 10):
+        lines.append(f"a,jacobi,642,{n},1,{0.2 + 0.01 * n}")
+        lines.append(f"a,jacobi,642,{n},4,{9.0 * n}")  # 4 substeps: not on the line
+    lines.append("b,gauss_seidel,642,10,1,0.5")  # one count: no line
+    csv.write_text("\n".join(lines) + "\n")
+    (a,) = frame_split.split_sweep(csv)
+    assert a["series"] == "a" and a["iterations"] == [1, 5, 10]
+    assert a["fixed_ms"] == pytest.approx(0.2) and a["per_iteration_ms"] == pytest.approx(0.01)
