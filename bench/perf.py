@@ -146,7 +146,8 @@ def traffic(sim, method: str | None = None) -> dict:
     # volume steps a substep: one after every volume_every-th spring pass and one after the last
     # (sim._iterate), none for a rubber shell (its gas is a pressure force); the closing
     # gradient is in closing_* above
-    steps = 0 if getattr(sim, "rubber", False) else volume_steps(cfg.iterations, cfg.volume_every or VOLUME_EVERY_BY_METHOD[method])
+    every = cfg.volume_every or VOLUME_EVERY_BY_METHOD[method]
+    steps = 0 if getattr(sim, "rubber", False) else volume_steps(cfg.iterations, every)
     spring_a, spring_c = cfg.iterations * spr_a + steps * vol_a, cfg.iterations * spr_c + steps * vol_c
     it_a, it_c = spring_a / cfg.iterations, spring_c / cfg.iterations  # averaged over the passes
     frame_a = cfg.substeps * (spring_a + sub_a) + 24 * n
