@@ -4,6 +4,7 @@ scaling_<tag>.png         ms/frame against vertices (log-log) per variant, the p
                           right: share of the memory-bandwidth limit (access model)
 speed_accuracy_<tag>.png  error against ms/frame (log-log) of the sweep, Pareto front, budgets
 accuracy_<tag>.png        the reference run's curves beside the default setting's
+frame_split_<tag>.png     ms/frame against iterations per mesh, the fitted fixed + per-iteration line
 """
 from __future__ import annotations
 
@@ -223,6 +224,31 @@ def accuracy_chart(data: dict, path: Path) -> Path:
     return path
 
 
+def frame_split_chart(data: dict, path: Path) -> Path:
+    """bench.frame_split: a panel a mesh, each method's frame times and the line through them."""
+    meshes = list(dict.fromkeys(s["mesh"] for s in data["summary"]))
+    fig, axes = plt.subplots(1, len(meshes), figsize=(5 * len(meshes), 4.2), squeeze=False)
+    for ax, mesh in zip(axes[0], meshes):
+        for s in (s for s in data["summary"] if s["mesh"] == mesh):
+            pts = [r for r in data["frames"] if r["mesh"] == mesh and r["method"] == s["method"]]
+            n = [r["iterations"] for r in pts]
+            line, = ax.plot(n, [s["fixed_ms"] + k * s["per_iteration_ms"] for k in n], "-", alpha=0.6)
+            ax.plot(n, [r["ms_frame"] for r in pts], "o", color=line.get_color(),
+                    label=f"{s['method']}: {s['fixed_ms']:.3g} ms + {1e3 * s['per_iteration_ms']:.3g} us/iter"
+                          + ("" if s["fit_ok"] else " (not a line)"))
+        ax.set_title(f"{mesh} ({pts[0]['n_vertices'] if pts else '?'} vertices)", fontsize=9)
+        ax.set_xlabel("constraint iterations (1 substep)")
+        ax.set_ylabel("ms / frame")
+        ax.set_ylim(bottom=0)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+    _footer(fig, data["meta"])
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
+
+
 def make_all(folder: Path, tag: str | None = None) -> list[Path]:
     folder = Path(folder)
     made = []
@@ -241,4 +267,9 @@ def make_all(folder: Path, tag: str | None = None) -> list[Path]:
         data = json.loads(f.read_text())
         made.append(speed_accuracy_chart(data, folder / f"speed_accuracy_{t}.png"))
         made.append(accuracy_chart(data, folder / f"accuracy_{t}.png"))
+    for f in sorted(folder.glob("frame_split_*.json")):
+        t = f.stem[len("frame_split_"):]
+        if tag and not t.endswith(tag):
+            continue
+        made.append(frame_split_chart(json.loads(f.read_text()), folder / f"frame_split_{t}.png"))
     return made

@@ -5,7 +5,7 @@ and method, and a least-squares line through (iterations, ms a frame):
 
     ms(n) = fixed + n * per_iteration
 
-`fixed` is everything outside the constraint loop (re-basing, surface and force passes, gas and
+Writes frame_split_<device>.csv / .json / .png. `fixed` is everything outside the constraint loop (re-basing, surface and force passes, gas and
 rigid steps, predict, the closing volume step and sums); `per_iteration` is one spring pass plus
 its share of the volume steps (Jacobi's default: one every 2nd pass, so half a step). Why not the
 kernel profile (bench/kernel_profile.py): its CUDA events around each launch put every small
@@ -20,6 +20,7 @@ so in `fit_ok`.
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 import numpy as np
@@ -99,6 +100,7 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--out", default=str(REPO / "bench" / "results"))
+    ap.add_argument("--no-charts", action="store_true", help="write CSV/JSON only")
     ap.add_argument("--from-csv", type=Path, help="fit a speed/accuracy sweep's frame times instead of running")
     args = ap.parse_args(argv)
     if args.from_csv:
@@ -127,7 +129,14 @@ def main(argv=None) -> int:
     out = Path(args.out)
     tag = args.device.split(":")[0]
     write_csv(out, f"frame_split_{tag}", meta, rows)
-    write_json(out, f"frame_split_{tag}", meta, {"summary": summaries, "frames": rows})
+    path = write_json(out, f"frame_split_{tag}", meta, {"summary": summaries, "frames": rows})
+    if not args.no_charts:
+        try:
+            from . import charts
+        except ImportError as exc:  # (the GPU machine carries no matplotlib: `python -m bench chart` later)
+            log(f"chart skipped ({exc}); run `python -m bench chart {out}` where matplotlib is installed")
+        else:
+            log(f"wrote {charts.frame_split_chart(json.loads(path.read_text()), path.with_suffix('.png'))}")
     return 0
 
 

@@ -30,9 +30,9 @@ for stage in "$@"; do
         timeout ${PROF_S:-200} python3 -m bench.kernel_profile --meshes sphere:1000000 --methods jacobi:fused,gauss_seidel \
           --out "$OUT/prof1m"
         timeout ${PROF_S:-200} python3 -m bench.frame_split --meshes icosphere:4,sphere:100000 --methods jacobi,gauss_seidel \
-          --out "$OUT/split"
+          --no-charts --out "$OUT/split"
         timeout ${PROF_S:-200} python3 -m bench.frame_split --meshes sphere:1000000 --iterations 1,5,10,20 --rounds 1 \
-          --out "$OUT/split1m"; } > "$OUT/profile.log" 2>&1
+          --no-charts --out "$OUT/split1m"; } > "$OUT/profile.log" 2>&1
       tar -C "$OUT" -czf "$OUT/profile.tgz" prof prof1m split split1m profile.log && rm -rf "$OUT/prof" "$OUT/prof1m" "$OUT/split" "$OUT/split1m" ;;
     stability)
       timeout ${STAB_S:-560} python3 -m bench.stability --device cuda --quick --jobs ${STAB_JOBS:-8} --no-charts --out "$OUT/stab" \

@@ -49,3 +49,21 @@ def test_split_sweep_fits_each_series_at_one_substep_only(tmp_path):
     (a,) = frame_split.split_sweep(csv)
     assert a["series"] == "a" and a["iterations"] == [1, 5, 10]
     assert a["fixed_ms"] == pytest.approx(0.2) and a["per_iteration_ms"] == pytest.approx(0.01)
+
+
+def test_the_cli_writes_csv_json_and_a_chart_that_make_all_redraws(tmp_path, monkeypatch):
+    import json
+
+    from bench import charts, perf
+
+    monkeypatch.setattr(perf, "time_frames", lambda sim, device, frames, warmup=10, per_frame=True:
+                        {"ms_mean": 0.3 + 0.02 * sim.cfg.solver.iterations})
+    assert frame_split.main(["--device", "cpu", "--meshes", "icosphere:1", "--methods", "jacobi,gauss_seidel",
+                             "--iterations", "1,4", "--rounds", "1", "--out", str(tmp_path)]) == 0
+    (js,) = tmp_path.glob("frame_split_*.json")
+    data = json.loads(js.read_text())
+    assert [s["method"] for s in data["summary"]] == ["jacobi", "gauss_seidel"]
+    assert data["summary"][0]["per_iteration_ms"] == pytest.approx(0.02)
+    assert js.with_suffix(".csv").is_file() and js.with_suffix(".png").stat().st_size > 1000
+    js.with_suffix(".png").unlink()
+    assert charts.make_all(tmp_path) == [js.with_suffix(".png")] and js.with_suffix(".png").is_file()
