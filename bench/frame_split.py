@@ -5,9 +5,10 @@ and method, and a least-squares line through (iterations, ms a frame):
 
     ms(n) = fixed + n * per_iteration
 
-Writes frame_split_<device>.csv / .json / .png. `fixed` is everything outside the constraint loop (re-basing, surface and force passes, gas and
-rigid steps, predict, the closing volume step and sums); `per_iteration` is one spring pass plus
-its share of the volume steps (Jacobi's default: one every 2nd pass, so half a step). Why not the
+Writes frame_split_<device>.csv / .json / .png. `fixed` is everything outside the constraint
+loop (re-basing, surface and force passes, gas and rigid steps, predict, the closing volume step
+and sums); `per_iteration` is one spring pass plus its share of the volume steps (Jacobi's
+default: one every 2nd pass, so half a step). Why not the
 kernel profile (bench/kernel_profile.py): its CUDA events around each launch put every small
 kernel at the ~7 us floor of a lone launch, which a graph overlaps; its sum overstates a small
 frame by up to 2x. A line that fits badly (max residual above 10% of the smallest frame) says
@@ -44,26 +45,26 @@ def fit_line(iterations, ms) -> dict:
             "fit_ok": bool(worst <= FIT_TOLERANCE * float(t.min()))}
 
 
-def frame_ms(mesh: str, method: str, iterations: int, device: str, frames: int) -> tuple[float, int]:
-    """Mean ms a frame of the timed scene at `iterations` (graph on), and the mesh's vertices."""
-    from . import perf
-
+def timed_sim(mesh: str, method: str, iterations: int, device: str):
+    """The timed scene at `iterations` (graph on)."""
     cfg = timing_cfg(mesh, method, "geodesic", device, graph=True)
     cfg["solver"]["iterations"] = iterations
     sim = make_sim(cfg)
     steady_scene(sim)
-    return perf.time_frames(sim, device, frames, warmup=10, per_frame=False)["ms_mean"], sim.n_vertices
+    return sim
 
 
 def split(mesh: str, method: str, device: str, counts: list[int], frames: int, rounds: int = 2):
-    """Frame times at each iteration count (the counts interleaved, `rounds` times; the median
-    taken), and the line through them."""
+    """Frame times at each iteration count (one sim a count, built once; the counts interleaved,
+    `rounds` times; the median taken), and the line through them."""
+    from . import perf
+
+    sims = {n: timed_sim(mesh, method, n, device) for n in counts}
     times = {n: [] for n in counts}
-    n_vertices = 0
     for _ in range(rounds):
         for n in counts:
-            ms, n_vertices = frame_ms(mesh, method, n, device, frames)
-            times[n].append(ms)
+            times[n].append(perf.time_frames(sims[n], device, frames, warmup=10, per_frame=False)["ms_mean"])
+    n_vertices = sims[counts[0]].n_vertices
     ms = [float(np.median(times[n])) for n in counts]
     line = fit_line(counts, ms)
     rows = [{"mesh": mesh, "n_vertices": n_vertices, "method": method, "iterations": n, "ms_frame": m,
