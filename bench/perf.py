@@ -119,7 +119,9 @@ def volume_steps(iterations: int, every: int) -> int:
 def traffic(sim, method: str | None = None) -> dict:
     """Bytes moved per constraint iteration (springs and the volume steps, averaged over the
     passes) and per frame (both models; see module doc)."""
-    from solver.config import VOLUME_EVERY_BY_METHOD
+    from dataclasses import replace
+
+    from solver.config import volume_cadence
 
     cfg = sim.cfg.solver
     method = method or cfg.method
@@ -146,7 +148,7 @@ def traffic(sim, method: str | None = None) -> dict:
     # volume steps a substep: one after every volume_every-th spring pass and one after the last
     # (sim._iterate), none for a rubber shell (its gas is a pressure force); the closing
     # gradient is in closing_* above
-    every = cfg.volume_every or VOLUME_EVERY_BY_METHOD[method]
+    every = volume_cadence(replace(cfg, method=method))  # (`method` may not be the sim's)
     steps = 0 if getattr(sim, "rubber", False) else volume_steps(cfg.iterations, every)
     spring_a, spring_c = cfg.iterations * spr_a + steps * vol_a, cfg.iterations * spr_c + steps * vol_c
     it_a, it_c = spring_a / cfg.iterations, spring_c / cfg.iterations  # averaged over the passes
