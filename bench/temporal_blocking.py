@@ -496,7 +496,7 @@ def probe_grid(spec: str, args) -> list[dict]:
     k = 1 (ten launches, no barrier) up to the whole count in one launch, against the global
     pass: each must give its bits (the same arithmetic; a barrier that let a block read stale
     positions would not). What one grid barrier costs against one launch boundary of a CUDA graph."""
-    prob = Problem(spec, patch_size=B)  # the patches are not used: the global mesh and springs
+    prob = Problem(spec, patch_size=0)  # one patch, so no halo is built: the grid pass reads the global CSR
     run = Runner(prob, args.device)
     ref = run.plain(args.iterations).numpy().copy()
     t_plain = time_us(lambda: run.plain(args.iterations), args.device, args.repeats)
