@@ -5,6 +5,8 @@
 #   bench      python -m bench perf|all --device cuda (scaling, probes, Newton[, accuracy]) -> $OUT/bench.tgz
 #   profile    python -m bench.kernel_profile (each kernel's device time per frame) and bench.frame_split
 #              (fixed + per-iteration cost from graph frame times) -> $OUT/profile.tgz
+#   split      bench.frame_split at 2.6k and 100k only (jacobi, gauss_seidel) -> $OUT/split.tgz: the profile's newest
+#              part for a short budget (`tests split` fits in ~200 s after the install)
 #   stability  python -m bench.stability --device cuda --quick --jobs N -> $OUT/stability.tgz (H200: 137 s with 8 jobs)
 # Limits (s) and knobs from the environment: TEST_S, BENCH_S, BENCH_PART, BENCH_MIN, STAB_S, STAB_JOBS;
 # pass BENCH_COMMIT=<sha of this checkout> too: the device copy's .git can be stale.
@@ -34,6 +36,10 @@ for stage in "$@"; do
         timeout ${PROF_S:-200} python3 -m bench.frame_split --meshes sphere:1000000 --iterations 1,5,10,20 --rounds 1 \
           --no-charts --out "$OUT/split1m"; } > "$OUT/profile.log" 2>&1
       tar -C "$OUT" -czf "$OUT/profile.tgz" prof prof1m split split1m profile.log && rm -rf "$OUT/prof" "$OUT/prof1m" "$OUT/split" "$OUT/split1m" ;;
+    split)
+      timeout ${PROF_S:-200} python3 -m bench.frame_split --meshes icosphere:4,sphere:100000 --methods jacobi,gauss_seidel \
+        --iterations 1,5,10,20 --no-charts --out "$OUT/split" > "$OUT/split.log" 2>&1
+      tar -C "$OUT" -czf "$OUT/split.tgz" split split.log && rm -rf "$OUT/split" ;;
     stability)
       timeout ${STAB_S:-560} python3 -m bench.stability --device cuda --quick --jobs ${STAB_JOBS:-8} --no-charts --out "$OUT/stab" \
         > "$OUT/stability.log" 2>&1
