@@ -150,10 +150,10 @@ def traffic(sim, method: str | None = None) -> dict:
     # gradient is in closing_* above
     every = volume_cadence(replace(cfg, method=method))  # (`method` may not be the sim's)
     steps = 0 if getattr(sim, "rubber", False) else volume_steps(cfg.iterations, every)
-    spring_a, spring_c = cfg.iterations * spr_a + steps * vol_a, cfg.iterations * spr_c + steps * vol_c
-    it_a, it_c = spring_a / cfg.iterations, spring_c / cfg.iterations  # averaged over the passes
-    frame_a = cfg.substeps * (spring_a + sub_a) + 24 * n
-    frame_c = cfg.substeps * (spring_c + sub_c) + 24 * n
+    loop_a, loop_c = cfg.iterations * spr_a + steps * vol_a, cfg.iterations * spr_c + steps * vol_c
+    it_a, it_c = loop_a / cfg.iterations, loop_c / cfg.iterations  # averaged over the passes
+    frame_a = cfg.substeps * (loop_a + sub_a) + 24 * n
+    frame_c = cfg.substeps * (loop_c + sub_c) + 24 * n
     return {"n_vertices": n, "n_springs": s, "n_faces": sim.n_faces,
             "n_colours": len(sim.colour_offsets) - 1, "volume_steps_per_substep": steps,
             "bytes_iter_access": it_a, "bytes_iter_compulsory": it_c,
