@@ -45,6 +45,12 @@ def fit_line(iterations, ms) -> dict:
             "fit_ok": bool(worst <= FIT_TOLERANCE * float(t.min()))}
 
 
+def line_text(line: dict) -> str:
+    """fit_line's result in words, as the log prints it."""
+    return (f"fixed {line['fixed_ms']:.4f} ms + {line['per_iteration_ms'] * 1e3:.2f} us an iteration; worst "
+            f"residual {line['max_residual_ms'] * 1e3:.2f} us" + ("" if line["fit_ok"] else "; NOT A LINE"))
+
+
 def timed_sim(mesh: str, method: str, iterations: int, device: str):
     """The timed scene at `iterations` (graph on)."""
     cfg = timing_cfg(mesh, method, "geodesic", device, graph=True)
@@ -106,9 +112,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.from_csv:
         for s in split_sweep(args.from_csv):
-            log(f"{s['series']} ({s['method']}, {s['n_vertices']} vertices, iterations {s['iterations']}): fixed "
-                f"{s['fixed_ms']:.4f} ms + {s['per_iteration_ms'] * 1e3:.2f} us an iteration; worst residual "
-                f"{s['max_residual_ms'] * 1e3:.2f} us" + ("" if s["fit_ok"] else "; NOT A LINE"))
+            log(f"{s['series']} ({s['method']}, {s['n_vertices']} vertices, iterations {s['iterations']}): "
+                + line_text(s))
         return 0
     counts = sorted({int(x) for x in args.iterations.split(",")})
     if len(counts) < 2 or counts[0] < 1:
@@ -120,10 +125,8 @@ def main(argv=None) -> int:
             rows += r
             summaries.append(s)
             at10 = s["fixed_ms"] + 10 * s["per_iteration_ms"]
-            log(f"{mesh} ({s['n_vertices']} vertices) {method}: fixed {s['fixed_ms']:.4f} ms + "
-                f"{s['per_iteration_ms'] * 1e3:.2f} us an iteration (at 10: {100 * s['fixed_ms'] / at10:.0f}% "
-                f"fixed); worst residual {s['max_residual_ms'] * 1e3:.2f} us"
-                + ("" if s["fit_ok"] else "; NOT A LINE"))
+            log(f"{mesh} ({s['n_vertices']} vertices) {method}: {line_text(s)}; at 10 iterations "
+                f"{100 * s['fixed_ms'] / at10:.0f}% fixed")
             for row in r:
                 log(f"    {row['iterations']:>3} iterations: {row['ms_frame']:.4f} ms (line {row['ms_line']:.4f})")
     meta = metadata(args.device, False)
