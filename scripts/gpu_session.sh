@@ -17,6 +17,9 @@ OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 # ../shared does not travel: the real meshes come in .baselines/meshes
 [ -d ../shared/meshes ] || { mkdir -p ../shared && ln -sfn "$PWD/.baselines/meshes" ../shared/meshes; }
 nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv > "$OUT/gpu.txt" 2>&1
+# bench.frame_split at 2.6k and 100k, both methods (the profile stage's part and the split stage)
+split_small() { timeout ${PROF_S:-200} python3 -m bench.frame_split --meshes icosphere:4,sphere:100000 \
+  --methods jacobi,gauss_seidel --iterations 1,5,10,20 --no-charts --out "$1"; }
 for stage in "$@"; do
   start=$(date +%s)
   case "$stage" in
@@ -31,14 +34,12 @@ for stage in "$@"; do
       { timeout ${PROF_S:-200} python3 -m bench.kernel_profile --meshes icosphere:4,sphere:100000 --out "$OUT/prof"
         timeout ${PROF_S:-200} python3 -m bench.kernel_profile --meshes sphere:1000000 --methods jacobi:fused,gauss_seidel \
           --out "$OUT/prof1m"
-        timeout ${PROF_S:-200} python3 -m bench.frame_split --meshes icosphere:4,sphere:100000 --methods jacobi,gauss_seidel \
-          --no-charts --out "$OUT/split"
+        split_small "$OUT/split"
         timeout ${PROF_S:-200} python3 -m bench.frame_split --meshes sphere:1000000 --iterations 1,5,10,20 --rounds 1 \
           --no-charts --out "$OUT/split1m"; } > "$OUT/profile.log" 2>&1
       tar -C "$OUT" -czf "$OUT/profile.tgz" prof prof1m split split1m profile.log && rm -rf "$OUT/prof" "$OUT/prof1m" "$OUT/split" "$OUT/split1m" ;;
     split)
-      timeout ${PROF_S:-200} python3 -m bench.frame_split --meshes icosphere:4,sphere:100000 --methods jacobi,gauss_seidel \
-        --iterations 1,5,10,20 --no-charts --out "$OUT/split" > "$OUT/split.log" 2>&1
+      split_small "$OUT/split" > "$OUT/split.log" 2>&1
       tar -C "$OUT" -czf "$OUT/split.tgz" split split.log && rm -rf "$OUT/split" ;;
     stability)
       timeout ${STAB_S:-560} python3 -m bench.stability --device cuda --quick --jobs ${STAB_JOBS:-8} --no-charts --out "$OUT/stab" \
