@@ -16,7 +16,6 @@ that meets the tolerance on the held-out scene (the oracle)? Writes auto_eval_<d
 """
 from __future__ import annotations
 
-import argparse
 import contextlib
 import json
 import math
@@ -26,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from . import accuracy
-from .common import REPO, log, metadata, print_table, write_csv, write_json
+from .common import REPO, bench_parser, log, metadata, print_table, write_csv, write_json
 
 # (error tolerance, frame budget ms, shape needed: shell only)
 CASES = [(0.1, 16.0, False), (0.3, 16.0, False), (0.3, 5.0, False), (0.5, 2.0, False),
@@ -51,10 +50,7 @@ def held_out_scene():
 def main(argv=None) -> int:
     from solver.auto import choose, load_table
 
-    ap = argparse.ArgumentParser(prog="python -m bench.auto_eval", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--out", default=str(REPO / "bench" / "results"))
+    ap = bench_parser("auto_eval", __doc__, device="cpu")
     args = ap.parse_args(argv)
     import warp as wp
 

@@ -10,10 +10,9 @@ into the consumers against condensed first (sim.fold_volume_sums, on up to solve
 """
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
-from .common import REPO, log, make_sim, metadata, print_table, write_csv, write_json
+from .common import bench_parser, log, make_sim, metadata, print_table, write_csv, write_json
 from .scaling import steady_scene
 from .scenes import timing_cfg
 
@@ -76,12 +75,8 @@ def wp_is_cuda(device: str) -> bool:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bench.block_crossover", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--device", default="cuda")
-    ap.add_argument("--meshes", default=MESHES)
+    ap = bench_parser("block_crossover", __doc__, device="cuda", meshes=MESHES)
     ap.add_argument("--frames", type=int, default=300)
-    ap.add_argument("--out", default=str(REPO / "bench" / "results"))
     ap.add_argument("--default-path", action="store_true",
                     help="time only the default path of each mesh (a short scaling table)")
     ap.add_argument("--block-max", type=int, default=None, help="solver.block_loop_max_vertices for --default-path")

@@ -7,11 +7,10 @@ memory, and reads each compiled kernel's registers and local (spill) bytes from 
 """
 from __future__ import annotations
 
-import argparse
 import ctypes
 from pathlib import Path
 
-from .common import REPO, init_cuda_only, log, make_sim, metadata, print_table, write_csv, write_json
+from .common import bench_parser, init_cuda_only, log, make_sim, metadata, print_table, write_csv, write_json
 from .scaling import steady_scene
 from .scenes import timing_cfg
 
@@ -74,12 +73,8 @@ def measure(mesh: str, method: str, device: str, frames: int) -> list[dict]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bench.block_width", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--device", default="cuda")
-    ap.add_argument("--meshes", default="icosphere:3,icosphere:4")
+    ap = bench_parser("block_width", __doc__, device="cuda", meshes="icosphere:3,icosphere:4")
     ap.add_argument("--frames", type=int, default=200)
-    ap.add_argument("--out", default=str(REPO / "bench" / "results"))
     args = ap.parse_args(argv)
     if not init_cuda_only(args.device, "block_width", "block widths and registers are a GPU question"):
         return 1

@@ -6,6 +6,7 @@ PNGs in a footer line.
 """
 from __future__ import annotations
 
+import argparse
 import csv
 import datetime as _dt
 import importlib.util
@@ -203,6 +204,27 @@ def print_table(rows: list[dict], cols: list[str], title: str = "") -> None:
     print("  ".join(c.rjust(w) for c, w in zip(cols, widths)), flush=True)
     for row in cells:
         print("  ".join(c.rjust(w) for c, w in zip(row, widths)), flush=True)
+
+
+# ---- command line -----------------------------------------------------------------------------
+RESULTS = REPO / "bench" / "results"
+
+
+def bench_parser(module: str, doc: str, device: str = "cuda", meshes: str | None = None, out: bool = True,
+                 device_help: str = "cpu | cuda | cuda:N") -> argparse.ArgumentParser:
+    """The parser every bench starts from: `python -m bench.<module>` with the module doc as its
+    help, --device (default `device`), --meshes when the bench takes a mesh list (comma-separated
+    specs: icosphere:N, sphere:N or a path) and --out (default bench/results in this checkout,
+    wherever it is run from)."""
+    ap = argparse.ArgumentParser(prog=f"python -m bench.{module}", description=doc,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", default=device, help=device_help)
+    if meshes is not None:
+        ap.add_argument("--meshes", default=meshes,
+                        help="comma-separated mesh specs (icosphere:N, sphere:N, a path)")
+    if out:
+        ap.add_argument("--out", default=str(RESULTS), help="results folder")
+    return ap
 
 
 # ---- sims -------------------------------------------------------------------------------------

@@ -2,7 +2,6 @@
 whose deformation matters (balloon dog, spiky star) and on the round balloon for contrast.
     python -m bench.fidelity_compare [--device cpu] [--out bench/results]
 """
-import argparse
 import json
 import time
 from pathlib import Path
@@ -10,6 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from solver import SimConfig, make_simulator
+
+from .common import bench_parser
 
 MESHES = Path(__file__).resolve().parents[1] / "meshes"
 SCENES = {"round": "round_640.obj", "dog": "dog_940.obj", "star": "star_640.obj"}
@@ -38,9 +39,7 @@ def run(mesh: str, fidelity: str, device: str, seconds: float = 6.0):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--out", default="bench/results")
+    ap = bench_parser("fidelity_compare", __doc__, device="cpu")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

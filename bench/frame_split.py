@@ -20,13 +20,12 @@ so in `fit_ok`.
 """
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
 import numpy as np
 
-from .common import REPO, log, make_sim, metadata, write_csv, write_json
+from .common import bench_parser, log, make_sim, metadata, write_csv, write_json
 from .scaling import steady_scene
 from .scenes import timing_cfg
 
@@ -98,15 +97,11 @@ def split_sweep(path: Path) -> list[dict]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bench.frame_split", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--device", default="cuda")
-    ap.add_argument("--meshes", default="icosphere:4,sphere:100000")
+    ap = bench_parser("frame_split", __doc__, device="cuda", meshes="icosphere:4,sphere:100000")
     ap.add_argument("--methods", default="jacobi")
     ap.add_argument("--iterations", default="1,2,5,10,20")
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--rounds", type=int, default=2)
-    ap.add_argument("--out", default=str(REPO / "bench" / "results"))
     ap.add_argument("--no-charts", action="store_true", help="write CSV/JSON only")
     ap.add_argument("--from-csv", type=Path, help="fit a speed/accuracy sweep's frame times instead of running")
     args = ap.parse_args(argv)

@@ -9,11 +9,10 @@ Writes kernel_profile_<device>.json / .csv. CUDA only (CPU kernels have no devic
 """
 from __future__ import annotations
 
-import argparse
 from collections import defaultdict
 from pathlib import Path
 
-from .common import REPO, init_cuda_only, log, make_sim, metadata, write_csv, write_json
+from .common import bench_parser, init_cuda_only, log, make_sim, metadata, write_csv, write_json
 from .scaling import steady_scene
 from .scenes import timing_cfg
 
@@ -54,12 +53,8 @@ def profile(mesh: str, method: str, fused: bool, device: str, frames: int = 20) 
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bench.kernel_profile", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--device", default="cuda")
-    ap.add_argument("--meshes", default="icosphere:4,sphere:100000,sphere:1000000")
+    ap = bench_parser("kernel_profile", __doc__, device="cuda", meshes="icosphere:4,sphere:100000,sphere:1000000")
     ap.add_argument("--methods", default="jacobi:fused,jacobi,gauss_seidel")
-    ap.add_argument("--out", default=str(REPO / "bench" / "results"))
     args = ap.parse_args(argv)
     if not init_cuda_only(args.device, "kernel_profile", "no device timer on the CPU"):
         return 1

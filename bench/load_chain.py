@@ -45,7 +45,6 @@ split pass up to 50k vertices (constraints.project_springs_split).
 """
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -53,7 +52,7 @@ import warp as wp
 
 from solver.approx import sqrt_approx
 
-from .common import REPO, log, make_sim, metadata, write_json
+from .common import bench_parser, log, make_sim, metadata, write_json
 from .scenes import timing_cfg
 from .spring_variants import (graph_time, pass_kernel, plain_pass, plain_spring, plain_springs, plain_vertex,
                               spring_loop)
@@ -250,11 +249,7 @@ def measure(mesh: str, device: str) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bench.load_chain", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--device", default="cuda")
-    ap.add_argument("--meshes", default="icosphere:4,icosphere:5,sphere:100000,sphere:1000000")
-    ap.add_argument("--out", default=str(REPO / "bench" / "results"))
+    ap = bench_parser("load_chain", __doc__, device="cuda", meshes="icosphere:4,icosphere:5,sphere:100000,sphere:1000000")
     args = ap.parse_args(argv)
     wp.config.quiet = True
     wp.init()

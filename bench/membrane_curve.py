@@ -5,7 +5,6 @@ fraction of the moles per second, damping on) and dP is read against the stretch
 lambda = (V / V0)^(1/3). Reference: dP = (2 mu H0 / R0)(1/l - 1/l^7)(1 + alpha l^2).
     python -m bench.membrane_curve [--device cpu] [--subdivisions 2 3] [--out bench/results]
 """
-import argparse
 import json
 import time
 from pathlib import Path
@@ -13,6 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from solver import BalloonSim, SimConfig
+
+from .common import bench_parser
 
 MU, H0, R0 = 3.0e5, 2.0e-4, 0.06
 
@@ -57,10 +58,8 @@ def summarise(rows, r0):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--device", default="cpu")
+    ap = bench_parser("membrane_curve", __doc__, device="cpu")
     ap.add_argument("--subdivisions", type=int, nargs="+", default=[2, 3])
-    ap.add_argument("--out", default="bench/results")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -21,7 +21,6 @@ Needs sfepy (pip install sfepy==2026.3); ~10 s for the FEM, ~30 s / ~65 s for ic
 """
 from __future__ import annotations
 
-import argparse
 import contextlib
 import io
 import os
@@ -32,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import log, meta_line, metadata, write_json
+from .common import bench_parser, log, meta_line, metadata, write_json
 from .membrane_curve import H0, MU, R0, inflation_curve, rivlin, summarise
 
 EXAMPLE_SOLID_MU, EXAMPLE_MEMBRANE_STIFFNESS = 50.0, 3e5 * 1e-2 / 1.0  # balloon.py: solid mu, a1 h0 / r0
@@ -182,13 +181,11 @@ def compare(fem_lam, fem_dp, r0_fem, ours: dict):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--device", default="cpu", help="device for our solver (the FEM runs on the CPU)")
+    ap = bench_parser("membrane_fem", __doc__, device="cpu", device_help="device for our solver (the FEM runs on the CPU)")
     ap.add_argument("--subdivisions", type=int, nargs="*", default=[2, 3], help="our icospheres (none: FEM only)")
     ap.add_argument("--lam-max", type=float, default=4.0)
     ap.add_argument("--rate", type=float, default=0.4, help="our inflow, fraction of the moles per second")
     ap.add_argument("--fem-steps", type=int, default=61, help="FEM steps from lambda 1 to lam-max")
-    ap.add_argument("--out", default="bench/results")
     ap.add_argument("--verbose", action="store_true", help="show sfepy's own output")
     args = ap.parse_args(argv)
     out = Path(args.out)

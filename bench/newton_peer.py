@@ -17,13 +17,13 @@ minute at 1M vertices); `add_springs` below fills the same builder lists from Nu
 """
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
 import numpy as np
 
-from .common import REPO, has_module, load_mesh_cached, log, make_sim, metadata, print_table, write_csv, write_json
+from .common import (REPO, bench_parser, has_module, load_mesh_cached, log, make_sim, metadata, print_table, write_csv,
+                     write_json)
 from .scaling import steady_scene
 from .scenes import SIZE, TIMING_ITERATIONS, timing_cfg
 
@@ -159,10 +159,7 @@ def peer_rows(meshes: list[str], device: str, frames: int, rounds: int = 3, allo
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bench.newton_peer", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--device", default="cuda")
-    ap.add_argument("--meshes", default=MESHES, help="comma-separated mesh specs (icosphere:N, sphere:N, a path)")
+    ap = bench_parser("newton_peer", __doc__, device="cuda", meshes=MESHES, out=False)
     ap.add_argument("--methods", default="jacobi,gauss_seidel")
     ap.add_argument("--frames", type=int, default=None, help="frames a round, each side (200 on CUDA, 20 on the CPU)")
     ap.add_argument("--rounds", type=int, default=3)

@@ -19,13 +19,12 @@ arithmetic: outputs are checked bit for bit against the uncapped kernel), timed 
 """
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
 import warp as wp
 
-from .common import REPO, init_cuda_only, log, make_sim, metadata, write_json
+from .common import bench_parser, init_cuda_only, log, make_sim, metadata, write_json
 from .scaling import steady_scene
 from .scenes import timing_cfg
 from .spring_variants import graph_time
@@ -134,13 +133,9 @@ def frame_rows(mesh: str, device: str, table: dict, rounds: int, frames: int) ->
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bench.occupancy", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--device", default="cuda")
-    ap.add_argument("--meshes", default="icosphere:4,sphere:100000,sphere:1000000")
+    ap = bench_parser("occupancy", __doc__, device="cuda", meshes="icosphere:4,sphere:100000,sphere:1000000")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--frames", type=int, default=200)
-    ap.add_argument("--out", default=str(REPO / "bench" / "results"))
     args = ap.parse_args(argv)
     if not init_cuda_only(args.device, "occupancy", "launch bounds and graphs are CUDA's"):
         return 1

@@ -11,13 +11,12 @@ the cost per frame. test/test_solver_shape.py asserts on the same measurement (r
 """
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
 import numpy as np
 
-from .common import REPO, log, make_sim, metadata, write_csv, write_json
+from .common import bench_parser, log, make_sim, metadata, write_csv, write_json
 
 G = 9.80665
 FREQUENCIES = (0.0, 10.0, 20.0, 40.0, 80.0)
@@ -49,9 +48,7 @@ def rise(device: str, shape_frequency: float, substeps: int = 4, iterations: int
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--out", default=str(REPO / "bench" / "results"))
+    ap = bench_parser("shape_spring", __doc__, device="cpu")
     args = ap.parse_args(argv)
     meta = metadata(args.device, False)
     ref = rise(args.device, 0.0, 32, 40)

@@ -24,7 +24,6 @@ slower on an H200 (a frame at 100k: 0.63 against 0.50 ms) and was taken out.
 """
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
@@ -33,7 +32,7 @@ import warp as wp
 
 from solver.reduce import sum_partials
 
-from .common import REPO, init_cuda_only, log, make_sim, metadata, write_json
+from .common import bench_parser, init_cuda_only, log, make_sim, metadata, write_json
 from .scenes import timing_cfg
 
 
@@ -363,11 +362,7 @@ def measure(mesh: str, device: str) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bench.spring_variants", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--device", default="cuda")
-    ap.add_argument("--meshes", default="icosphere:4,sphere:100000,sphere:1000000")
-    ap.add_argument("--out", default=str(REPO / "bench" / "results"))
+    ap = bench_parser("spring_variants", __doc__, device="cuda", meshes="icosphere:4,sphere:100000,sphere:1000000")
     args = ap.parse_args(argv)
     if not init_cuda_only(args.device, "spring_variants", "graphs"):
         return 1

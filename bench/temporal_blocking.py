@@ -34,14 +34,12 @@ Not the solver: no volume, forces or rotation (what `bench.spring_variants` is t
 """
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 import warp as wp
 
 from solver.mesh import shell_springs
 
-from .common import log
+from .common import bench_parser, log
 
 B = 256  # vertices (= threads) a patch, unless a Problem is given another
 MAX_THREADS = 1024  # a block's threads at most: a larger patch gives each thread several vertices
@@ -526,10 +524,7 @@ def probe_grid(spec: str, args) -> list[dict]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bench.temporal_blocking", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--meshes", default="sphere:100000,sphere:1000000")
+    ap = bench_parser("temporal_blocking", __doc__, device="cpu", meshes="sphere:100000,sphere:1000000", out=False)
     ap.add_argument("--k", default="1,2,5")
     ap.add_argument("--iterations", type=int, default=10)
     ap.add_argument("--patch", default="128,256",
