@@ -212,7 +212,7 @@ RESULTS = REPO / "bench" / "results"
 
 def bench_parser(module: str, doc: str, device: str = "cuda", meshes: str | None = None, out: bool = True,
                  device_help: str = "cpu | cuda | cuda:N") -> argparse.ArgumentParser:
-    """The parser every bench starts from: `python -m bench.<module>` with the module doc as its
+    """The parser most benches start from: `python -m bench.<module>` with the module doc as its
     help, --device (default `device`), --meshes when the bench takes a mesh list (comma-separated
     specs: icosphere:N, sphere:N or a path) and --out (default bench/results in this checkout,
     wherever it is run from)."""
