@@ -6,7 +6,10 @@
 #   profile    python -m bench.kernel_profile (each kernel's device time per frame) and bench.frame_split
 #              (fixed + per-iteration cost from graph frame times) -> $OUT/profile.tgz
 #   split      bench.frame_split at 2.6k and 100k only (jacobi, gauss_seidel) -> $OUT/split.tgz: the profile's newest
-#              part for a short budget (`tests split` fits in ~200 s after the install)
+#              part for a short budget (`tests split` took 78 s with the install on an H100, session 22)
+#   kprof / kprof1m / split1m   the rest of the profile stage one piece a stage (the kernel profile at 2.6k + 100k,
+#              at 1M, the frame split at 1M), each its own tarball, for calls kept short: a machine taken back
+#              mid-call returns nothing of that call
 #   stability  python -m bench.stability --device cuda --quick --jobs N -> $OUT/stability.tgz (H200: 137 s with 8 jobs)
 # Limits (s) and knobs from the environment: TEST_S, BENCH_S, BENCH_PART, BENCH_MIN, STAB_S, STAB_JOBS;
 # pass BENCH_COMMIT=<sha of this checkout> too: the device copy's .git can be stale.
@@ -17,9 +20,16 @@ OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 # ../shared does not travel: the real meshes come in .baselines/meshes
 [ -d ../shared/meshes ] || { mkdir -p ../shared && ln -sfn "$PWD/.baselines/meshes" ../shared/meshes; }
 nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv > "$OUT/gpu.txt" 2>&1
-# bench.frame_split at 2.6k and 100k, both methods (the profile stage's part and the split stage)
+# the profile stage's four pieces, each also a stage of its own (split: the frame split at 2.6k and 100k, both methods)
 split_small() { timeout ${PROF_S:-200} python3 -m bench.frame_split --meshes icosphere:4,sphere:100000 \
   --methods jacobi,gauss_seidel --iterations 1,5,10,20 --no-charts --out "$1"; }
+kprof_small() { timeout ${PROF_S:-200} python3 -m bench.kernel_profile --meshes icosphere:4,sphere:100000 --out "$1"; }
+kprof_1m() { timeout ${PROF_S:-200} python3 -m bench.kernel_profile --meshes sphere:1000000 --methods jacobi:fused,gauss_seidel \
+  --out "$1"; }
+split_1m() { timeout ${PROF_S:-200} python3 -m bench.frame_split --meshes sphere:1000000 --iterations 1,5,10,20 --rounds 1 \
+  --no-charts --out "$1"; }
+# one stage's tarball $OUT/<name>.tgz of its folder and log (both then removed: $OUT brings back 8 files at most)
+pack() { tar -C "$OUT" -czf "$OUT/$1.tgz" "$1" "$1.log" && rm -rf "$OUT/$1" "$OUT/$1.log"; }
 for stage in "$@"; do
   start=$(date +%s)
   case "$stage" in
@@ -31,16 +41,13 @@ for stage in "$@"; do
         --out "$OUT/results" > "$OUT/bench.log" 2>&1
       tar -C "$OUT" -czf "$OUT/bench.tgz" results bench.log && rm -rf "$OUT/results" ;;
     profile)
-      { timeout ${PROF_S:-200} python3 -m bench.kernel_profile --meshes icosphere:4,sphere:100000 --out "$OUT/prof"
-        timeout ${PROF_S:-200} python3 -m bench.kernel_profile --meshes sphere:1000000 --methods jacobi:fused,gauss_seidel \
-          --out "$OUT/prof1m"
-        split_small "$OUT/split"
-        timeout ${PROF_S:-200} python3 -m bench.frame_split --meshes sphere:1000000 --iterations 1,5,10,20 --rounds 1 \
-          --no-charts --out "$OUT/split1m"; } > "$OUT/profile.log" 2>&1
+      { kprof_small "$OUT/prof"; kprof_1m "$OUT/prof1m"; split_small "$OUT/split"; split_1m "$OUT/split1m"; } \
+        > "$OUT/profile.log" 2>&1
       tar -C "$OUT" -czf "$OUT/profile.tgz" prof prof1m split split1m profile.log && rm -rf "$OUT/prof" "$OUT/prof1m" "$OUT/split" "$OUT/split1m" ;;
-    split)
-      split_small "$OUT/split" > "$OUT/split.log" 2>&1
-      tar -C "$OUT" -czf "$OUT/split.tgz" split split.log && rm -rf "$OUT/split" ;;
+    split) split_small "$OUT/split" > "$OUT/split.log" 2>&1; pack split ;;
+    kprof) kprof_small "$OUT/kprof" > "$OUT/kprof.log" 2>&1; pack kprof ;;
+    kprof1m) kprof_1m "$OUT/kprof1m" > "$OUT/kprof1m.log" 2>&1; pack kprof1m ;;
+    split1m) split_1m "$OUT/split1m" > "$OUT/split1m.log" 2>&1; pack split1m ;;
     stability)
       timeout ${STAB_S:-560} python3 -m bench.stability --device cuda --quick --jobs ${STAB_JOBS:-8} --no-charts --out "$OUT/stab" \
         > "$OUT/stability.log" 2>&1
