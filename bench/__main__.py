@@ -8,7 +8,7 @@ import os
 import sys
 from pathlib import Path
 
-from .common import REPO, Budget, ensure_baselines, log, metadata
+from .common import RESULTS, Budget, ensure_baselines, log, metadata
 
 
 class Context:
@@ -32,7 +32,7 @@ def main(argv=None) -> int:
     ap.add_argument("dir", nargs="?", help="chart: folder with the JSON results (default bench/results)")
     ap.add_argument("--device", default="cpu", help="cpu | cuda | cuda:N")
     ap.add_argument("--quick", action="store_true", help="fewer sizes/frames/sweep points (CPU: minutes)")
-    ap.add_argument("--out", default=str(REPO / "bench" / "results"))
+    ap.add_argument("--out", default=str(RESULTS))
     ap.add_argument("--budget-min", type=float, default=None,
                     help="wall-clock budget in minutes; optional points are skipped to stay inside it "
                          "(default for 'all': 7 on cuda, 4.5 on cpu --quick, none otherwise)")

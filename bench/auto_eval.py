@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from . import accuracy
-from .common import REPO, bench_parser, log, metadata, print_table, write_csv, write_json
+from .common import REPO, RESULTS, bench_parser, log, metadata, print_table, write_csv, write_json
 
 # (error tolerance, frame budget ms, shape needed: shell only)
 CASES = [(0.1, 16.0, False), (0.3, 16.0, False), (0.3, 5.0, False), (0.5, 2.0, False),
@@ -58,9 +58,9 @@ def main(argv=None) -> int:
     wp.init()
     out = Path(args.out)
     meta = metadata(args.device, False)
-    table_path = REPO / "bench" / "results" / f"speed_accuracy_{meta['device_tag']}.csv"
+    table_path = RESULTS / f"speed_accuracy_{meta['device_tag']}.csv"
     rows, table_meta = load_table(table_path)
-    ref_cfg = json.loads((REPO / "bench" / "results" / f"accuracy_{meta['device_tag']}.json").read_text())["reference"]
+    ref_cfg = json.loads((RESULTS / f"accuracy_{meta['device_tag']}.json").read_text())["reference"]
     log(f"auto held-out evaluation on {meta['device_name']}: {len(rows)} table settings, reference "
         f"icosphere:{ref_cfg['subdiv']} {ref_cfg['method']} {ref_cfg['substeps']} x {ref_cfg['iterations']}")
     with held_out_scene():

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import REPO, load_mesh_cached, log, make_sim, metadata, print_table, write_csv, write_json
+from .common import REPO, RESULTS, load_mesh_cached, log, make_sim, metadata, print_table, write_csv, write_json
 from .scaling import steady_scene
 from .scenes import SIZE, timing_cfg
 
@@ -146,7 +146,7 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=0, help="frames per sim (0: ~4 s of the one-thread sim)")
     ap.add_argument("--shared", default="icosphere:4,icosphere:5",
                     help="meshes for the two-process runs ('' = none)")
-    ap.add_argument("--out", default=str(REPO / "bench" / "results"))
+    ap.add_argument("--out", default=str(RESULTS))
     ap.add_argument("--worker", nargs=4, metavar=("MESH", "METHOD", "THREADS", "SECONDS"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import (REPO, bench_parser, has_module, load_mesh_cached, log, make_sim, metadata, print_table, write_csv,
+from .common import (RESULTS, bench_parser, has_module, load_mesh_cached, log, make_sim, metadata, print_table, write_csv,
                      write_json)
 from .scaling import steady_scene
 from .scenes import SIZE, TIMING_ITERATIONS, timing_cfg
@@ -163,7 +163,7 @@ def main(argv=None) -> int:
     ap.add_argument("--methods", default="jacobi,gauss_seidel")
     ap.add_argument("--frames", type=int, default=None, help="frames a round, each side (200 on CUDA, 20 on the CPU)")
     ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--out", type=Path, default=REPO / "bench" / "results")
+    ap.add_argument("--out", type=Path, default=RESULTS)
     a = ap.parse_args(argv)
     bad = sorted(set(a.methods.split(",")) - {"jacobi", "gauss_seidel"})
     if bad:

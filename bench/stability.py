@@ -66,7 +66,7 @@ import numpy as np
 
 from solver.config import PBD_LIMIT
 
-from .common import REPO, log, meta_line, metadata, still_air, write_csv, write_json
+from .common import REPO, RESULTS, log, meta_line, metadata, still_air, write_csv, write_json
 
 # ---- tolerances (see the module docstring) ------------------------------------------------------
 TOL_STRAIN = 0.10  # final max edge strain above this: degraded
@@ -1273,7 +1273,7 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cpu", help="cpu | cuda | cuda:N")
     ap.add_argument("--quick", action="store_true", help="coarser sweeps, 5 min long run (CPU: ~6 min)")
-    ap.add_argument("--out", default=str(REPO / "bench" / "results"))
+    ap.add_argument("--out", default=str(RESULTS))
     ap.add_argument("--jobs", type=int, default=None, help="worker processes (default: 2 on cpu, 1 on cuda)")
     ap.add_argument("--axes", default=None, help="comma list to run only some axes (e.g. map,iterations)")
     ap.add_argument("--no-charts", action="store_true")
