@@ -28,8 +28,9 @@ kprof_1m() { timeout ${PROF_S:-200} python3 -m bench.kernel_profile --meshes sph
   --out "$1"; }
 split_1m() { timeout ${PROF_S:-200} python3 -m bench.frame_split --meshes sphere:1000000 --iterations 1,5,10,20 --rounds 1 \
   --no-charts --out "$1"; }
-# one stage's tarball $OUT/<name>.tgz of its folder and log (both then removed: $OUT brings back 8 files at most)
-pack() { tar -C "$OUT" -czf "$OUT/$1.tgz" "$1" "$1.log" && rm -rf "$OUT/$1" "$OUT/$1.log"; }
+# packed NAME FN: FN writes into $OUT/NAME, logging to $OUT/NAME.log; both then go into $OUT/NAME.tgz and are
+# removed ($OUT brings back 8 files at most)
+packed() { "$2" "$OUT/$1" > "$OUT/$1.log" 2>&1; tar -C "$OUT" -czf "$OUT/$1.tgz" "$1" "$1.log" && rm -rf "$OUT/$1" "$OUT/$1.log"; }
 for stage in "$@"; do
   start=$(date +%s)
   case "$stage" in
@@ -44,10 +45,10 @@ for stage in "$@"; do
       { kprof_small "$OUT/prof"; kprof_1m "$OUT/prof1m"; split_small "$OUT/split"; split_1m "$OUT/split1m"; } \
         > "$OUT/profile.log" 2>&1
       tar -C "$OUT" -czf "$OUT/profile.tgz" prof prof1m split split1m profile.log && rm -rf "$OUT/prof" "$OUT/prof1m" "$OUT/split" "$OUT/split1m" ;;
-    split) split_small "$OUT/split" > "$OUT/split.log" 2>&1; pack split ;;
-    kprof) kprof_small "$OUT/kprof" > "$OUT/kprof.log" 2>&1; pack kprof ;;
-    kprof1m) kprof_1m "$OUT/kprof1m" > "$OUT/kprof1m.log" 2>&1; pack kprof1m ;;
-    split1m) split_1m "$OUT/split1m" > "$OUT/split1m.log" 2>&1; pack split1m ;;
+    split) packed split split_small ;;
+    kprof) packed kprof kprof_small ;;
+    kprof1m) packed kprof1m kprof_1m ;;
+    split1m) packed split1m split_1m ;;
     stability)
       timeout ${STAB_S:-560} python3 -m bench.stability --device cuda --quick --jobs ${STAB_JOBS:-8} --no-charts --out "$OUT/stab" \
         > "$OUT/stability.log" 2>&1
