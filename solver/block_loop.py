@@ -26,7 +26,7 @@ solver.block_loop_max_vertices (H100 at 642: 0.317 against 0.495 ms), and always
 import warp as wp
 
 from .constraints import area_floor_vertex, jacobi_vertex, project_spring, volume_dlambda, volume_terms
-from .forces import force_vertex, surface_vertex
+from .forces import force_vertex, surface_vertex, vertex_normal
 from .gas import finish_gas, gas_update
 from .reduce import lane_share
 from .rotation import finish_vertex, predict_vertex, rigid_update
@@ -329,10 +329,12 @@ def _substep_kernel(block_sums: bool):
         lane = team.lane_base + lane_in_launch
         n = x.shape[0]
         ctl = control[0]
+        o = ctl.outlet_vertex
+        n_exit = vertex_normal(o, x, face_offsets, face_pair)  # once a lane (10k on one CPU thread: 0.8 -> 0.46 ms)
         r = lane_span(0, n, lane, team)
         i = r[0]
         while i < r[1]:
-            surface_vertex(face_offsets, face_pair, geodesic_factor, ctl.outlet_vertex, x, normal, weight_columns,
+            surface_vertex(face_offsets, face_pair, geodesic_factor, o, n_exit, x, normal, weight_columns,
                            outlet_frame, i)
             i += r[2]
         block_barrier(team)

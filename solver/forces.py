@@ -28,12 +28,12 @@ def vertex_normal(i: int, x: wp.array(dtype=wp.vec3), face_offsets: wp.array(dty
 
 @wp.func
 def surface_vertex(face_offsets: wp.array(dtype=int), face_pair: wp.array(dtype=wp.vec2i),
-                   geodesic_factor: wp.array(dtype=float), o: int, x: wp.array(dtype=wp.vec3),
+                   geodesic_factor: wp.array(dtype=float), o: int, n_exit: wp.vec3, x: wp.array(dtype=wp.vec3),
                    normal: wp.array(dtype=wp.vec3), weight_columns: wp.array2d(dtype=wp.float64),
                    outlet_frame: wp.array(dtype=wp.vec3d), i: int):
-    """Vertex i's normal and reaction weight; the outlet vertex (o) also writes the outlet frame."""
+    """Vertex i's normal and reaction weight; the outlet vertex (o, its normal n_exit: the caller
+    forms it once a thread, not once a vertex) also writes the outlet frame."""
     n_i = vertex_normal(i, x, face_offsets, face_pair)
-    n_exit = vertex_normal(o, x, face_offsets, face_pair)
     normal[i] = n_i
     # Geodesic weight (METHOD.md §6): near the outlet and facing the same way as it.
     weight_columns[0, i] = wp.float64(geodesic_factor[i] * wp.max(0.0, wp.dot(n_i, n_exit)))
@@ -57,8 +57,9 @@ def surface_pass(
     weight_columns: wp.array2d(dtype=wp.float64),  # (1, N) reaction weight per vertex
     outlet_frame: wp.array(dtype=wp.vec3d),
 ):
-    surface_vertex(face_offsets, face_pair, geodesic_factor, control[0].outlet_vertex, x, normal, weight_columns,
-                   outlet_frame, wp.tid())
+    o = control[0].outlet_vertex
+    surface_vertex(face_offsets, face_pair, geodesic_factor, o, vertex_normal(o, x, face_offsets, face_pair), x, normal,
+                   weight_columns, outlet_frame, wp.tid())
 
 
 @wp.kernel
@@ -84,8 +85,9 @@ def surface_pass_partials(
     i = blk * width + lane
     w = wp.float64(0.0)
     if i < x.shape[0]:
-        surface_vertex(face_offsets, face_pair, geodesic_factor, control[0].outlet_vertex, x, normal, weight_columns,
-                       outlet_frame, i)
+        o = control[0].outlet_vertex
+        surface_vertex(face_offsets, face_pair, geodesic_factor, o, vertex_normal(o, x, face_offsets, face_pair), x,
+                       normal, weight_columns, outlet_frame, i)
         w = weight_columns[0, i]
     block_partial(w, 0, blk, lane, partials)
 
