@@ -6,12 +6,14 @@ same bit for bit on every run.
 import warp as wp
 
 from . import membrane
-from .approx import length_approx
+from .approx import sqrt_approx
 from .reduce import block_partial
 from .types import REACTION_GEODESIC, Body, Control, Params
 
 # forward only: nothing differentiates through the solver (halves the kernels' compile time)
 wp.set_module_options({"enable_backward": False})
+
+THIRD = wp.constant(1.0 / 3.0)  # each corner's share of a face
 
 
 @wp.func
@@ -113,31 +115,31 @@ def force_vertex_moments(params: Params, dt: float, mass_rest: wp.array(dtype=fl
             jk = face_pair[s]
             f += membrane.corner_force(params, x[i], x[jk[0]], x[jk[1]], corner_dm_inv[s], corner_area0[s])
 
-    # Drag: each face meeting the flow resists with its projected area (sum = frontal area).
+    # Drag: each face meeting the flow resists with its projected area (sum = frontal area), a
+    # third of it on each corner. With a = the face's area vector (|a| = area) and vf its velocity
+    # through the air: projected area x speed = a . vf, so the pressure drag 1/2 rho Cd (a . vf) vf
+    # needs no |vf|; the skin friction 1/2 rho Cf |a| |vt| vt (vt: vf's tangential part) takes
+    # one square root, sqrt(|a|^2 |vt|^2). (Before: three square roots and six divisions a corner,
+    # ~80% of the CPU's force pass.)
     xi = x[i]
     com = wp.vec3(b.com)
     omega = wp.vec3(b.omega)
     wind = wp.vec3(c.wind)
-    half_rho_cd = float(wp.float64(0.5) * params.ambient_density * params.drag_coefficient)
-    half_rho_cf = float(wp.float64(0.5) * params.ambient_density * params.skin_friction)
+    third_rho_cd = float(wp.float64(0.5) / wp.float64(3.0) * params.ambient_density * params.drag_coefficient)
+    third_rho_cf = float(wp.float64(0.5) / wp.float64(3.0) * params.ambient_density * params.skin_friction)
     for s in range(face_offsets[i], face_offsets[i + 1]):
         jk = face_pair[s]
         xj = x[jk[0]]
         xk = x[jk[1]]
-        centre = wp.div_approx(xi + xj + xk, 3.0)  # solver.approx: no slow-path calls in the loop
-        vf = wp.div_approx(v[i] + v[jk[0]] + v[jk[1]], 3.0) + wp.cross(omega, centre - com) - wind
-        speed = length_approx(vf)
-        if speed > 0.0:
-            area_normal = 0.5 * wp.cross(xj - xi, xk - xi)  # |.| = area
-            facing = wp.div_approx(wp.dot(area_normal, vf), speed)  # projected area of this face
-            if facing > 0.0:
-                f -= wp.div_approx(half_rho_cd * facing * speed, 3.0) * vf
-            # Skin friction: the tangential flow drags the surface along (what damps spin).
-            area = length_approx(area_normal)
-            if area > 0.0:
-                n = wp.div_approx(area_normal, area)
-                vt = vf - wp.dot(vf, n) * n
-                f -= wp.div_approx(half_rho_cf * area * length_approx(vt), 3.0) * vt
+        centre = (xi + xj + xk) * THIRD
+        vf = (v[i] + v[jk[0]] + v[jk[1]]) * THIRD + wp.cross(omega, centre - com) - wind
+        area_vector = 0.5 * wp.cross(xj - xi, xk - xi)
+        flux = wp.dot(area_vector, vf)  # projected area x speed, > 0 where the face meets the flow
+        f -= (third_rho_cd * wp.max(flux, 0.0)) * vf  # (no branch: half the faces meet the flow)
+        area2 = wp.dot(area_vector, area_vector)
+        if area2 > 0.0:  # skin friction: the tangential flow drags the surface along (what damps spin)
+            vt = vf - wp.div_approx(flux, area2) * area_vector
+            f -= (third_rho_cf * sqrt_approx(area2 * wp.dot(vt, vt))) * vt
 
     # Outlet reaction: translational part spread over vertices, normalised to the jet's total.
     thrust = wp.vec3(b.thrust)

@@ -107,12 +107,12 @@ def test_folding_guard(guards):
         assert folded > 50
 
 
-def smallest_area_ratio(min_area_fraction):
+def smallest_area_ratio(min_area_fraction, iterations):
     """Balloon dog (thin legs): inflate, then a full release at few iterations, no guards; the
     smallest triangle area seen, over its rest area (host, from the vertices)."""
     sim = make_sim(mesh={"path": "meshes/dog_2k5.obj", "size": 0.2},
                    shell={"min_area_fraction": min_area_fraction, "shape_frequency": 0.0},
-                   solver={"iterations": 6, "substeps": 1, "guards": False})
+                   solver={"iterations": iterations, "substeps": 1, "guards": False})
     f = sim.mesh.faces
     area = lambda x: 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)  # noqa: E731
     a0 = area(sim.vertices())
@@ -123,11 +123,13 @@ def smallest_area_ratio(min_area_fraction):
 
 @pytest.mark.parametrize("floor", [0.0, 0.05])
 def test_area_floor(floor):
-    """Without the floor a dog's triangle collapses to well under 1% of its rest area (measured
-    0.27% on the CPU); with shell.min_area_fraction 0.05 none goes below ~0.05 (measured 8.1%,
-    asserted 4%). (At 2 substeps the collapse without the floor was 1.7% on the CPU but 3.6% on
-    an H200, session 5: float order in a chaotic release, too near the floor to tell them apart.)"""
-    worst = smallest_area_ratio(floor)
+    """Without the floor a dog's triangle collapses to ~1% of its rest area or less in one of three
+    releases (4, 5 and 6 iterations); with shell.min_area_fraction 0.05 none goes below ~0.05 in
+    any (measured 8.1-8.6%, asserted 4%). Which release collapses furthest is chaotic: on the
+    CPU 0.60 / 1.74 / 0.27% before the drag's arithmetic was simplified (session 23), 0.82 /
+    1.22 / 3.33% after; at 2 substeps 1.7% on the CPU but 3.6% on an H200 (session 5). So the
+    smallest of the three is asserted, not one release's."""
+    worst = min(smallest_area_ratio(floor, iterations) for iterations in (4, 5, 6))
     if floor == 0.0:
         assert worst < 0.02
     else:
