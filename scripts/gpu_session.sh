@@ -10,6 +10,7 @@
 #   kprof / kprof1m / split1m   the rest of the profile stage one piece a stage (the kernel profile at 2.6k + 100k,
 #              at 1M, the frame split at 1M), each its own tarball, for calls kept short: a machine taken back
 #              mid-call returns nothing of that call
+#   drag       bench.drag_pass at 2.6k / 100k / 1M: the drag's arithmetic now against before session 23 -> $OUT/drag.tgz
 #   stability  python -m bench.stability --device cuda --quick --jobs N -> $OUT/stability.tgz (H200: 137 s with 8 jobs)
 # Limits (s) and knobs from the environment: TEST_S, BENCH_S, BENCH_PART, BENCH_MIN, STAB_S, STAB_JOBS;
 # pass BENCH_COMMIT=<sha of this checkout> too: the device copy's .git can be stale.
@@ -26,6 +27,8 @@ split_small() { timeout ${PROF_S:-200} python3 -m bench.frame_split --meshes ico
 kprof_small() { timeout ${PROF_S:-200} python3 -m bench.kernel_profile --meshes icosphere:4,sphere:100000 --out "$1"; }
 kprof_1m() { timeout ${PROF_S:-200} python3 -m bench.kernel_profile --meshes sphere:1000000 --methods jacobi:fused,gauss_seidel \
   --out "$1"; }
+drag_gpu() { timeout ${PROF_S:-200} python3 -m bench.drag_pass --device cuda --meshes icosphere:4,sphere:100000,sphere:1000000 \
+  --no-charts --out "$1"; }
 split_1m() { timeout ${PROF_S:-200} python3 -m bench.frame_split --meshes sphere:1000000 --iterations 1,5,10,20 --rounds 1 \
   --no-charts --out "$1"; }
 # packed NAME FN: FN writes into $OUT/NAME, logging to $OUT/NAME.log; both then go into $OUT/NAME.tgz and are
@@ -49,6 +52,7 @@ for stage in "$@"; do
     kprof) packed kprof kprof_small ;;
     kprof1m) packed kprof1m kprof_1m ;;
     split1m) packed split1m split_1m ;;
+    drag) packed drag drag_gpu ;;
     stability)
       timeout ${STAB_S:-560} python3 -m bench.stability --device cuda --quick --jobs ${STAB_JOBS:-8} --no-charts --out "$OUT/stab" \
         > "$OUT/stability.log" 2>&1

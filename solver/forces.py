@@ -95,6 +95,37 @@ def surface_pass_partials(
 
 
 @wp.func
+def vertex_drag(params: Params, face_offsets: wp.array(dtype=int), face_pair: wp.array(dtype=wp.vec2i),
+                x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), com: wp.vec3, omega: wp.vec3, wind: wp.vec3,
+                i: int):
+    """Drag and skin friction on vertex i (N): a third of each of its faces' (METHOD.md §4). Each face
+    meeting the flow resists with its projected area (their sum is the frontal area). With a = the
+    face's area vector (|a| = area) and vf its velocity through the air (corners' mean + the spin's
+    omega x (centre - com) - wind): projected area x speed = a . vf, so the pressure drag
+    1/2 rho Cd max(a . vf, 0) vf needs no |vf|; the skin friction 1/2 rho Cf |a| |vt| vt (vt: vf's
+    tangential part) takes one square root, sqrt(|a|^2 |vt|^2). (Before session 23: three square
+    roots and six divisions a corner, ~80% of the CPU's force pass; bench.drag_pass times both.)"""
+    xi = x[i]
+    third_rho_cd = float(wp.float64(0.5) / wp.float64(3.0) * params.ambient_density * params.drag_coefficient)
+    third_rho_cf = float(wp.float64(0.5) / wp.float64(3.0) * params.ambient_density * params.skin_friction)
+    f = wp.vec3(0.0)
+    for s in range(face_offsets[i], face_offsets[i + 1]):
+        jk = face_pair[s]
+        xj = x[jk[0]]
+        xk = x[jk[1]]
+        centre = (xi + xj + xk) * THIRD
+        vf = (v[i] + v[jk[0]] + v[jk[1]]) * THIRD + wp.cross(omega, centre - com) - wind
+        area_vector = 0.5 * wp.cross(xj - xi, xk - xi)
+        flux = wp.dot(area_vector, vf)  # projected area x speed, > 0 where the face meets the flow
+        f -= (third_rho_cd * wp.max(flux, 0.0)) * vf  # (no branch: half the faces meet the flow)
+        area2 = wp.dot(area_vector, area_vector)
+        if area2 > 0.0:  # skin friction: the tangential flow drags the surface along (what damps spin)
+            vt = vf - wp.div_approx(flux, area2) * area_vector
+            f -= (third_rho_cf * sqrt_approx(area2 * wp.dot(vt, vt))) * vt
+    return f
+
+
+@wp.func
 def force_vertex_moments(params: Params, dt: float, mass_rest: wp.array(dtype=float),
                          face_offsets: wp.array(dtype=int), face_pair: wp.array(dtype=wp.vec2i), c: Control, b: Body,
                          x: wp.array(dtype=wp.vec3), weight_columns: wp.array2d(dtype=wp.float64),
@@ -115,31 +146,7 @@ def force_vertex_moments(params: Params, dt: float, mass_rest: wp.array(dtype=fl
             jk = face_pair[s]
             f += membrane.corner_force(params, x[i], x[jk[0]], x[jk[1]], corner_dm_inv[s], corner_area0[s])
 
-    # Drag: each face meeting the flow resists with its projected area (sum = frontal area), a
-    # third of it on each corner. With a = the face's area vector (|a| = area) and vf its velocity
-    # through the air: projected area x speed = a . vf, so the pressure drag 1/2 rho Cd (a . vf) vf
-    # needs no |vf|; the skin friction 1/2 rho Cf |a| |vt| vt (vt: vf's tangential part) takes
-    # one square root, sqrt(|a|^2 |vt|^2). (Before: three square roots and six divisions a corner,
-    # ~80% of the CPU's force pass.)
-    xi = x[i]
-    com = wp.vec3(b.com)
-    omega = wp.vec3(b.omega)
-    wind = wp.vec3(c.wind)
-    third_rho_cd = float(wp.float64(0.5) / wp.float64(3.0) * params.ambient_density * params.drag_coefficient)
-    third_rho_cf = float(wp.float64(0.5) / wp.float64(3.0) * params.ambient_density * params.skin_friction)
-    for s in range(face_offsets[i], face_offsets[i + 1]):
-        jk = face_pair[s]
-        xj = x[jk[0]]
-        xk = x[jk[1]]
-        centre = (xi + xj + xk) * THIRD
-        vf = (v[i] + v[jk[0]] + v[jk[1]]) * THIRD + wp.cross(omega, centre - com) - wind
-        area_vector = 0.5 * wp.cross(xj - xi, xk - xi)
-        flux = wp.dot(area_vector, vf)  # projected area x speed, > 0 where the face meets the flow
-        f -= (third_rho_cd * wp.max(flux, 0.0)) * vf  # (no branch: half the faces meet the flow)
-        area2 = wp.dot(area_vector, area_vector)
-        if area2 > 0.0:  # skin friction: the tangential flow drags the surface along (what damps spin)
-            vt = vf - wp.div_approx(flux, area2) * area_vector
-            f -= (third_rho_cf * sqrt_approx(area2 * wp.dot(vt, vt))) * vt
+    f += vertex_drag(params, face_offsets, face_pair, x, v, wp.vec3(b.com), wp.vec3(b.omega), wp.vec3(c.wind), i)
 
     # Outlet reaction: translational part spread over vertices, normalised to the jet's total.
     thrust = wp.vec3(b.thrust)
@@ -152,7 +159,7 @@ def force_vertex_moments(params: Params, dt: float, mass_rest: wp.array(dtype=fl
     v_out[i] = vi
 
     # Moments about the previous CoM (a nearby reference keeps float64 sums well conditioned).
-    r = wp.vec3d(xi) - b.com
+    r = wp.vec3d(x[i]) - b.com
     fd = wp.vec3d(f - f_react)  # every force but the reaction (whose torque is exactly r x F)
     return wp.float64(m), r, wp.vec3d(vi), fd
 
