@@ -7,9 +7,11 @@ over a vertex's springs reads its operands in rounds, one per call (scripts/sass
 (relative error ~2^-23) have no call, and the whole loop's loads can be issued together.
 Warp has the division (`wp.div_approx`, a builtin of kernels only); this adds the square root.
 On the CPU both fall back to the exact operation, so CPU trajectories are bitwise unchanged.
-Used where the operands are lengths, masses and compliance sums: a divisor above 2^126 (which
-no sane compliance gives) would make div.approx return 0, a length below ~1e-19 m flushes to 0
-(below the solver's 1e-12 guards either way).
+Used where the operands are lengths, masses, compliance sums and, in the drag, squared face areas
+(~2e-14 m^4 on a 1M-vertex balloon) and area^2 x speed^2: a divisor above 2^126 (which no sane
+compliance gives) would make div.approx return 0, one below 2^-126 (~1e-38) overflow; a length
+below ~1e-19 m flushes to 0. The solver's guards keep every operand far inside (1e-12 m for
+lengths, 1e-30 m^4 for a squared area).
 """
 import warp as wp
 

@@ -119,7 +119,8 @@ def vertex_drag(params: Params, face_offsets: wp.array(dtype=int), face_pair: wp
         flux = wp.dot(area_vector, vf)  # projected area x speed, > 0 where the face meets the flow
         f -= (third_rho_cd * wp.max(flux, 0.0)) * vf  # (no branch: half the faces meet the flow)
         area2 = wp.dot(area_vector, area_vector)
-        if area2 > 0.0:  # skin friction: the tangential flow drags the surface along (what damps spin)
+        if area2 > 1.0e-30:  # skin friction: the tangential flow drags the surface along (what damps spin);
+            # (the floor keeps div_approx's divisor a normal float: a degenerate face has none)
             vt = vf - wp.div_approx(flux, area2) * area_vector
             f -= (third_rho_cf * sqrt_approx(area2 * wp.dot(vt, vt))) * vt
     return f

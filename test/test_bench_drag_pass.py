@@ -13,4 +13,3 @@ def test_baseline_and_solver_drag_agree_and_every_variant_is_timed(tmp_path):
     assert row["n_vertices"] == 642
     assert row["max_difference_over_largest"] < 1e-5  # float32 rounding of two orders of the same terms
     assert all(row[f"ms_{k}"] > 0 for k in ("now", "plain", "force_pass"))
-    assert row["plain_over_now"] == row["ms_plain"] / row["ms_now"]

@@ -25,9 +25,10 @@ def approx_ops(a: wp.array(dtype=float), b: wp.array(dtype=float), d: wp.array(d
 
 def run(n: int = 4096):
     rng = np.random.default_rng(5)
-    # the operands the solver divides by: lengths, masses, compliance sums over many decades
-    a = (10.0 ** rng.uniform(-12, 6, n)).astype(np.float32)
-    b = (10.0 ** rng.uniform(-12, 6, n)).astype(np.float32)
+    # the operands the solver divides by and roots: lengths, masses, compliance sums, and the drag's
+    # squared face areas (~2e-14 m^4 on a 1M-vertex balloon) and their products with speeds squared
+    a = (10.0 ** rng.uniform(-24, 6, n)).astype(np.float32)
+    b = (10.0 ** rng.uniform(-20, 6, n)).astype(np.float32)
     d = (rng.normal(size=(n, 3)) * 10.0 ** rng.uniform(-6, 2, (n, 1))).astype(np.float32)
     out = [wp.zeros(n, dtype=float, device=TEST_DEVICE) for _ in range(3)]
     wp.launch(approx_ops, n, inputs=[wp.array(a, device=TEST_DEVICE), wp.array(b, device=TEST_DEVICE),
