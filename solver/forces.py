@@ -33,8 +33,9 @@ def surface_vertex(face_offsets: wp.array(dtype=int), face_pair: wp.array(dtype=
                    geodesic_factor: wp.array(dtype=float), o: int, n_exit: wp.vec3, x: wp.array(dtype=wp.vec3),
                    normal: wp.array(dtype=wp.vec3), weight_columns: wp.array2d(dtype=wp.float64),
                    outlet_frame: wp.array(dtype=wp.vec3d), i: int):
-    """Vertex i's normal and reaction weight; the outlet vertex (o, its normal n_exit: the caller
-    forms it once a thread, not once a vertex) also writes the outlet frame."""
+    """Vertex i's normal and reaction weight; the outlet vertex (o, its normal n_exit from the
+    caller: the block loop forms it once a lane, the one-vertex-a-thread kernels once a vertex)
+    also writes the outlet frame."""
     n_i = vertex_normal(i, x, face_offsets, face_pair)
     normal[i] = n_i
     # Geodesic weight (METHOD.md §6): near the outlet and facing the same way as it.
