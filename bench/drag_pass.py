@@ -24,7 +24,7 @@ import warp as wp
 
 from solver import forces
 from solver.approx import length_approx
-from solver.types import Body, Control, Params
+from solver.types import MOMENT_COLUMNS, Body, Control, Params
 
 from .common import bench_parser, log, make_sim, metadata, write_csv, write_json
 from .scaling import steady_scene
@@ -64,24 +64,22 @@ def plain_vertex_drag(params: Params, face_offsets: wp.array(dtype=int), face_pa
     return f
 
 
-@wp.kernel
-def drag_now(params: Params, face_offsets: wp.array(dtype=int), face_pair: wp.array(dtype=wp.vec2i),
-             control: wp.array(dtype=Control), body: wp.array(dtype=Body), x: wp.array(dtype=wp.vec3),
-             v: wp.array(dtype=wp.vec3), out: wp.array(dtype=wp.vec3)):
-    i = wp.tid()
-    b = body[0]
-    out[i] = forces.vertex_drag(params, face_offsets, face_pair, x, v, wp.vec3(b.com), wp.vec3(b.omega),
-                                wp.vec3(control[0].wind), i)
-
-
-@wp.kernel
-def drag_plain(params: Params, face_offsets: wp.array(dtype=int), face_pair: wp.array(dtype=wp.vec2i),
+def drag_kernel(vertex_drag):
+    """A kernel writing every vertex's drag as `vertex_drag` (a wp.func of forces.vertex_drag's
+    signature) forms it: one kernel body for both variants."""
+    @wp.kernel(module="unique")
+    def kernel(params: Params, face_offsets: wp.array(dtype=int), face_pair: wp.array(dtype=wp.vec2i),
                control: wp.array(dtype=Control), body: wp.array(dtype=Body), x: wp.array(dtype=wp.vec3),
                v: wp.array(dtype=wp.vec3), out: wp.array(dtype=wp.vec3)):
-    i = wp.tid()
-    b = body[0]
-    out[i] = plain_vertex_drag(params, face_offsets, face_pair, x, v, wp.vec3(b.com), wp.vec3(b.omega),
-                               wp.vec3(control[0].wind), i)
+        i = wp.tid()
+        b = body[0]
+        out[i] = vertex_drag(params, face_offsets, face_pair, x, v, wp.vec3(b.com), wp.vec3(b.omega),
+                             wp.vec3(control[0].wind), i)
+    return kernel
+
+
+drag_now = drag_kernel(forces.vertex_drag)
+drag_plain = drag_kernel(plain_vertex_drag)
 
 
 def stepped_sim(mesh: str, device: str):
@@ -99,7 +97,7 @@ def launchers(sim):
     drag = {k: wp.zeros(n, dtype=wp.vec3, device=dev) for k in ("now", "plain")}
     common = [sim.params, sim.d_face_offsets, sim.d_face_pair, sim.control, sim.body, sim.x, sim.v]
     v_out = wp.zeros_like(sim.v)
-    moments = wp.zeros((22, n), dtype=wp.float64, device=dev)
+    moments = wp.zeros((MOMENT_COLUMNS, n), dtype=wp.float64, device=dev)
     force_in = [sim.params, 1.0 / 60.0, sim.d_mass, sim.d_face_offsets, sim.d_face_pair, sim.control, sim.body, sim.x,
                 sim.weight_cols, sim.grad, sim.d_corner_dm_inv, sim.d_corner_area0, sim.v]
     return {
