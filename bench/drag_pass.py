@@ -98,12 +98,11 @@ def launchers(sim):
     common = [sim.params, sim.d_face_offsets, sim.d_face_pair, sim.control, sim.body, sim.x, sim.v]
     v_out = wp.zeros_like(sim.v)
     moments = wp.zeros((MOMENT_COLUMNS, n), dtype=wp.float64, device=dev)
-    force_in = [sim.params, 1.0 / 60.0, sim.d_mass, sim.d_face_offsets, sim.d_face_pair, sim.control, sim.body, sim.x,
-                sim.weight_cols, sim.grad, sim.d_corner_dm_inv, sim.d_corner_area0, sim.v]
+    model, state = sim.force_pass_inputs(1.0 / 60.0)
     return {
         "now": lambda: wp.launch(drag_now, n, device=dev, inputs=common, outputs=[drag["now"]]),
         "plain": lambda: wp.launch(drag_plain, n, device=dev, inputs=common, outputs=[drag["plain"]]),
-        "force_pass": lambda: wp.launch(forces.apply_forces, n, device=dev, inputs=force_in, outputs=[v_out, moments]),
+        "force_pass": lambda: wp.launch(forces.apply_forces, n, device=dev, inputs=model + state, outputs=[v_out, moments]),
     }, drag
 
 

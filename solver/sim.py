@@ -382,6 +382,14 @@ class BalloonSim(Commands):
         if self.frames % 30 == 0 and self.cfg.forces.reaction_distribution == "geodesic":
             self._maybe_refresh_geodesics(float(self.body.numpy()[0]["volume"]))
 
+    def force_pass_inputs(self, h: float) -> tuple[list, list]:
+        """forces.apply_forces's inputs for a substep of h seconds, as (Model, Control + State in):
+        apply_forces_partials takes its block width between the two."""
+        model = [self.params, h, self.d_mass, self.d_face_offsets, self.d_face_pair]
+        state = [self.control, self.body, self.x, self.weight_cols, self.grad, self.d_corner_dm_inv,
+                 self.d_corner_area0, self.v]
+        return model, state
+
     def _ensure_moment_table(self):
         """The (22, N) moment table for the paths that write it (the block loop; apply_forces
         without block partials), allocated here when a path was switched on after construction
@@ -556,16 +564,14 @@ class BalloonSim(Commands):
                 self._sum_weights(self.weight_cols, self.weight_sum2, self._launch)
         self._launch(gas.gas_step, 1, device=dev,
                   inputs=[prm, h, self.control, self.outlet_frame, self.body, self.weight_sum])
-        state = [self.body, self.x, self.weight_cols, self.grad, self.d_corner_dm_inv, self.d_corner_area0, self.v]
+        model, state = self.force_pass_inputs(h)
         if self.moment_partials:  # the moment table summed over each block as it is formed
             w, part = self.width, self._sum_moments.partial
             self._launch(forces.apply_forces_partials, (self.blocks, w), block_dim=w, device=dev,
-                         inputs=[prm, h, self.d_mass, self.d_face_offsets, self.d_face_pair, w, self.control] + state,
-                         outputs=[self.v_forced, part])
+                         inputs=model + [w] + state, outputs=[self.v_forced, part])
             self._sum_moments.condense_partials(self.moment_sums2, self._launch)
         else:
-            self._launch(forces.apply_forces, n, device=dev,
-                         inputs=[prm, h, self.d_mass, self.d_face_offsets, self.d_face_pair, self.control] + state,
+            self._launch(forces.apply_forces, n, device=dev, inputs=model + state,
                          outputs=[self.v_forced, self.moment_cols])
             self._sum_moments(self.moment_cols, self.moment_sums2, self._launch)
         self._launch(rotation.rigid_step, 1, device=dev, inputs=[h, self.moment_sums, self.body])

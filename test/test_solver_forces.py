@@ -23,10 +23,8 @@ def kernel_drag(sim) -> np.ndarray:
     n, dev = sim.n_vertices, sim.device
     v_out = wp.zeros_like(sim.v)
     moments = wp.zeros((MOMENT_COLUMNS, n), dtype=wp.float64, device=dev)
-    wp.launch(forces.apply_forces, n, device=dev,
-              inputs=[sim.params, 1.0 / 60.0, sim.d_mass, sim.d_face_offsets, sim.d_face_pair, sim.control,
-                      sim.body, sim.x, sim.weight_cols, sim.grad, sim.d_corner_dm_inv, sim.d_corner_area0, sim.v],
-              outputs=[v_out, moments])
+    model, state = sim.force_pass_inputs(1.0 / 60.0)
+    wp.launch(forces.apply_forces, n, device=dev, inputs=model + state, outputs=[v_out, moments])
     return moments.numpy()[19:22].T
 
 
