@@ -130,9 +130,18 @@ def metadata(device: str, quick: bool) -> dict:
             "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "commit": git_commit(),
             "quick": bool(quick),
-            "command": " ".join([Path(sys.executable).name, "-m", "bench"] + sys.argv[1:]),
+            "command": " ".join([Path(sys.executable).name, "-m", entry_module()] + sys.argv[1:]),
         }
     return _META
+
+
+def entry_module(argv0: str | None = None) -> str:
+    """The module `python -m` ran: bench for bench/__main__.py, bench.ab for bench/ab.py (so a
+    result file's command can be run again as written)."""
+    script = Path(sys.argv[0] if argv0 is None else argv0)
+    if script.parent.name == "bench" and script.stem not in ("__main__", "__init__"):
+        return f"bench.{script.stem}"
+    return "bench"
 
 
 def meta_line(meta: dict) -> str:
