@@ -14,6 +14,7 @@ import json
 import math
 import os
 import platform
+import shlex
 import subprocess
 import sys
 import time
@@ -130,7 +131,7 @@ def metadata(device: str, quick: bool) -> dict:
             "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "commit": git_commit(),
             "quick": bool(quick),
-            "command": " ".join([Path(sys.executable).name, "-m", entry_module()] + sys.argv[1:]),
+            "command": shlex.join([Path(sys.executable).name, "-m", entry_module()] + sys.argv[1:]),
         }
     return _META
 
