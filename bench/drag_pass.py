@@ -29,6 +29,7 @@ from solver.types import MOMENT_COLUMNS, Body, Control, Params
 from .common import bench_parser, log, make_sim, metadata, write_csv, write_json
 from .scaling import steady_scene
 from .scenes import timing_cfg
+from .spring_variants import graph_replayer
 
 wp.set_module_options({"enable_backward": False})
 
@@ -107,21 +108,9 @@ def launchers(sim):
 
 
 def timer(fn, device: str):
-    """ms a launch of fn: a CUDA graph of REPS launches replayed (CUDA) or REPS launches (CPU)."""
-    fn()  # (the kernel's module loads before any capture)
-    wp.synchronize_device(device)
-    if wp.get_device(device).is_cuda:
-        with wp.ScopedCapture(device=device) as cap:
-            for _ in range(REPS):
-                fn()
-        graph = cap.graph
-
-        def run():
-            wp.capture_launch(graph)
-    else:
-        def run():
-            for _ in range(REPS):
-                fn()
+    """A function giving ms a launch of fn, each call timing one run of REPS launches (a CUDA
+    graph's replay, or a loop on the CPU: spring_variants.graph_replayer), so variants can alternate."""
+    run = graph_replayer(device, fn, REPS)
     run()
     wp.synchronize_device(device)
 

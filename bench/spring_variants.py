@@ -254,23 +254,39 @@ def packed_sums_pass(offsets: wp.array(dtype=int), entries: wp.array(dtype=Entry
         packed_body(i, offsets, entries, alpha_t, p4, lam_in, p_out, lam_out, float(s0 * s1) * 0.0)
 
 
-def graph_time(device, launch, reps: int = 50, replays: int = 20) -> float:
-    """us per launch of `launch` inside a captured graph of `reps` launches."""
+def graph_replayer(device, launch, reps: int):
+    """A function running `reps` launches of `launch` once: the replay of a CUDA graph captured of
+    them, or on the CPU (no graphs) a loop of them. `launch` runs once first, outside any capture
+    (its module loads)."""
     launch()
     wp.synchronize_device(device)
-    if wp.get_device(device).is_cpu:  # (for checking the script here: no graphs on the CPU)
-        t0 = time.perf_counter()
-        for _ in range(reps):
-            launch()
-        return 1e6 * (time.perf_counter() - t0) / reps
+    if wp.get_device(device).is_cpu:
+        def run():
+            for _ in range(reps):
+                launch()
+        return run
     with wp.ScopedCapture(device=device) as cap:
         for _ in range(reps):
             launch()
-    wp.capture_launch(cap.graph)
-    wp.synchronize_device(device)
+    graph = cap.graph
+
+    def run():
+        wp.capture_launch(graph)
+    return run
+
+
+def graph_time(device, launch, reps: int = 50, replays: int = 20) -> float:
+    """us per launch of `launch` inside a captured graph of `reps` launches, replayed `replays`
+    times after one warm-up replay (on the CPU, for checking a script here: one loop of `reps`)."""
+    run = graph_replayer(device, launch, reps)
+    if wp.get_device(device).is_cpu:
+        replays = 1
+    else:
+        run()
+        wp.synchronize_device(device)
     t0 = time.perf_counter()
     for _ in range(replays):
-        wp.capture_launch(cap.graph)
+        run()
     wp.synchronize_device(device)
     return 1e6 * (time.perf_counter() - t0) / (reps * replays)
 
