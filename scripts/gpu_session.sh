@@ -11,6 +11,8 @@
 #              at 1M, the frame split at 1M), each its own tarball, for calls kept short: a machine taken back
 #              mid-call returns nothing of that call
 #   drag       bench.drag_pass at 2.6k / 100k / 1M: the drag's arithmetic now against before session 23 -> $OUT/drag.tgz
+#   floor      bench.area_floor on CUDA (the floor's 1 and 2 passes: how close each holds, the frame cost at 2.6k /
+#              100k / 1M) and bench.ab of the tree against .carry_ab's commits (carry .carry_ab) -> $OUT/floor.tgz
 #   stability  python -m bench.stability --device cuda --quick --jobs N -> $OUT/stability.tgz (H200: 137 s with 8 jobs)
 # Limits (s) and knobs from the environment: TEST_S, BENCH_S, BENCH_PART, BENCH_MIN, STAB_S, STAB_JOBS;
 # pass BENCH_COMMIT=<sha of this checkout> too: the device copy's .git can be stale.
@@ -31,6 +33,9 @@ drag_gpu() { timeout ${PROF_S:-200} python3 -m bench.drag_pass --device cuda --m
   --no-charts --out "$1"; }
 split_1m() { timeout ${PROF_S:-200} python3 -m bench.frame_split --meshes sphere:1000000 --iterations 1,5,10,20 --rounds 1 \
   --no-charts --out "$1"; }
+floor_gpu() { timeout ${PROF_S:-200} python3 -m bench.area_floor --device cuda --cost-meshes icosphere:4,sphere:100000,sphere:1000000 \
+  --no-charts --out "$1"; [ -d .carry_ab ] && timeout ${PROF_S:-200} python3 -m bench.ab run --device cuda \
+  --meshes icosphere:4,sphere:100000,sphere:1000000 --methods jacobi,gauss_seidel --rounds 2 --out "$1"; }
 # packed NAME FN: FN writes into $OUT/NAME, logging to $OUT/NAME.log; both then go into $OUT/NAME.tgz and are
 # removed ($OUT brings back 8 files at most)
 packed() { "$2" "$OUT/$1" > "$OUT/$1.log" 2>&1; tar -C "$OUT" -czf "$OUT/$1.tgz" "$1" "$1.log" && rm -rf "$OUT/$1" "$OUT/$1.log"; }
@@ -53,6 +58,7 @@ for stage in "$@"; do
     kprof1m) packed kprof1m kprof_1m ;;
     split1m) packed split1m split_1m ;;
     drag) packed drag drag_gpu ;;
+    floor) packed floor floor_gpu ;;
     stability)
       timeout ${STAB_S:-560} python3 -m bench.stability --device cuda --quick --jobs ${STAB_JOBS:-8} --no-charts --out "$OUT/stab" \
         > "$OUT/stability.log" 2>&1

@@ -166,11 +166,12 @@ def finish_all(h: float, b: Body, p: wp.array(dtype=wp.vec3), p_pred: wp.array(d
 @wp.func
 def finish_phase(inv_mass_rest: wp.array(dtype=float), face_offsets: wp.array(dtype=int),
                  face_pair: wp.array(dtype=wp.vec2i), area_rest: wp.array(dtype=float), min_fraction: float,
-                 h: float, b: Body, p: wp.array(dtype=wp.vec3), p_other: wp.array(dtype=wp.vec3),
+                 passes: int, h: float, b: Body, p: wp.array(dtype=wp.vec3), p_other: wp.array(dtype=wp.vec3),
                  p_pred: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
                  lane: int, team: Team):
     """The triangle-area floor (p -> p_other, when min_fraction > 0), then v and x from the
-    result (rotation.finish)."""
+    result (rotation.finish); with passes 2, its second pass p_other -> x and v
+    (rotation.area_floor_again)."""
     if min_fraction > 0.0:
         r = lane_span(0, p.shape[0], lane, team)
         i = r[0]
@@ -180,6 +181,14 @@ def finish_phase(inv_mass_rest: wp.array(dtype=float), face_offsets: wp.array(dt
             i += r[2]
         block_barrier(team)
         finish_all(h, b, p_other, p_pred, x, v, lane, team)
+        if passes > 1:
+            block_barrier(team)
+            i = r[0]
+            while i < r[1]:
+                area_floor_vertex(inv_mass_rest, face_offsets, face_pair, area_rest, min_fraction,
+                                  float(b.rest_scale), p_other, p_other, 0.0, 0, x, i)
+                v[i] = v[i] + (x[i] - p_other[i]) / h
+                i += r[2]
     else:
         finish_all(h, b, p, p_pred, x, v, lane, team)
 
@@ -288,6 +297,7 @@ def _substep_kernel(block_sums: bool):
         face_pair: wp.array(dtype=wp.vec2i),
         area_rest: wp.array(dtype=float),
         min_area_fraction: float,  # 0: no area floor
+        min_area_passes: int,  # 1 or 2 (shell.min_area_passes)
         iterations: int,
         jacobi: int,  # 1: Jacobi passes p_a -> p_b -> p_a ...; 0: coloured Gauss-Seidel in p_a
         volume_every: int,  # a volume step after every this many spring passes, and after the last
@@ -426,11 +436,11 @@ def _substep_kernel(block_sums: bool):
                 else:
                     wp.atomic_max(residual, 0, worst)
         if jacobi != 0 and iterations % 2 == 1:  # the result is in p_b
-            finish_phase(inv_mass_rest, face_offsets, face_pair, area_rest, min_area_fraction, h, b, p_b, p_a, p_pred,
-                         x, v, lane, team)
+            finish_phase(inv_mass_rest, face_offsets, face_pair, area_rest, min_area_fraction, min_area_passes, h, b,
+                         p_b, p_a, p_pred, x, v, lane, team)
         else:
-            finish_phase(inv_mass_rest, face_offsets, face_pair, area_rest, min_area_fraction, h, b, p_a, p_b, p_pred,
-                         x, v, lane, team)
+            finish_phase(inv_mass_rest, face_offsets, face_pair, area_rest, min_area_fraction, min_area_passes, h, b,
+                         p_a, p_b, p_pred, x, v, lane, team)
         block_barrier(team)
         volume_sums(inv_mass_rest, face_offsets, face_pair, b.mass_scale, x, grad, sums, lane, team)
         block_barrier(team)

@@ -51,6 +51,9 @@ class ShellConfig:
     volume_compliance: float = 0.0  # m^3/Pa, XPBD compliance of the global volume constraint
     rest_shape_follows_gas: bool = True  # spring rest lengths scale with (V0/V_rest)^(1/3)
     min_area_fraction: float = 0.05  # 1, no triangle's area below this share of its rest area (0: off)
+    min_area_passes: int = 2  # Jacobi passes of that floor a substep: one pass can push a face
+    #                           next to a collapsing one under the floor (2.7% seen on an H100),
+    #                           the second puts it back; 1: one launch and pass fewer
     prestrain: float = 0.02  # 1, springs rest this much shorter than the inflated shape: the
     #                          membrane tension that keeps a pressurised balloon taut
     shape_frequency: float = 40.0  # Hz, the whole-body shape is held to the springs' own
@@ -235,6 +238,8 @@ class SimConfig:
         positive("solver", "damping", self.solver.damping, allow_zero=True)
         if not 0.0 <= self.shell.min_area_fraction < 1.0:
             raise ConfigError(f"shell.min_area_fraction must be in [0, 1), got {self.shell.min_area_fraction!r}")
+        if self.shell.min_area_passes not in (1, 2) or isinstance(self.shell.min_area_passes, bool):
+            raise ConfigError(f"shell.min_area_passes must be 1 or 2, got {self.shell.min_area_passes!r}")
         positive("shell", "shape_frequency", self.shell.shape_frequency, allow_zero=True)
         if not 0.0 <= self.shell.prestrain < 0.5:
             raise ConfigError(f"shell.prestrain must be in [0, 0.5), got {self.shell.prestrain!r}")

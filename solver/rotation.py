@@ -168,6 +168,32 @@ def rebase_vertices(shift: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3)):
 
 
 @wp.kernel
+def area_floor_again(
+    # Model:
+    inv_mass_rest: wp.array(dtype=float),
+    face_offsets: wp.array(dtype=int),
+    face_pair: wp.array(dtype=wp.vec2i),
+    area_rest: wp.array(dtype=float),
+    min_fraction: float,
+    dt: float,  # s, the substep
+    # State in:
+    body: wp.array(dtype=Body),
+    p_in: wp.array(dtype=wp.vec3),  # close_substep's p_out (= x), which nothing here writes
+    # State out:
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+):
+    """The floor's second pass (shell.min_area_passes 2), after close_substep: a face next to a
+    collapsing one can be pushed under the floor by the first pass's correction of their shared
+    corners. x = the floored p_in, and v gains (x - p_in) / dt: what finish gives for the floored
+    positions, v being linear in p (exactly v where nothing moved)."""
+    i = wp.tid()
+    area_floor_vertex(inv_mass_rest, face_offsets, face_pair, area_rest, min_fraction, float(body[0].rest_scale),
+                      p_in, p_in, 0.0, 0, x, i)
+    v[i] = v[i] + (x[i] - p_in[i]) / dt
+
+
+@wp.kernel
 def close_substep(
     # Model:
     params: Params,

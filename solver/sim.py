@@ -530,7 +530,7 @@ class BalloonSim(Commands):
                         self.d_inv_mass, self.d_spring_offsets, self.d_spring_other, self.d_spring_index,
                         self.d_rest_length, self.d_jacobi_scale, self.d_springs, self.d_colour_offsets,
                         self.d_face_offsets, self.d_face_pair, self.d_pair_area,
-                        self.cfg.shell.min_area_fraction, self.cfg.solver.iterations,
+                        self.cfg.shell.min_area_fraction, self.cfg.shell.min_area_passes, self.cfg.solver.iterations,
                         int(self.cfg.solver.method == "jacobi"), self.volume_every, team,
                         self.d_mass, self.d_geo,
                         self.d_corner_dm_inv, self.d_corner_area0, self.control, self.body, self.x, self.v,
@@ -581,10 +581,16 @@ class BalloonSim(Commands):
         p_a, (grad, partials, count, k) = self._iterate(inv_h2, p_a, p_b, l_a, l_b)
         # the last volume step, the area floor and finish in one launch
         floor = self.cfg.shell.min_area_fraction if not self.rubber else 0.0
+        p_out = self.p[1] if p_a is self.p[0] else self.p[0]
         self._launch(rotation.close_substep, n, device=dev,
                      inputs=[prm, inv_h2, h, self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.d_pair_area,
                              floor, self.body, p_a, grad, partials, count, self.volume_lambda, k, self.p_pred],
-                     outputs=[self.p[1] if p_a is self.p[0] else self.p[0], self.x, self.v])
+                     outputs=[p_out, self.x, self.v])
+        if floor > 0.0 and self.cfg.shell.min_area_passes > 1:
+            self._launch(rotation.area_floor_again, n, device=dev,
+                         inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.d_pair_area, floor,
+                                 h, self.body, p_out],
+                         outputs=[self.x, self.v])
         self._volume_sums(self.x)
         self._launch(gas.gas_finish, 1, device=dev, inputs=[prm, h, self.volume_sums, self.body])
 

@@ -136,6 +136,44 @@ def test_area_floor(floor):
         assert worst > 0.8 * floor
 
 
+def floor_ratios(passes):
+    """The smallest triangle area over the floor (min_area_fraction x rest area x rest_scale^2,
+    what the floor holds to) seen in each of nine fast inflate-then-release runs of the dog at
+    1 substep, Gauss-Seidel, guards off: 3, 5 and 8 iterations x 0.1, 0.2 and 0.4 mol/s."""
+    out = []
+    for iterations in (3, 5, 8):
+        for rate in (0.1, 0.2, 0.4):
+            sim = make_sim(mesh={"path": "meshes/dog_2k5.obj", "size": 0.2},
+                           shell={"min_area_fraction": 0.05, "min_area_passes": passes, "shape_frequency": 0.0},
+                           solver={"iterations": iterations, "substeps": 1, "guards": False,
+                                   "method": "gauss_seidel"})
+            f = sim.mesh.faces
+            a0 = 0.5 * np.linalg.norm(np.cross(*(sim.vertices()[f[:, k]] - sim.vertices()[f[:, 0]] for k in (1, 2))),
+                                      axis=1)
+            worst = [np.inf]
+
+            def each(_frame):
+                x, rs = sim.vertices(), float(sim.body.numpy()[0]["rest_scale"])
+                a = 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
+                worst[0] = min(worst[0], float((a / (a0 * rs * rs)).min()) / 0.05)
+            inflate_then_release(sim, rate, 20, 40, each)
+            out.append(worst[0])
+    return np.array(out)
+
+
+def test_area_floor_second_pass():
+    """One Jacobi pass of the floor can push a face next to a collapsing one under it (their shared
+    corners move), a second pass puts it back (shell.min_area_passes, default 2). Measured (CPU):
+    one pass leaves the worst face at 0.14-1.0 of the floor (median 0.65), two at 0.83-1.0
+    (median 1.0); an H100 at one pass left a dog's face at 0.53 (frame 57 of 6 iterations), one more
+    pass took it to 1.66. Asserted: one pass falls below 0.8 of the floor in some runs (the scene
+    probes the case), two passes stay above 0.7 in all and reach the floor in most."""
+    one, two = floor_ratios(1), floor_ratios(2)
+    assert one.min() < 0.5 and np.median(one) < 0.9
+    assert two.min() > 0.7 and np.median(two) > 0.95
+    assert np.all(np.isfinite(two))
+
+
 def test_area_floor_pass_keeps_momentum():
     """One pass of the floor on a shell with a pinched patch: triangles pushed open, and the
     mass-weighted sum of the corrections is zero (each face's gradients sum to zero), to float32

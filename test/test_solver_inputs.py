@@ -53,6 +53,8 @@ def test_bad_step_is_refused():
     ({"solver": {"iterations": 2.5}}, "solver.iterations"),
     ({"gas": {"species": "hydrogen"}}, "gas.species"),
     ({"shell": {"mass": -1.0}}, "shell.mass"),
+    ({"shell": {"min_area_passes": 3}}, "shell.min_area_passes must be 1 or 2"),
+    ({"shell": {"min_area_passes": 0}}, "shell.min_area_passes must be 1 or 2"),
     ({"solver": {"dt": math.nan}}, "solver.dt"),
     ({"forces": {"gravity": [0, 0]}}, "forces.gravity"),
     ({"gas": {"rest_volume_follows_gas": "yes"}}, "must be of type bool"),
