@@ -2,13 +2,14 @@
 floor where it is tested hardest, and what the second pass costs a frame, in one run.
 
 Holding: fast inflate-then-release runs at 1 substep, guards off (test/test_solver_guards.py's
-scene: inflate for 20 frames, release for 40), for each mesh x method x iterations x inflow rate;
+scene: inflate for 20 frames, release for 40), for each mesh x iterations x inflow rate, Gauss-Seidel
+(the default; Jacobi at 1 substep blows up in these releases, guards off);
 the smallest triangle area seen over its floor (min_area_fraction x rest area x rest_scale^2, what
-the floor holds to). 1.0: the floor held; a run whose vertices leave a 10 m box (blew up) is NaN.
+the floor holds to). 1.0: the floor held; a run with a vertex 2 m from the mean (blew up) is NaN.
 Cost: the timed scene (bench/scenes.py) with 1 and with 2 passes, two sims stepped in alternating
 rounds in this process (the host's drift between processes is larger than the pass).
 
-    python -m bench.area_floor [--device cpu|cuda] [--meshes meshes/dog_2k5.obj,meshes/star_2k6.obj]
+    python -m bench.area_floor [--device cpu|cuda] [--meshes meshes/dog_2k5.obj,meshes/star_2k6.obj] [--methods gauss_seidel]
         [--cost-meshes icosphere:4,sphere:20000] [--rounds 6] [--out DIR] [--no-charts]
 """
 from __future__ import annotations
@@ -47,16 +48,16 @@ def worst_over_floor(mesh: str, device: str, passes: int, method: str, iteration
             sim.open_outlet(1.0)
         sim.step()
         x = sim.vertices()
-        if not np.all(np.abs(x) < 10.0):
+        if not np.all(np.abs(x - x.mean(axis=0)) < 2.0):  # (the released balloon flies: its shape, not its place)
             return float("nan")
         rs = float(sim.body.numpy()[0]["rest_scale"])
         worst = min(worst, float((areas(x) / (a0 * rs * rs)).min()) / FLOOR)
     return worst
 
 
-def holding(meshes: list[str], device: str) -> list[dict]:
+def holding(meshes: list[str], methods: list[str], device: str) -> list[dict]:
     rows = []
-    for mesh, method in itertools.product(meshes, ("gauss_seidel", "jacobi")):
+    for mesh, method in itertools.product(meshes, methods):
         for iterations, rate in itertools.product(ITERATIONS, RATES):
             r = {"mesh": mesh, "method": method, "iterations": iterations, "rate_mol_s": rate}
             for passes in (1, 2):
@@ -100,7 +101,8 @@ def chart(payload: dict, path: Path) -> Path:
 
     plt = charts.plt
     rows = payload["holding"]
-    fig, ax = plt.subplots(figsize=(7.2, 4.0))
+    short = {"gauss_seidel": "GS", "jacobi": "J"}
+    fig, ax = plt.subplots(figsize=(8.0, 4.4))
     x = np.arange(len(rows))
     for k, passes in enumerate((1, 2)):
         worst = [r[f"worst_over_floor_{passes}"] for r in rows]  # (the JSON's null: a run that blew up)
@@ -110,11 +112,14 @@ def chart(payload: dict, path: Path) -> Path:
         if r["worst_over_floor_1"] is None or r["worst_over_floor_2"] is None:
             ax.text(xi, 0.02, "blew up", rotation=90, fontsize=5, ha="center", va="bottom", color="0.4")
     ax.axhline(1.0, color="0.3", lw=0.8, ls="--")
-    ax.set_xticks(x, [f"{Path(r['mesh']).stem} {r['method'][:2]}\n{r['iterations']} it {r['rate_mol_s']}"
+    ax.set_xticks(x, [f"{Path(r['mesh']).stem} {short.get(r['method'], r['method'])}\n{r['iterations']} it "
+                      f"{r['rate_mol_s']} mol/s"
                       for r in rows], fontsize=5, rotation=90)
     ax.set_ylabel("smallest area / floor in the run")
-    costs = "; ".join(f"{Path(c['mesh']).stem} {c['method'][:2]} {c['two_over_one']:.3f}x" for c in payload["cost"])
-    ax.set_title(f"Area floor, 1 vs 2 passes ({payload['meta']['device_name']}); frame cost 2/1: {costs}", fontsize=7)
+    costs = "; ".join(f"{Path(c['mesh']).stem} {short.get(c['method'], c['method'])} {c['two_over_one']:.3f}x"
+                      for c in payload["cost"])
+    ax.set_title(f"Triangle-area floor, 1 against 2 passes ({payload['meta']['device_name']})\n"
+                 f"the frame with 2 passes over 1: {costs}", fontsize=7)
     ax.legend(fontsize=7)
     ax.grid(True, axis="y", alpha=0.3)
     charts._footer(fig, payload["meta"])
@@ -126,6 +131,8 @@ def chart(payload: dict, path: Path) -> Path:
 
 def main(argv=None) -> int:
     ap = bench_parser("area_floor", __doc__, device="cpu", meshes="meshes/dog_2k5.obj,meshes/star_2k6.obj")
+    ap.add_argument("--methods", default="gauss_seidel",
+                    help="for the holding runs (Jacobi at 1 substep blows up in them: all 18 runs, CPU and H100)")
     ap.add_argument("--cost-meshes", default="icosphere:4,sphere:20000")
     ap.add_argument("--rounds", type=int, default=6)
     ap.add_argument("--no-charts", action="store_true", help="write CSV/JSON only")
@@ -134,7 +141,7 @@ def main(argv=None) -> int:
 
     wp.config.quiet = True
     wp.init()
-    hold = holding(args.meshes.split(","), args.device)
+    hold = holding(args.meshes.split(","), args.methods.split(","), args.device) if args.meshes else []
     costs = cost(args.cost_meshes.split(","), args.device, args.rounds) if args.cost_meshes else []
     meta = metadata(args.device, False)
     out, tag = Path(args.out), args.device.split(":")[0]

@@ -34,7 +34,7 @@ drag_gpu() { timeout ${PROF_S:-200} python3 -m bench.drag_pass --device cuda --m
 split_1m() { timeout ${PROF_S:-200} python3 -m bench.frame_split --meshes sphere:1000000 --iterations 1,5,10,20 --rounds 1 \
   --no-charts --out "$1"; }
 floor_gpu() { timeout ${PROF_S:-200} python3 -m bench.area_floor --device cuda --cost-meshes icosphere:4,sphere:100000,sphere:1000000 \
-  --no-charts --out "$1"; [ -d .carry_ab ] && timeout ${PROF_S:-200} python3 -m bench.ab run --device cuda \
+  --no-charts --out "$1"; [ -d .carry_ab ] && timeout ${AB_S:-300} python3 -m bench.ab run --device cuda \
   --meshes icosphere:4,sphere:100000,sphere:1000000 --methods jacobi,gauss_seidel --rounds 2 --out "$1"; }
 # packed NAME FN: FN writes into $OUT/NAME, logging to $OUT/NAME.log; both then go into $OUT/NAME.tgz and are
 # removed ($OUT brings back 8 files at most)

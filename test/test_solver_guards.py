@@ -163,15 +163,17 @@ def floor_ratios(passes):
 
 def test_area_floor_second_pass():
     """One Jacobi pass of the floor can push a face next to a collapsing one under it (their shared
-    corners move), a second pass puts it back (shell.min_area_passes, default 2). Measured (CPU):
-    one pass leaves the worst face at 0.14-1.0 of the floor (median 0.65), two at 0.83-1.0
-    (median 1.0); an H100 at one pass left a dog's face at 0.53 (frame 57 of 6 iterations), one more
-    pass took it to 1.66. Asserted: one pass falls below 0.8 of the floor in some runs (the scene
-    probes the case), two passes stay above 0.7 in all and reach the floor in most."""
+    corners move), a second pass puts it back (shell.min_area_passes, default 2). Measured: one pass
+    leaves the worst face at 0.14-1.0 of the floor (median 0.65) on the CPU and 0.62-1.0 (median
+    0.98) on an H100, two passes 0.83-1.0 and 0.80-1.0 (medians 1.0); the H100 at one pass left
+    test_area_floor's dog at 0.53 (frame 57 at 6 iterations), one more pass took it to 1.66. Which
+    run collapses furthest is chaotic, so asserted over the nine: one pass falls below 0.8 of the
+    floor in some run (the scene probes the case), two passes do better than one, stay above 0.7 in
+    all and reach the floor in most."""
     one, two = floor_ratios(1), floor_ratios(2)
-    assert one.min() < 0.5 and np.median(one) < 0.9
-    assert two.min() > 0.7 and np.median(two) > 0.95
     assert np.all(np.isfinite(two))
+    assert one.min() < 0.8 and two.min() > one.min()
+    assert two.min() > 0.7 and np.median(two) > 0.95
 
 
 def test_area_floor_pass_keeps_momentum():
