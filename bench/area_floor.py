@@ -122,11 +122,7 @@ def chart(payload: dict, path: Path) -> Path:
                  f"the frame with 2 passes over 1: {costs}", fontsize=7)
     ax.legend(fontsize=7)
     ax.grid(True, axis="y", alpha=0.3)
-    charts._footer(fig, payload["meta"])
-    fig.tight_layout(rect=(0, 0.04, 1, 1))
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return charts.save(fig, payload["meta"], path)
 
 
 def main(argv=None) -> int:

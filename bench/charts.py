@@ -24,6 +24,16 @@ def _footer(fig, meta):
     fig.text(0.01, 0.005, meta_line(meta), fontsize=7, color="0.35", ha="left", va="bottom")
 
 
+def save(fig, meta: dict, path: Path, dpi: int = 90, rect=(0, 0.04, 1, 1)) -> Path:
+    """A chart's last steps: the footer naming the run, the layout (rect leaves the footer its
+    strip), the PNG, the figure closed; the path."""
+    _footer(fig, meta)
+    fig.tight_layout(rect=rect)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def _fin(v):
     return v is not None and isinstance(v, (int, float)) and math.isfinite(v)
 
@@ -105,11 +115,7 @@ def scaling_chart(data: dict, speed: dict | None, path: Path) -> Path:
     ax2.axhline(100, color="r", lw=0.8)
     ax2.grid(True, which="both", alpha=0.3)
     ax2.legend(fontsize=7)
-    _footer(fig, meta)
-    fig.tight_layout(rect=(0, 0.03, 1, 1))
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return save(fig, meta, path, dpi=90, rect=(0, 0.03, 1, 1))
 
 
 def _short(series: str) -> str:
@@ -183,11 +189,7 @@ def speed_accuracy_chart(data: dict, path: Path) -> Path:
                                                                       if unstable else ""), fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="upper right", framealpha=0.85)
-    _footer(fig, meta)
-    fig.tight_layout(rect=(0, 0.03, 1, 1))
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return save(fig, meta, path, dpi=90, rect=(0, 0.03, 1, 1))
 
 
 def accuracy_chart(data: dict, path: Path) -> Path:
@@ -217,11 +219,7 @@ def accuracy_chart(data: dict, path: Path) -> Path:
     ref = data.get("reference", {})
     fig.suptitle(f"accuracy scene: reference icosphere:{ref.get('subdiv')} substeps {ref.get('substeps')} x "
                  f"iterations {ref.get('iterations')} vs default 4 x 10", fontsize=10)
-    _footer(fig, meta)
-    fig.tight_layout(rect=(0, 0.03, 1, 0.97))
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
+    return save(fig, meta, path, dpi=80, rect=(0, 0.03, 1, 0.97))
 
 
 def frame_split_chart(data: dict, path: Path) -> Path:
@@ -242,11 +240,7 @@ def frame_split_chart(data: dict, path: Path) -> Path:
         ax.set_ylim(bottom=0)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
-    _footer(fig, data["meta"])
-    fig.tight_layout(rect=(0, 0.04, 1, 1))
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
+    return save(fig, data["meta"], path, dpi=80)
 
 
 def make_all(folder: Path, tag: str | None = None) -> list[Path]:

@@ -160,11 +160,7 @@ def chart(payload: dict, path: Path) -> Path:
     ax.set_title(f"The drag's arithmetic, {payload['meta']['device_name']}", fontsize=9)
     ax.legend(fontsize=7)
     ax.grid(True, axis="y", alpha=0.3)
-    charts._footer(fig, payload["meta"])
-    fig.tight_layout(rect=(0, 0.04, 1, 1))
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
+    return charts.save(fig, payload["meta"], path, dpi=80)
 
 
 def main(argv=None) -> int:
