@@ -53,6 +53,7 @@ SIM_RANGES: dict[str, tuple[float, float]] = {
     'mesh.size': (0.0, 100.0),
     'shell.mass': (0.0, 100.0),
     'shell.prestrain': (0.0, 0.5),
+    'shell.min_area_passes': (1, 2),
     'gas.temperature': (0.0, 10000.0),
     'gas.excess_pressure': (0.0, 1.0e6),
     'gas.initial_excess_pressure': (0.0, 1.0e6),

@@ -67,7 +67,7 @@ def holding(meshes: list[str], methods: list[str], device: str) -> list[dict]:
         one, two = (np.array([r[f"worst_over_floor_{p}"] for r in sel]) for p in (1, 2))
         log(f"{mesh} {method}: worst area over the floor, 1 pass min {np.nanmin(one):.3f} median "
             f"{np.nanmedian(one):.3f}; 2 passes min {np.nanmin(two):.3f} median {np.nanmedian(two):.3f} "
-            f"({int(np.isnan(two).sum())} of {len(sel)} runs blew up)")
+            f"(runs that blew up: {int(np.isnan(one).sum())} and {int(np.isnan(two).sum())} of {len(sel)})")
     return rows
 
 
@@ -78,7 +78,7 @@ def cost(meshes: list[str], device: str, rounds: int) -> list[dict]:
             sims = {}
             for passes in (1, 2):
                 cfg = timing_cfg(mesh, method, "geodesic", device)
-                cfg["shell"] = {"min_area_passes": passes}
+                cfg.setdefault("shell", {})["min_area_passes"] = passes
                 sims[passes] = make_sim(cfg)
                 steady_scene(sims[passes])
                 time_frames(sims[passes], device, 5, warmup=10, per_frame=False)

@@ -238,7 +238,8 @@ class SimConfig:
         positive("solver", "damping", self.solver.damping, allow_zero=True)
         if not 0.0 <= self.shell.min_area_fraction < 1.0:
             raise ConfigError(f"shell.min_area_fraction must be in [0, 1), got {self.shell.min_area_fraction!r}")
-        if self.shell.min_area_passes not in (1, 2) or isinstance(self.shell.min_area_passes, bool):
+        passes = self.shell.min_area_passes
+        if isinstance(passes, bool) or not isinstance(passes, int) or passes not in (1, 2):
             raise ConfigError(f"shell.min_area_passes must be 1 or 2, got {self.shell.min_area_passes!r}")
         positive("shell", "shape_frequency", self.shell.shape_frequency, allow_zero=True)
         if not 0.0 <= self.shell.prestrain < 0.5:

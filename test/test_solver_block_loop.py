@@ -81,6 +81,31 @@ def test_block_loop_matches_the_multi_launch_sequence(method, iterations, spin, 
     np.testing.assert_allclose(b.angular_momentum, a.angular_momentum, rtol=1e-4, atol=1e-9)
 
 
+@pytest.mark.parametrize("substeps, iterations", [(1, 5), (2, 4)])
+def test_block_loop_matches_with_the_area_floor_acting(substeps, iterations):
+    """The area floor's second pass (rotation.area_floor_again in the sequence, finish_phase in the
+    block loop) where it acts: the dog at few iterations, Gauss-Seidel, one CPU thread (two would
+    sum in another order). The icosphere cases above never touch the floor (1 and 2 passes give
+    the same bits there); here the second pass moves the result (by ~0.1 m over the run)."""
+    import copy
+
+    kw = dict(mesh="meshes/dog_2k5.obj", shell={"shape_frequency": 0.0},
+              solver={"substeps": substeps, "cpu_threads": 1})
+    one = copy.deepcopy(kw)
+    one["shell"]["min_area_passes"] = 1
+    once = run(False, "gauss_seidel", iterations, **one)
+    ref = run(False, "gauss_seidel", iterations, **copy.deepcopy(kw))
+    blk = run(True, "gauss_seidel", iterations, **copy.deepcopy(kw))
+    x_ref, x = ref.vertices(), blk.vertices()
+    assert np.all(np.isfinite(x_ref))
+    assert np.abs(once.vertices() - x_ref).max() > 1e-3  # the second pass acted
+    if TEST_DEVICE == "cpu":
+        assert np.array_equal(x, x_ref) and np.array_equal(blk.v.numpy(), ref.v.numpy())
+        assert np.array_equal(blk.body.numpy(), ref.body.numpy())
+        return
+    assert np.abs(x - x_ref).max() < 1e-5 * np.ptp(x_ref, axis=0).max()
+
+
 @pytest.mark.skipif(TEST_DEVICE != "cpu", reason="the CPU's cooperative blocks; a GPU runs 1024 wide")
 @pytest.mark.parametrize("method, spin, min_area", [("jacobi", False, 0.05), ("gauss_seidel", False, 0.05),
                                                      ("gauss_seidel", True, 0.0)])

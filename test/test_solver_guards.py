@@ -155,7 +155,8 @@ def floor_ratios(passes):
             def each(_frame):
                 x, rs = sim.vertices(), float(sim.body.numpy()[0]["rest_scale"])
                 a = 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1)
-                worst[0] = min(worst[0], float((a / (a0 * rs * rs)).min()) / 0.05)
+                ratio = float((a / (a0 * rs * rs)).min()) / 0.05
+                worst[0] = min(worst[0], ratio) if np.isfinite(ratio) else np.nan  # (NaN stays: a blow-up)
             inflate_then_release(sim, rate, 20, 40, each)
             out.append(worst[0])
     return np.array(out)
@@ -171,7 +172,7 @@ def test_area_floor_second_pass():
     floor in some run (the scene probes the case), two passes do better than one, stay above 0.7 in
     all and reach the floor in most."""
     one, two = floor_ratios(1), floor_ratios(2)
-    assert np.all(np.isfinite(two))
+    assert np.all(np.isfinite(one)) and np.all(np.isfinite(two))
     assert one.min() < 0.8 and two.min() > one.min()
     assert two.min() > 0.7 and np.median(two) > 0.95
 
