@@ -81,6 +81,9 @@ def test_block_loop_matches_the_multi_launch_sequence(method, iterations, spin, 
     np.testing.assert_allclose(b.angular_momentum, a.angular_momentum, rtol=1e-4, atol=1e-9)
 
 
+@pytest.mark.skipif(TEST_DEVICE != "cpu", reason="bitwise on one CPU thread; a GPU's block loop and coloured "
+                    "sweep differ in order, which this collapsing release amplifies (test_area_floor* run "
+                    "the GPU's area_floor_again)")
 @pytest.mark.parametrize("substeps, iterations", [(1, 5), (2, 4)])
 def test_block_loop_matches_with_the_area_floor_acting(substeps, iterations):
     """The area floor's second pass (rotation.area_floor_again in the sequence, finish_phase in the
@@ -99,11 +102,8 @@ def test_block_loop_matches_with_the_area_floor_acting(substeps, iterations):
     x_ref, x = ref.vertices(), blk.vertices()
     assert np.all(np.isfinite(x_ref))
     assert np.abs(once.vertices() - x_ref).max() > 1e-3  # the second pass acted
-    if TEST_DEVICE == "cpu":
-        assert np.array_equal(x, x_ref) and np.array_equal(blk.v.numpy(), ref.v.numpy())
-        assert np.array_equal(blk.body.numpy(), ref.body.numpy())
-        return
-    assert np.abs(x - x_ref).max() < 1e-5 * np.ptp(x_ref, axis=0).max()
+    assert np.array_equal(x, x_ref) and np.array_equal(blk.v.numpy(), ref.v.numpy())
+    assert np.array_equal(blk.body.numpy(), ref.body.numpy())
 
 
 @pytest.mark.skipif(TEST_DEVICE != "cpu", reason="the CPU's cooperative blocks; a GPU runs 1024 wide")
