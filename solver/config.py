@@ -341,7 +341,7 @@ def set_field(target: Any, section: str, key: str, value: Any) -> None:
         elif isinstance(current, str):
             if not isinstance(value, str):
                 raise TypeError
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # (OverflowError: int(inf))
         raise ConfigError(f"{section}.{key} must be of type {type(current).__name__}, "
                           f"got {value!r}") from None
     setattr(target, key, value)

@@ -51,6 +51,8 @@ def test_bad_step_is_refused():
     ({"solverr": {}}, "unknown config section"),
     ({"solver": {"iterations": 0}}, "solver.iterations"),
     ({"solver": {"iterations": 2.5}}, "solver.iterations"),
+    ({"solver": {"iterations": math.inf}}, "solver.iterations must be of type int"),
+    ({"shell": {"min_area_passes": math.nan}}, "shell.min_area_passes must be of type int"),
     ({"gas": {"species": "hydrogen"}}, "gas.species"),
     ({"shell": {"mass": -1.0}}, "shell.mass"),
     ({"shell": {"min_area_passes": 3}}, "shell.min_area_passes must be 1 or 2"),
