@@ -15,12 +15,11 @@ rounds in this process (the host's drift between processes is larger than the pa
 from __future__ import annotations
 
 import itertools
-import json
 from pathlib import Path
 
 import numpy as np
 
-from .common import bench_parser, log, make_sim, metadata, write_csv, write_json
+from .common import bench_parser, chart_beside, log, make_sim, metadata, write_csv, write_json
 from .perf import time_frames
 from .scaling import steady_scene
 from .scenes import timing_cfg
@@ -145,10 +144,7 @@ def main(argv=None) -> int:
     write_csv(out, f"area_floor_cost_{tag}", meta, costs)
     path = write_json(out, f"area_floor_{tag}", meta, {"holding": hold, "cost": costs})
     if not args.no_charts:
-        try:
-            log(f"wrote {chart(json.loads(path.read_text()), path.with_suffix('.png'))}")
-        except ImportError as exc:  # (the GPU machine carries no matplotlib)
-            log(f"chart skipped ({exc})")
+        chart_beside(path, chart)
     return 0
 
 

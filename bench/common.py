@@ -177,6 +177,15 @@ def write_json(out: Path, name: str, meta: dict, payload: dict) -> Path:
     return path
 
 
+def chart_beside(json_path: Path, chart) -> None:
+    """`chart(payload, png_path)` drawn from a written result JSON, as the PNG beside it; where
+    matplotlib is missing (the GPU machine) it says so and skips it."""
+    try:
+        log(f"wrote {chart(json.loads(json_path.read_text()), json_path.with_suffix('.png'))}")
+    except ImportError as exc:
+        log(f"chart skipped ({exc})")
+
+
 def _fmt(v):
     if isinstance(v, (float, np.floating)):
         f = float(v)

@@ -15,7 +15,6 @@ Writes drag_pass_<device>.json / .csv and a PNG chart (ms per pass, each variant
 """
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -26,7 +25,7 @@ from solver import forces
 from solver.approx import length_approx
 from solver.types import MOMENT_COLUMNS, Body, Control, Params
 
-from .common import bench_parser, log, make_sim, metadata, write_csv, write_json
+from .common import bench_parser, chart_beside, log, make_sim, metadata, write_csv, write_json
 from .scaling import steady_scene
 from .scenes import timing_cfg
 from .spring_variants import graph_replayer
@@ -182,10 +181,7 @@ def main(argv=None) -> int:
     write_csv(out, f"drag_pass_{tag}", meta, rows)
     path = write_json(out, f"drag_pass_{tag}", meta, {"rows": rows})
     if not args.no_charts:
-        try:
-            log(f"wrote {chart(json.loads(path.read_text()), path.with_suffix('.png'))}")
-        except ImportError as exc:  # (the GPU machine carries no matplotlib)
-            log(f"chart skipped ({exc})")
+        chart_beside(path, chart)
     return 0
 
 
