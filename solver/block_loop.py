@@ -168,20 +168,22 @@ def finish_phase(inv_mass_rest: wp.array(dtype=float), face_offsets: wp.array(dt
                  face_pair: wp.array(dtype=wp.vec2i), area_rest: wp.array(dtype=float), min_fraction: float,
                  passes: int, h: float, b: Body, p: wp.array(dtype=wp.vec3), p_other: wp.array(dtype=wp.vec3),
                  p_pred: wp.array(dtype=wp.vec3), x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
-                 lane: int, team: Team):
+                 floor_stamp: wp.array(dtype=wp.int64), lane: int, team: Team):
     """The triangle-area floor (p -> p_other, when min_fraction > 0), then v and x from the
-    result (rotation.finish); with passes 2, its second pass p_other -> x and v
-    (rotation.area_floor_again)."""
+    result (rotation.finish); with passes 2 and a first pass that acted, its second pass
+    p_other -> x and v (rotation.area_floor_again). Every lane reads the stamp after the
+    barrier that follows its last write, so all take the same branch."""
     if min_fraction > 0.0:
         r = lane_span(0, p.shape[0], lane, team)
         i = r[0]
         while i < r[1]:
-            area_floor_vertex(inv_mass_rest, face_offsets, face_pair, area_rest, min_fraction,
-                              float(b.rest_scale), p, p, 0.0, 0, p_other, i)
+            if area_floor_vertex(inv_mass_rest, face_offsets, face_pair, area_rest, min_fraction,
+                                 float(b.rest_scale), p, p, 0.0, 0, p_other, i) != 0:
+                floor_stamp[0] = b.substeps
             i += r[2]
         block_barrier(team)
         finish_all(h, b, p_other, p_pred, x, v, lane, team)
-        if passes > 1:
+        if passes > 1 and floor_stamp[0] == b.substeps:
             block_barrier(team)
             i = r[0]
             while i < r[1]:
@@ -329,6 +331,7 @@ def _substep_kernel(block_sums: bool):
         grad: wp.array(dtype=wp.vec3),  # out: grad V at the new x
         sums: wp.array(dtype=wp.float64),  # (2,) V and sum w |grad V|^2, the sim's volume_sums
         residual: wp.array(dtype=float),
+        floor_stamp: wp.array(dtype=wp.int64),  # (1,) body.substeps where the floor's first pass acted
     ):
         """A whole substep, in the multi-launch sequence's order (BalloonSim._substep): the surface
         pass, the gas step, the forces and the rigid step, rotation.predict, `iterations` passes of
@@ -437,10 +440,10 @@ def _substep_kernel(block_sums: bool):
                     wp.atomic_max(residual, 0, worst)
         if jacobi != 0 and iterations % 2 == 1:  # the result is in p_b
             finish_phase(inv_mass_rest, face_offsets, face_pair, area_rest, min_area_fraction, min_area_passes, h, b,
-                         p_b, p_a, p_pred, x, v, lane, team)
+                         p_b, p_a, p_pred, x, v, floor_stamp, lane, team)
         else:
             finish_phase(inv_mass_rest, face_offsets, face_pair, area_rest, min_area_fraction, min_area_passes, h, b,
-                         p_a, p_b, p_pred, x, v, lane, team)
+                         p_a, p_b, p_pred, x, v, floor_stamp, lane, team)
         block_barrier(team)
         volume_sums(inv_mass_rest, face_offsets, face_pair, b.mass_scale, x, grad, sums, lane, team)
         block_barrier(team)

@@ -608,7 +608,7 @@ def apply_volume(
 def area_floor_vertex(inv_mass_rest: wp.array(dtype=float), face_offsets: wp.array(dtype=int),
                       face_pair: wp.array(dtype=wp.vec2i), area_rest: wp.array(dtype=float), min_fraction: float,
                       rest_scale: float, p_in: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3), shift: float,
-                      pending: int, p_out: wp.array(dtype=wp.vec3), i: int):
+                      pending: int, p_out: wp.array(dtype=wp.vec3), i: int) -> int:
     """Unilateral PBD constraint A_f >= min_fraction * A_rest * rest_scale^2 on every triangle
     (issue: stability): a collapsing triangle is pushed back open in its own plane instead of
     passing through zero area and inverting. Jacobi: each vertex evaluates its incident faces
@@ -617,8 +617,10 @@ def area_floor_vertex(inv_mass_rest: wp.array(dtype=float), face_offsets: wp.arr
     the whole pass, keeps the centre of mass and the momentum. (Averaging a vertex's shares
     would not: its corners' counts differ. A vertex between two collapsing faces may overshoot
     a little, which a one-sided floor tolerates.) The positions are p_in after the pending volume
-    correction (`corrected`; pending 0: p_in itself)."""
+    correction (`corrected`; pending 0: p_in itself). Returns 1 if one of vertex i's faces was
+    under the floor (the floor's second pass runs only after a first one that acted)."""
     rs = rest_scale
+    acted = int(0)
     p_i = corrected(p_in, grad, inv_mass_rest, i, shift, pending)
     w_i = inv_mass_rest[i]
     dp = wp.vec3(0.0)
@@ -638,7 +640,9 @@ def area_floor_vertex(inv_mass_rest: wp.array(dtype=float), face_offsets: wp.arr
                      + inv_mass_rest[jk[1]] * wp.dot(g_k, g_k))
             if denom > 0.0:
                 dp += (-0.5 * (twice - floor) / denom * w_i) * g_i
+                acted = 1
     p_out[i] = p_i + dp
+    return acted
 
 
 @wp.kernel

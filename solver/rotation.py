@@ -179,6 +179,7 @@ def area_floor_again(
     # State in:
     body: wp.array(dtype=Body),
     p_in: wp.array(dtype=wp.vec3),  # close_substep's p_out (= x), which nothing here writes
+    floor_stamp: wp.array(dtype=wp.int64),  # close_substep's: body.substeps if its floor acted
     # State out:
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
@@ -186,7 +187,11 @@ def area_floor_again(
     """The floor's second pass (shell.min_area_passes 2), after close_substep: a face next to a
     collapsing one can be pushed under the floor by the first pass's correction of their shared
     corners. x = the floored p_in, and v gains (x - p_in) / dt: what finish gives for the floored
-    positions, v being linear in p (exactly v where nothing moved)."""
+    positions, v being linear in p (exactly v where nothing moved). Where the first pass moved
+    nothing this substep, p_in is what it read, so this pass would move nothing either: it
+    returns at once (no stamp reset is needed, the stamp is the substep count)."""
+    if floor_stamp[0] != body[0].substeps:
+        return
     i = wp.tid()
     area_floor_vertex(inv_mass_rest, face_offsets, face_pair, area_rest, min_fraction, float(body[0].rest_scale),
                       p_in, p_in, 0.0, 0, x, i)
@@ -217,6 +222,7 @@ def close_substep(
     p_out: wp.array(dtype=wp.vec3),
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
+    floor_stamp: wp.array(dtype=wp.int64),  # = body.substeps where the floor acted (area_floor_again reads it)
 ):
     """The end of a substep in one launch: the pending volume step (constraints.apply_volume), the
     area floor (constraints.area_floor, on the corrected positions) and finish, the same
@@ -227,8 +233,9 @@ def close_substep(
     dlam_v = take_volume_step(params, inv_dt2, b, partials, count, volume_lambda, k, i)
     shift = float(dlam_v / b.mass_scale)
     if min_fraction > 0.0:
-        area_floor_vertex(inv_mass_rest, face_offsets, face_pair, area_rest, min_fraction, float(b.rest_scale),
-                          p_in, grad, shift, count, p_out, i)
+        if area_floor_vertex(inv_mass_rest, face_offsets, face_pair, area_rest, min_fraction, float(b.rest_scale),
+                             p_in, grad, shift, count, p_out, i) != 0:
+            floor_stamp[0] = b.substeps  # (every writer writes the same value)
     else:
         p_out[i] = corrected(p_in, grad, inv_mass_rest, i, shift, count)
     finish_vertex(dt, b, p_out, p_pred, x, v, i)

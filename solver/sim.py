@@ -229,6 +229,9 @@ class BalloonSim(Commands):
         self.d_colour_offsets = arr(topo.colour_offsets.astype(np.int32), wp.vec2i)
         self.outlet_frame = wp.zeros(2, dtype=wp.vec3d, device=dev)
         self.residual = wp.zeros(1, dtype=float, device=dev)
+        # body.substeps of the last substep whose area floor acted: the floor's second pass runs
+        # only then (rotation.area_floor_again, block_loop.finish_phase)
+        self.floor_stamp = wp.full(1, -1, dtype=wp.int64, device=dev)
         self.shift = wp.zeros(1, dtype=wp.vec3, device=dev)
         self.verdict = wp.zeros(5, dtype=float, device=dev)
         self.mean_edge = float(rest[: topo.n_structural].mean())
@@ -536,7 +539,7 @@ class BalloonSim(Commands):
                         self.d_corner_dm_inv, self.d_corner_area0, self.control, self.body, self.x, self.v,
                         self.normal, self.weight_cols, self.weight_sum, self.outlet_frame, self.moment_cols,
                         self.moment_sums, self.v_forced, p_a, p_b, self.p_pred, l_a, l_b, self.grad,
-                        self.volume_sums, self.residual]
+                        self.volume_sums, self.residual, self.floor_stamp]
 
             w, threads = self.block_loop_width, self.cpu_threads  # (1 off the CPU and for the fibers)
             kernel = block_loop.solve_substep_threads if self.cpu_lanes else block_loop.solve_substep
@@ -585,11 +588,11 @@ class BalloonSim(Commands):
         self._launch(rotation.close_substep, n, device=dev,
                      inputs=[prm, inv_h2, h, self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.d_pair_area,
                              floor, self.body, p_a, grad, partials, count, self.volume_lambda, k, self.p_pred],
-                     outputs=[p_out, self.x, self.v])
+                     outputs=[p_out, self.x, self.v, self.floor_stamp])
         if floor > 0.0 and self.cfg.shell.min_area_passes > 1:
             self._launch(rotation.area_floor_again, n, device=dev,
                          inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.d_pair_area, floor,
-                                 h, self.body, p_out],
+                                 h, self.body, p_out, self.floor_stamp],
                          outputs=[self.x, self.v])
         self._volume_sums(self.x)
         self._launch(gas.gas_finish, 1, device=dev, inputs=[prm, h, self.volume_sums, self.body])

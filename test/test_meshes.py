@@ -67,14 +67,18 @@ def test_mesh_valid(path):
 
 @pytest.mark.parametrize("shape", ["round", "ellipsoid", "sausage", "heart", "dog", "star"])
 def test_deterministic(mm, shape):
-    """Regenerating the coarse mesh in memory reproduces the file (1e-6 m)."""
+    """Regenerating the coarse mesh in memory reproduces the file to its last written digit
+    (1e-6 m). The relaxation amplifies the last bits of NumPy's trigonometry, which differ between
+    CPUs (its SIMD paths), so a coordinate that falls near a rounding boundary may come out one unit
+    of that digit away: 52 of the star's 7 686 did on an AMD EPYC (session 26); the machines of
+    earlier sessions reproduced every digit."""
     mesh = mm.build(shape, "coarse")
     path = os.path.join(MESH_DIR, mm.file_name(shape, mesh))
     assert os.path.exists(path), path
     disk = trimesh.load(path, force="mesh", process=False)
     assert disk.faces.shape == mesh.faces.shape
     assert np.array_equal(disk.faces, mesh.faces)
-    assert np.abs(disk.vertices - mesh.vertices).max() <= 1e-6
+    assert np.abs(disk.vertices - mesh.vertices).max() <= 1.5e-6  # one unit of the 6th decimal, and its float error
 
 
 def test_fibonacci_sphere_is_a_closed_outward_sphere():

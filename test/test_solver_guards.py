@@ -177,6 +177,38 @@ def test_area_floor_second_pass():
     assert two.min() > 0.7 and np.median(two) > 0.95
 
 
+def test_area_floor_second_pass_is_skipped_only_where_it_would_move_nothing():
+    """The floor's second pass runs only in a substep whose first pass acted (sim.floor_stamp =
+    body.substeps of that substep). Its premise: where the first pass moved nothing, a second one
+    on its output moves nothing either. Checked on the result of every skipped substep of a
+    collapsing dog (1 substep a frame): one more floor pass on x returns x bit for bit. Both kinds
+    of substep must occur (the inflation never reaches the floor; the release does)."""
+    import warp as wp
+
+    from solver import constraints
+
+    sim = make_sim(mesh={"path": "meshes/dog_2k5.obj", "size": 0.2},
+                   shell={"min_area_fraction": 0.05, "min_area_passes": 2, "shape_frequency": 0.0},
+                   solver={"iterations": 5, "substeps": 1, "guards": False, "method": "gauss_seidel"})
+    p_out = wp.zeros_like(sim.x)
+    ran, skipped = [], []
+
+    def each(frame):
+        substep = int(sim.body.numpy()[0]["substeps"]) - 1  # (finish_gas counted it)
+        if int(sim.floor_stamp.numpy()[0]) == substep:
+            ran.append(frame)
+            return
+        wp.launch(constraints.area_floor, sim.n_vertices, device=sim.device,
+                  inputs=[sim.d_inv_mass, sim.d_face_offsets, sim.d_face_pair, sim.d_pair_area, 0.05, sim.body, sim.x],
+                  outputs=[p_out])
+        x = sim.x.numpy()
+        assert np.all(np.isfinite(x))
+        assert np.array_equal(p_out.numpy(), x), f"frame {frame}: a skipped second pass would have moved the shell"
+        skipped.append(frame)
+    inflate_then_release(sim, 0.2, 20, 40, each)
+    assert len(ran) >= 3 and len(skipped) >= 20, (ran, skipped)
+
+
 def test_area_floor_pass_keeps_momentum():
     """One pass of the floor on a shell with a pinched patch: triangles pushed open, and the
     mass-weighted sum of the corrections is zero (each face's gradients sum to zero), to float32
