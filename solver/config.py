@@ -53,7 +53,8 @@ class ShellConfig:
     min_area_fraction: float = 0.05  # 1, no triangle's area below this share of its rest area (0: off)
     min_area_passes: int = 2  # Jacobi passes of that floor a substep: one pass can push a face
     #                           next to a collapsing one under the floor (2.7% seen on an H100),
-    #                           the second puts it back; 1: one launch and pass fewer
+    #                           the second, run only where the first acted, puts it back; 1: one
+    #                           launch fewer
     prestrain: float = 0.02  # 1, springs rest this much shorter than the inflated shape: the
     #                          membrane tension that keeps a pressurised balloon taut
     shape_frequency: float = 40.0  # Hz, the whole-body shape is held to the springs' own
