@@ -1,0 +1,230 @@
+"""Where the force pass's time goes: the 22 moment columns' block sums against the force itself.
+
+At 1M vertices on an H100 `forces.apply_forces_partials` takes ~283 µs a substep, 1.6 spring
+passes (bench.kernel_profile, session 25), of which the drag is ~84 µs (bench.drag_pass). This
+times, on the timed scene (bench/scenes.py) after a few frames, each as a graph of REPS launches
+with the variants alternating round by round:
+
+- `partials`: the solver's path from 50k vertices on a GPU: apply_forces_partials (22 tile sums a
+  block, one a column) + condense;
+- `table`: the path below 50k: apply_forces writing the (22, N) float64 table, then
+  reduce.block_sums and condense;
+- `vector`: the same as `partials`, but one tile sum of a 22-vector a block instead of 22 sums;
+- `velocity`: the force and velocity update alone, no moments (what the moments cost over it).
+
+The moment sums of `table` and `vector` are checked against `partials`' (largest difference over
+the largest column value). On the CPU, blocks are one thread wide, so only the agreement means much.
+
+    python -m bench.force_pass [--device cuda] [--meshes icosphere:4,sphere:100000,sphere:1000000] [--rounds 8]
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import warp as wp
+
+from solver import forces
+from solver.reduce import block_partial, block_sums, condense, n_blocks
+from solver.types import MOMENT_COLUMNS, Body, Control, Params
+
+from .common import bench_parser, log, make_sim, metadata, print_table, write_csv, write_json
+from .scaling import steady_scene
+from .scenes import timing_cfg
+from .spring_variants import graph_replayer
+
+wp.set_module_options({"enable_backward": False})
+
+REPS = 20  # launches a timed graph
+MESHES = "icosphere:4,sphere:100000,sphere:1000000"
+moment_row_t = wp.types.vector(length=MOMENT_COLUMNS, dtype=wp.float64)
+
+
+@wp.func
+def moment_row(md: wp.float64, r: wp.vec3d, vd: wp.vec3d, fd: wp.vec3d):
+    """force_vertex's 22 columns as one vector, in apply_forces_partials' order."""
+    row = moment_row_t()
+    row[0] = md
+    row[1] = md * r[0]
+    row[2] = md * r[1]
+    row[3] = md * r[2]
+    row[4] = md * r[0] * r[0]
+    row[5] = md * r[1] * r[1]
+    row[6] = md * r[2] * r[2]
+    row[7] = md * r[0] * r[1]
+    row[8] = md * r[0] * r[2]
+    row[9] = md * r[1] * r[2]
+    lin = md * vd
+    ang = md * wp.cross(r, vd)
+    tau = wp.cross(r, fd)
+    for k in range(3):
+        row[10 + k] = lin[k]
+        row[13 + k] = ang[k]
+        row[16 + k] = tau[k]
+        row[19 + k] = fd[k]
+    return row
+
+
+@wp.kernel
+def apply_forces_vector(
+    # Model:
+    params: Params,
+    dt: float,
+    mass_rest: wp.array(dtype=float),
+    face_offsets: wp.array(dtype=int),
+    face_pair: wp.array(dtype=wp.vec2i),
+    width: int,
+    # Control:
+    control: wp.array(dtype=Control),
+    # State in:
+    body: wp.array(dtype=Body),
+    x: wp.array(dtype=wp.vec3),
+    weight_columns: wp.array2d(dtype=wp.float64),
+    volume_grad: wp.array(dtype=wp.vec3),
+    corner_dm_inv: wp.array(dtype=wp.mat22),
+    corner_area0: wp.array(dtype=float),
+    v: wp.array(dtype=wp.vec3),
+    # State out:
+    v_out: wp.array(dtype=wp.vec3),
+    partials: wp.array2d(dtype=wp.float64),
+):
+    """apply_forces_partials with one tile sum of the 22-column row a block."""
+    blk, lane = wp.tid()
+    i = blk * width + lane
+    row = moment_row_t()
+    if i < x.shape[0]:
+        md, r, vd, fd = forces.force_vertex_moments(params, dt, mass_rest, face_offsets, face_pair, control[0],
+                                                    body[0], x, weight_columns, volume_grad, corner_dm_inv,
+                                                    corner_area0, v, v_out, i)
+        row = moment_row(md, r, vd, fd)
+    total = wp.tile_sum(wp.tile(row, preserve_type=True))[0]
+    if lane == 0:
+        for k in range(MOMENT_COLUMNS):
+            partials[k, blk] = total[k]
+
+
+@wp.kernel
+def apply_forces_velocity(
+    params: Params,
+    dt: float,
+    mass_rest: wp.array(dtype=float),
+    face_offsets: wp.array(dtype=int),
+    face_pair: wp.array(dtype=wp.vec2i),
+    control: wp.array(dtype=Control),
+    body: wp.array(dtype=Body),
+    x: wp.array(dtype=wp.vec3),
+    weight_columns: wp.array2d(dtype=wp.float64),
+    volume_grad: wp.array(dtype=wp.vec3),
+    corner_dm_inv: wp.array(dtype=wp.mat22),
+    corner_area0: wp.array(dtype=float),
+    v: wp.array(dtype=wp.vec3),
+    v_out: wp.array(dtype=wp.vec3),
+):
+    """The force pass's velocity update alone (the moments it returns are dropped)."""
+    i = wp.tid()
+    forces.force_vertex_moments(params, dt, mass_rest, face_offsets, face_pair, control[0], body[0], x,
+                                weight_columns, volume_grad, corner_dm_inv, corner_area0, v, v_out, i)
+
+
+def stepped_sim(mesh: str, device: str):
+    sim = make_sim(timing_cfg(mesh, "jacobi", "geodesic", device, graph=False))
+    steady_scene(sim)
+    for _ in range(5):
+        sim.step()
+    return sim
+
+
+def launchers(sim):
+    """{variant: fn launching it once} and {variant: its (22, 1) moment sums}."""
+    n, dev = sim.n_vertices, sim.device
+    w = 256 if wp.get_device(dev).is_cuda else 1
+    blocks = n_blocks(n, w)
+    model, state = sim.force_pass_inputs(1.0 / 60.0)
+    v_out = wp.zeros_like(sim.v)
+    table = wp.zeros((MOMENT_COLUMNS, n), dtype=wp.float64, device=dev)
+    part = {k: wp.zeros((MOMENT_COLUMNS, blocks), dtype=wp.float64, device=dev) for k in ("partials", "table", "vector")}
+    sums = {k: wp.zeros((MOMENT_COLUMNS, 1), dtype=wp.float64, device=dev) for k in part}
+
+    def fold(k):
+        wp.launch(condense, (MOMENT_COLUMNS, w), block_dim=w, device=dev, inputs=[part[k], blocks, w], outputs=[sums[k]])
+
+    def partials():
+        wp.launch(forces.apply_forces_partials, (blocks, w), block_dim=w, device=dev, inputs=model + [w] + state,
+                  outputs=[v_out, part["partials"]])
+        fold("partials")
+
+    def tabled():
+        wp.launch(forces.apply_forces, n, device=dev, inputs=model + state, outputs=[v_out, table])
+        wp.launch(block_sums, (MOMENT_COLUMNS, blocks, w), block_dim=w, device=dev, inputs=[table, w],
+                  outputs=[part["table"]])
+        fold("table")
+
+    def vector():
+        wp.launch(apply_forces_vector, (blocks, w), block_dim=w, device=dev, inputs=model + [w] + state,
+                  outputs=[v_out, part["vector"]])
+        fold("vector")
+
+    def velocity():
+        wp.launch(apply_forces_velocity, n, device=dev, inputs=model + state, outputs=[v_out])
+
+    return {"partials": partials, "table": tabled, "vector": vector, "velocity": velocity}, sums
+
+
+def timer(fn, device: str):
+    run = graph_replayer(device, fn, REPS)
+    run()
+    wp.synchronize_device(device)
+
+    def once() -> float:
+        wp.synchronize_device(device)
+        t0 = time.perf_counter()
+        run()
+        wp.synchronize_device(device)
+        return 1e3 * (time.perf_counter() - t0) / REPS
+    return once
+
+
+def measure(mesh: str, device: str, rounds: int) -> dict:
+    sim = stepped_sim(mesh, device)
+    fns, sums = launchers(sim)
+    for f in fns.values():  # each once, for the sums
+        f()
+    wp.synchronize_device(device)
+    ref = sums["partials"].numpy()[:, 0]
+    scale = np.abs(ref).max()
+    agree = {k: float(np.abs(sums[k].numpy()[:, 0] - ref).max() / scale) for k in ("table", "vector")}
+    timers = {k: timer(f, device) for k, f in fns.items()}
+    times = {k: [] for k in fns}
+    for _ in range(rounds):
+        for k, t in timers.items():
+            times[k].append(t())
+    ms = {k: float(np.median(v)) for k, v in times.items()}
+    row = {"mesh": mesh, "n_vertices": sim.n_vertices, "rounds": rounds}
+    row |= {f"ms_{k}": v for k, v in ms.items()}
+    row |= {f"{k}_over_partials": ms[k] / ms["partials"] for k in ("table", "vector", "velocity")}
+    row |= {f"{k}_sums_vs_partials": v for k, v in agree.items()}
+    log(f"{mesh} ({sim.n_vertices} vertices): ms a pass " + ", ".join(f"{k} {v:.4f}" for k, v in ms.items())
+        + f"; sums against partials' {agree['table']:.1e} (table), {agree['vector']:.1e} (vector)")
+    return row
+
+
+def main(argv=None) -> int:
+    from pathlib import Path
+
+    ap = bench_parser("force_pass", __doc__, device="cuda", meshes=MESHES)
+    ap.add_argument("--rounds", type=int, default=8)
+    a = ap.parse_args(argv)
+    wp.init()
+    rows = [measure(m, a.device, a.rounds) for m in a.meshes.split(",")]
+    print_table(rows, ["mesh", "n_vertices", "ms_partials", "ms_table", "ms_vector", "ms_velocity",
+                       "vector_over_partials", "velocity_over_partials"], "the force pass, ms (median of rounds)")
+    tag = a.device.split(":")[0]
+    meta = metadata(a.device, False)
+    out = Path(a.out)
+    write_csv(out, f"force_pass_{tag}", meta, rows)
+    write_json(out, f"force_pass_{tag}", meta, {"rows": rows})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
