@@ -5,14 +5,14 @@ passes (bench.kernel_profile, session 25), of which the drag is ~84 µs (bench.d
 times, on the timed scene (bench/scenes.py) after a few frames, each as a graph of REPS launches
 with the variants alternating round by round:
 
-- `partials`: the solver's path from 50k vertices on a GPU: apply_forces_partials (22 tile sums a
-  block, one a column) + condense;
+- `partials`: the solver's path from 50k vertices on a GPU: apply_forces_partials (since session
+  26 one tile sum of each thread's 22-column row a block) + condense;
+- `columns`: that kernel as it was before, 22 tile sums a block, one a column (the baseline);
 - `table`: the path below 50k: apply_forces writing the (22, N) float64 table, then
   reduce.block_sums and condense;
-- `vector`: the same as `partials`, but one tile sum of a 22-vector a block instead of 22 sums;
 - `velocity`: the force and velocity update alone, no moments (what the moments cost over it).
 
-The moment sums of `table` and `vector` are checked against `partials`' (largest difference over
+The moment sums of `table` and `columns` are checked against `partials`' (largest difference over
 the largest column value). On the CPU, blocks are one thread wide, so only the agreement means much.
 
     python -m bench.force_pass [--device cuda] [--meshes icosphere:4,sphere:100000,sphere:1000000] [--rounds 8]
@@ -26,7 +26,7 @@ import warp as wp
 
 from solver import forces
 from solver.reduce import block_partial, block_sums, condense, n_blocks
-from solver.types import MOMENT_COLUMNS, Body, Control, Params
+from solver.types import MOMENT_COLUMNS, Body, Control, MomentRow, Params
 
 from .common import bench_parser, log, make_sim, metadata, print_table, write_csv, write_json
 from .scaling import steady_scene
@@ -37,36 +37,10 @@ wp.set_module_options({"enable_backward": False})
 
 REPS = 20  # launches a timed graph
 MESHES = "icosphere:4,sphere:100000,sphere:1000000"
-moment_row_t = wp.types.vector(length=MOMENT_COLUMNS, dtype=wp.float64)
-
-
-@wp.func
-def moment_row(md: wp.float64, r: wp.vec3d, vd: wp.vec3d, fd: wp.vec3d):
-    """force_vertex's 22 columns as one vector, in apply_forces_partials' order."""
-    row = moment_row_t()
-    row[0] = md
-    row[1] = md * r[0]
-    row[2] = md * r[1]
-    row[3] = md * r[2]
-    row[4] = md * r[0] * r[0]
-    row[5] = md * r[1] * r[1]
-    row[6] = md * r[2] * r[2]
-    row[7] = md * r[0] * r[1]
-    row[8] = md * r[0] * r[2]
-    row[9] = md * r[1] * r[2]
-    lin = md * vd
-    ang = md * wp.cross(r, vd)
-    tau = wp.cross(r, fd)
-    for k in range(3):
-        row[10 + k] = lin[k]
-        row[13 + k] = ang[k]
-        row[16 + k] = tau[k]
-        row[19 + k] = fd[k]
-    return row
 
 
 @wp.kernel
-def apply_forces_vector(
+def apply_forces_columns(
     # Model:
     params: Params,
     dt: float,
@@ -88,19 +62,18 @@ def apply_forces_vector(
     v_out: wp.array(dtype=wp.vec3),
     partials: wp.array2d(dtype=wp.float64),
 ):
-    """apply_forces_partials with one tile sum of the 22-column row a block."""
+    """forces.apply_forces_partials as it was up to session 26 (the baseline): one tile sum a
+    column, 22 a block."""
     blk, lane = wp.tid()
     i = blk * width + lane
-    row = moment_row_t()
+    row = MomentRow()
     if i < x.shape[0]:
         md, r, vd, fd = forces.force_vertex_moments(params, dt, mass_rest, face_offsets, face_pair, control[0],
                                                     body[0], x, weight_columns, volume_grad, corner_dm_inv,
                                                     corner_area0, v, v_out, i)
-        row = moment_row(md, r, vd, fd)
-    total = wp.tile_sum(wp.tile(row, preserve_type=True))[0]
-    if lane == 0:
-        for k in range(MOMENT_COLUMNS):
-            partials[k, blk] = total[k]
+        row = forces.moment_row(md, r, vd, fd)
+    for k in range(MOMENT_COLUMNS):
+        block_partial(row[k], k, blk, lane, partials)
 
 
 @wp.kernel
@@ -142,7 +115,7 @@ def launchers(sim):
     model, state = sim.force_pass_inputs(1.0 / 60.0)
     v_out = wp.zeros_like(sim.v)
     table = wp.zeros((MOMENT_COLUMNS, n), dtype=wp.float64, device=dev)
-    part = {k: wp.zeros((MOMENT_COLUMNS, blocks), dtype=wp.float64, device=dev) for k in ("partials", "table", "vector")}
+    part = {k: wp.zeros((MOMENT_COLUMNS, blocks), dtype=wp.float64, device=dev) for k in ("partials", "table", "columns")}
     sums = {k: wp.zeros((MOMENT_COLUMNS, 1), dtype=wp.float64, device=dev) for k in part}
 
     def fold(k):
@@ -159,15 +132,15 @@ def launchers(sim):
                   outputs=[part["table"]])
         fold("table")
 
-    def vector():
-        wp.launch(apply_forces_vector, (blocks, w), block_dim=w, device=dev, inputs=model + [w] + state,
-                  outputs=[v_out, part["vector"]])
-        fold("vector")
+    def columns():
+        wp.launch(apply_forces_columns, (blocks, w), block_dim=w, device=dev, inputs=model + [w] + state,
+                  outputs=[v_out, part["columns"]])
+        fold("columns")
 
     def velocity():
         wp.launch(apply_forces_velocity, n, device=dev, inputs=model + state, outputs=[v_out])
 
-    return {"partials": partials, "table": tabled, "vector": vector, "velocity": velocity}, sums
+    return {"partials": partials, "columns": columns, "table": tabled, "velocity": velocity}, sums
 
 
 def timer(fn, device: str):
@@ -192,7 +165,7 @@ def measure(mesh: str, device: str, rounds: int) -> dict:
     wp.synchronize_device(device)
     ref = sums["partials"].numpy()[:, 0]
     scale = np.abs(ref).max()
-    agree = {k: float(np.abs(sums[k].numpy()[:, 0] - ref).max() / scale) for k in ("table", "vector")}
+    agree = {k: float(np.abs(sums[k].numpy()[:, 0] - ref).max() / scale) for k in ("table", "columns")}
     timers = {k: timer(f, device) for k, f in fns.items()}
     times = {k: [] for k in fns}
     for _ in range(rounds):
@@ -201,10 +174,10 @@ def measure(mesh: str, device: str, rounds: int) -> dict:
     ms = {k: float(np.median(v)) for k, v in times.items()}
     row = {"mesh": mesh, "n_vertices": sim.n_vertices, "rounds": rounds}
     row |= {f"ms_{k}": v for k, v in ms.items()}
-    row |= {f"{k}_over_partials": ms[k] / ms["partials"] for k in ("table", "vector", "velocity")}
+    row |= {f"{k}_over_partials": ms[k] / ms["partials"] for k in ("columns", "table", "velocity")}
     row |= {f"{k}_sums_vs_partials": v for k, v in agree.items()}
     log(f"{mesh} ({sim.n_vertices} vertices): ms a pass " + ", ".join(f"{k} {v:.4f}" for k, v in ms.items())
-        + f"; sums against partials' {agree['table']:.1e} (table), {agree['vector']:.1e} (vector)")
+        + f"; sums against partials' {agree['table']:.1e} (table), {agree['columns']:.1e} (columns)")
     return row
 
 
@@ -216,8 +189,8 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     wp.init()
     rows = [measure(m, a.device, a.rounds) for m in a.meshes.split(",")]
-    print_table(rows, ["mesh", "n_vertices", "ms_partials", "ms_table", "ms_vector", "ms_velocity",
-                       "vector_over_partials", "velocity_over_partials"], "the force pass, ms (median of rounds)")
+    print_table(rows, ["mesh", "n_vertices", "ms_partials", "ms_columns", "ms_table", "ms_velocity",
+                       "columns_over_partials", "velocity_over_partials"], "the force pass, ms (median of rounds)")
     tag = a.device.split(":")[0]
     meta = metadata(a.device, False)
     out = Path(a.out)

@@ -8,7 +8,7 @@ import warp as wp
 from . import membrane
 from .approx import sqrt_approx
 from .reduce import block_partial
-from .types import REACTION_GEODESIC, Body, Control, Params
+from .types import MOMENT_COLUMNS, REACTION_GEODESIC, Body, Control, MomentRow, Params
 
 # forward only: nothing differentiates through the solver (halves the kernels' compile time)
 wp.set_module_options({"enable_backward": False})
@@ -167,6 +167,32 @@ def force_vertex_moments(params: Params, dt: float, mass_rest: wp.array(dtype=fl
 
 
 @wp.func
+def moment_row(md: wp.float64, r: wp.vec3d, vd: wp.vec3d, fd: wp.vec3d):
+    """A vertex's row of the moment table (types.MOMENT_COLUMNS) from force_vertex_moments' mass,
+    r, velocity and force: m | m r | m r r^T (xx yy zz xy xz yz) | m v | m r x v | r x f | f."""
+    row = MomentRow()
+    row[0] = md
+    row[1] = md * r[0]
+    row[2] = md * r[1]
+    row[3] = md * r[2]
+    row[4] = md * r[0] * r[0]
+    row[5] = md * r[1] * r[1]
+    row[6] = md * r[2] * r[2]
+    row[7] = md * r[0] * r[1]
+    row[8] = md * r[0] * r[2]
+    row[9] = md * r[1] * r[2]
+    lin = md * vd
+    ang = md * wp.cross(r, vd)
+    tau = wp.cross(r, fd)
+    for k in range(3):
+        row[10 + k] = lin[k]
+        row[13 + k] = ang[k]
+        row[16 + k] = tau[k]
+        row[19 + k] = fd[k]
+    return row
+
+
+@wp.func
 def force_vertex(params: Params, dt: float, mass_rest: wp.array(dtype=float), face_offsets: wp.array(dtype=int),
                  face_pair: wp.array(dtype=wp.vec2i), c: Control, b: Body, x: wp.array(dtype=wp.vec3),
                  weight_columns: wp.array2d(dtype=wp.float64), volume_grad: wp.array(dtype=wp.vec3),
@@ -177,24 +203,9 @@ def force_vertex(params: Params, dt: float, mass_rest: wp.array(dtype=float), fa
     columns hold the torque and force of everything but the outlet's reaction)."""
     md, r, vd, fd = force_vertex_moments(params, dt, mass_rest, face_offsets, face_pair, c, b, x, weight_columns,
                                          volume_grad, corner_dm_inv, corner_area0, v, v_out, i)
-    moments[0, i] = md
-    moments[1, i] = md * r[0]
-    moments[2, i] = md * r[1]
-    moments[3, i] = md * r[2]
-    moments[4, i] = md * r[0] * r[0]
-    moments[5, i] = md * r[1] * r[1]
-    moments[6, i] = md * r[2] * r[2]
-    moments[7, i] = md * r[0] * r[1]
-    moments[8, i] = md * r[0] * r[2]
-    moments[9, i] = md * r[1] * r[2]
-    lin = md * vd
-    ang = md * wp.cross(r, vd)
-    tau = wp.cross(r, fd)
-    for k in range(3):
-        moments[10 + k, i] = lin[k]
-        moments[13 + k, i] = ang[k]
-        moments[16 + k, i] = tau[k]
-        moments[19 + k, i] = fd[k]
+    row = moment_row(md, r, vd, fd)
+    for k in range(MOMENT_COLUMNS):
+        moments[k, i] = row[k]
 
 
 @wp.kernel
@@ -247,33 +258,19 @@ def apply_forces_partials(
     partials: wp.array2d(dtype=wp.float64),  # (MOMENT_COLUMNS, blocks): each block's sums of the table
 ):
     """apply_forces that sums the moment table over its block instead of writing it (blocks of
-    `width` threads, launched (blocks, width)): the same tile sums reduce.block_sums takes of the
-    table, so the same bits, without the 22 float64 columns' round trip through memory (176 MB a
-    substep at 1M vertices). The columns are force_vertex's, in its order."""
+    `width` threads, launched (blocks, width)), without the 22 float64 columns' round trip through
+    memory (176 MB a substep at 1M vertices). One tile sum of each thread's whole row
+    (moment_row), not one a column: on an H100 the pass takes 0.63x the time of 22 sums at 100k
+    and 0.83x at 1M (bench.force_pass), and its sums are those of reduce.block_sums over the
+    table, bit for bit (tested: test_solver_fused.py)."""
     blk, lane = wp.tid()
     i = blk * width + lane
-    md = wp.float64(0.0)
-    r = wp.vec3d(0.0)
-    vd = wp.vec3d(0.0)
-    fd = wp.vec3d(0.0)
+    row = MomentRow()
     if i < x.shape[0]:
         md, r, vd, fd = force_vertex_moments(params, dt, mass_rest, face_offsets, face_pair, control[0], body[0], x,
                                              weight_columns, volume_grad, corner_dm_inv, corner_area0, v, v_out, i)
-    block_partial(md, 0, blk, lane, partials)
-    block_partial(md * r[0], 1, blk, lane, partials)
-    block_partial(md * r[1], 2, blk, lane, partials)
-    block_partial(md * r[2], 3, blk, lane, partials)
-    block_partial(md * r[0] * r[0], 4, blk, lane, partials)
-    block_partial(md * r[1] * r[1], 5, blk, lane, partials)
-    block_partial(md * r[2] * r[2], 6, blk, lane, partials)
-    block_partial(md * r[0] * r[1], 7, blk, lane, partials)
-    block_partial(md * r[0] * r[2], 8, blk, lane, partials)
-    block_partial(md * r[1] * r[2], 9, blk, lane, partials)
-    lin = md * vd
-    ang = md * wp.cross(r, vd)
-    tau = wp.cross(r, fd)
-    for k in range(3):
-        block_partial(lin[k], 10 + k, blk, lane, partials)
-        block_partial(ang[k], 13 + k, blk, lane, partials)
-        block_partial(tau[k], 16 + k, blk, lane, partials)
-        block_partial(fd[k], 19 + k, blk, lane, partials)
+        row = moment_row(md, r, vd, fd)
+    total = wp.tile_sum(wp.tile(row, preserve_type=True))[0]
+    if lane == 0:
+        for k in range(MOMENT_COLUMNS):
+            partials[k, blk] = total[k]

@@ -14,6 +14,7 @@ REACTION_GEODESIC = 1
 # Columns of the per-vertex moment table summed once per substep (rotation.py writes them).
 MOMENT_COLUMNS = 22  # m | m r (3) | m r r^T (6) | m v (3) | m r x v (3) | r x f_other (3) | f_other (3)
 VOLUME_COLUMNS = 2  # p.gradV / 3 | w |gradV|^2
+MomentRow = wp.types.vector(length=MOMENT_COLUMNS, dtype=wp.float64)  # one vertex's row of that table
 
 
 @wp.struct
