@@ -1,8 +1,10 @@
 """Where the force pass's time goes: the 22 moment columns' block sums against the force itself.
 
-At 1M vertices on an H100 `forces.apply_forces_partials` takes ~283 µs a substep, 1.6 spring
-passes (bench.kernel_profile, session 25), of which the drag is ~84 µs (bench.drag_pass). This
-times, on the timed scene (bench/scenes.py) after a few frames, each as a graph of REPS launches
+At 1M vertices on an H100 `forces.apply_forces_partials` took ~283 µs a substep, 1.6 spring
+passes (bench.kernel_profile, session 25), of which the drag is ~84 µs (bench.drag_pass). On an
+H100 (session 26) one tile sum of each row took 0.54x / 0.63x / 0.83x the 22 sums' time at 2.6k /
+100k / 1M, with the same sums bit for bit, and the force alone 0.29-0.33x: bench/results/gpu/
+h100_run26/README.md. This times, on the timed scene (bench/scenes.py) after a few frames, each as a graph of REPS launches
 with the variants alternating round by round:
 
 - `partials`: the solver's path from 50k vertices on a GPU: apply_forces_partials (since session
