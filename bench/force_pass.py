@@ -15,7 +15,8 @@ with the variants alternating round by round:
 - `velocity`: the force and velocity update alone, no moments (what the moments cost over it).
 
 The moment sums of `table` and `columns` are checked against `partials`' (largest difference over
-the largest column value). On the CPU, blocks are one thread wide, so only the agreement means much.
+the largest column value). On the CPU, blocks are one thread wide (tile sums of one value) unless
+wp.config.enable_cpu_blocks runs them as 256 fibers, as the test does.
 
     python -m bench.force_pass [--device cuda] [--meshes icosphere:4,sphere:100000,sphere:1000000] [--rounds 8]
 """
@@ -27,7 +28,7 @@ import numpy as np
 import warp as wp
 
 from solver import forces
-from solver.reduce import block_partial, block_sums, condense, n_blocks
+from solver.reduce import block_partial, block_sums, block_width, condense, n_blocks
 from solver.types import MOMENT_COLUMNS, Body, Control, MomentRow, Params
 
 from .common import bench_parser, log, make_sim, metadata, print_table, write_csv, write_json
@@ -112,7 +113,7 @@ def stepped_sim(mesh: str, device: str):
 def launchers(sim):
     """{variant: fn launching it once} and {variant: its (22, 1) moment sums}."""
     n, dev = sim.n_vertices, sim.device
-    w = 256 if wp.get_device(dev).is_cuda else 1
+    w = block_width(dev)  # 256 on a GPU; on the CPU 1, or 256 with wp.config.enable_cpu_blocks (fibers)
     blocks = n_blocks(n, w)
     model, state = sim.force_pass_inputs(1.0 / 60.0)
     v_out = wp.zeros_like(sim.v)

@@ -33,7 +33,7 @@ balloon_sim:
       volume_compliance: 0.0  # m^3/Pa, XPBD compliance of the global volume constraint [applied at the next reset]
       rest_shape_follows_gas: true  # spring rest lengths scale with (V0/V_rest)^(1/3) [applied at the next reset]
       min_area_fraction: 0.05  # 1, no triangle's area below this share of its rest area (0: off) [applied at the next reset]
-      min_area_passes: 2  # Jacobi passes of that floor a substep: one pass can push a face next to a collapsing one under the floor (2.7% seen on an H100), the second, run only where the first acted, puts it back; 1: one launch fewer [applied at the next reset]
+      min_area_passes: 2  # Jacobi passes of that floor a substep, at most: one pass can push a face next to a collapsing one under the floor (2.7% seen on an H100), the second puts it back; it runs only in a substep where the first acted somewhere on the mesh; 1: one launch fewer [applied at the next reset]
       prestrain: 0.02  # 1, springs rest this much shorter than the inflated shape: the membrane tension that keeps a pressurised balloon taut [applied at the next reset]
       shape_frequency: 40.0  # Hz, the whole-body shape is held to the springs' own equilibrium (the rest shape scaled to V0) by an XPBD spring of this natural frequency per vertex (0: off, the paper's springs alone; see rotation.predict for why) [applied at the next reset]
       material: springs  # "springs" (paper), "neo_hookean" or "mooney_rivlin" rubber (membrane.py) [applied at the next reset]

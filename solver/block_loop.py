@@ -176,11 +176,13 @@ def finish_phase(inv_mass_rest: wp.array(dtype=float), face_offsets: wp.array(dt
     if min_fraction > 0.0:
         r = lane_span(0, p.shape[0], lane, team)
         i = r[0]
+        acted = int(0)
         while i < r[1]:
-            if area_floor_vertex(inv_mass_rest, face_offsets, face_pair, area_rest, min_fraction,
-                                 float(b.rest_scale), p, p, 0.0, 0, p_other, i) != 0:
-                floor_stamp[0] = b.substeps
+            acted = acted | area_floor_vertex(inv_mass_rest, face_offsets, face_pair, area_rest, min_fraction,
+                                              float(b.rest_scale), p, p, 0.0, 0, p_other, i)
             i += r[2]
+        if acted != 0:  # (one store a lane; lanes that store write the same value)
+            floor_stamp[0] = b.substeps
         block_barrier(team)
         finish_all(h, b, p_other, p_pred, x, v, lane, team)
         if passes > 1 and floor_stamp[0] == b.substeps:

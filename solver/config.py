@@ -51,10 +51,10 @@ class ShellConfig:
     volume_compliance: float = 0.0  # m^3/Pa, XPBD compliance of the global volume constraint
     rest_shape_follows_gas: bool = True  # spring rest lengths scale with (V0/V_rest)^(1/3)
     min_area_fraction: float = 0.05  # 1, no triangle's area below this share of its rest area (0: off)
-    min_area_passes: int = 2  # Jacobi passes of that floor a substep: one pass can push a face
-    #                           next to a collapsing one under the floor (2.7% seen on an H100),
-    #                           the second, run only where the first acted, puts it back; 1: one
-    #                           launch fewer
+    min_area_passes: int = 2  # Jacobi passes of that floor a substep, at most: one pass can push
+    #                           a face next to a collapsing one under the floor (2.7% seen on an
+    #                           H100), the second puts it back; it runs only in a substep where
+    #                           the first acted somewhere on the mesh; 1: one launch fewer
     prestrain: float = 0.02  # 1, springs rest this much shorter than the inflated shape: the
     #                          membrane tension that keeps a pressurised balloon taut
     shape_frequency: float = 40.0  # Hz, the whole-body shape is held to the springs' own

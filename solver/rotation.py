@@ -188,8 +188,10 @@ def area_floor_again(
     collapsing one can be pushed under the floor by the first pass's correction of their shared
     corners. x = the floored p_in, and v gains (x - p_in) / dt: what finish gives for the floored
     positions, v being linear in p (exactly v where nothing moved). Where the first pass moved
-    nothing this substep, p_in is what it read, so this pass would move nothing either: it
-    returns at once (no stamp reset is needed, the stamp is the substep count)."""
+    no vertex of the mesh this substep, p_in holds the positions it evaluated (after the pending
+    volume step), so this pass would move nothing either: it returns at once, which gives the
+    same state but for the sign of a zero (no stamp reset is needed, the stamp is the substep
+    count; a stale one after a rollback only makes the pass run)."""
     if floor_stamp[0] != body[0].substeps:
         return
     i = wp.tid()

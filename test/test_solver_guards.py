@@ -177,36 +177,44 @@ def test_area_floor_second_pass():
     assert two.min() > 0.7 and np.median(two) > 0.95
 
 
-def test_area_floor_second_pass_is_skipped_only_where_it_would_move_nothing():
+def test_skipping_the_second_floor_pass_gives_the_state_of_always_running_it():
     """The floor's second pass runs only in a substep whose first pass acted (sim.floor_stamp =
-    body.substeps of that substep). Its premise: where the first pass moved nothing, a second one
-    on its output moves nothing either. Checked on the result of every skipped substep of a
-    collapsing dog (1 substep a frame): one more floor pass on x returns x bit for bit. Both kinds
-    of substep must occur (the inflation never reaches the floor; the release does)."""
+    body.substeps of that substep): where the first moved nothing, a second one reads what the
+    first evaluated and moves nothing either. A dog collapsing at 1 substep a frame, once as it
+    runs and once with the stamp set to each substep's count before it starts, so the second pass
+    runs in every substep: positions, velocities and the body come out the same (as values: the
+    sign of a zero may differ where a skipped pass would have added +0; a chaotic release would
+    amplify any other difference). The floor must have acted in some substeps (the release) and
+    not in others (the inflation). The writer not writing fails here; the reader never running
+    fails test_area_floor_second_pass."""
     import warp as wp
 
-    from solver import constraints
-
-    sim = make_sim(mesh={"path": "meshes/dog_2k5.obj", "size": 0.2},
-                   shell={"min_area_fraction": 0.05, "min_area_passes": 2, "shape_frequency": 0.0},
-                   solver={"iterations": 5, "substeps": 1, "guards": False, "method": "gauss_seidel"})
-    p_out = wp.zeros_like(sim.x)
-    ran, skipped = [], []
-
-    def each(frame):
-        substep = int(sim.body.numpy()[0]["substeps"]) - 1  # (finish_gas counted it)
-        if int(sim.floor_stamp.numpy()[0]) == substep:
-            ran.append(frame)
-            return
-        wp.launch(constraints.area_floor, sim.n_vertices, device=sim.device,
-                  inputs=[sim.d_inv_mass, sim.d_face_offsets, sim.d_face_pair, sim.d_pair_area, 0.05, sim.body, sim.x],
-                  outputs=[p_out])
-        x = sim.x.numpy()
-        assert np.all(np.isfinite(x))
-        assert np.array_equal(p_out.numpy(), x), f"frame {frame}: a skipped second pass would have moved the shell"
-        skipped.append(frame)
-    inflate_then_release(sim, 0.2, 20, 40, each)
-    assert len(ran) >= 3 and len(skipped) >= 20, (ran, skipped)
+    runs = []
+    for always in (False, True):
+        sim = make_sim(mesh={"path": "meshes/dog_2k5.obj", "size": 0.2},
+                       shell={"min_area_fraction": 0.05, "min_area_passes": 2, "shape_frequency": 0.0},
+                       solver={"iterations": 5, "substeps": 1, "guards": False, "method": "gauss_seidel"})
+        acted = []
+        sim.inflate(0.2)
+        for frame in range(60):
+            if frame == 20:
+                sim.inflate(0.0)
+                sim.open_outlet(1.0)
+            substep = int(sim.body.numpy()[0]["substeps"])
+            if always:
+                sim.floor_stamp.assign(wp.array([substep], dtype=wp.int64, device=sim.device))
+            else:
+                sim.floor_stamp.fill_(-1)  # (so a stamp below is this frame's own)
+            sim.step()
+            acted.append(int(sim.floor_stamp.numpy()[0]) == substep)
+        runs.append((sim.x.numpy(), sim.v.numpy(), sim.body.numpy()[0], acted))
+    (x0, v0, b0, acted), (x1, v1, b1, _) = runs
+    assert 3 <= sum(acted) <= len(acted) - 20, acted
+    assert np.all(np.isfinite(x0))
+    np.testing.assert_array_equal(x1, x0)
+    np.testing.assert_array_equal(v1, v0)
+    for field in ("moles", "volume", "pressure", "com", "com_velocity", "angular_momentum", "orientation"):
+        np.testing.assert_array_equal(b1[field], b0[field], err_msg=field)
 
 
 def test_area_floor_pass_keeps_momentum():
