@@ -15,7 +15,6 @@ Writes drag_pass_<device>.json / .csv and a PNG chart (ms per pass, each variant
 """
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +27,7 @@ from solver.types import MOMENT_COLUMNS, Body, Control, Params
 from .common import bench_parser, chart_beside, log, make_sim, metadata, write_csv, write_json
 from .scaling import steady_scene
 from .scenes import timing_cfg
-from .spring_variants import graph_replayer
+from .spring_variants import replay_timer
 
 wp.set_module_options({"enable_backward": False})
 
@@ -106,26 +105,10 @@ def launchers(sim):
     }, drag
 
 
-def timer(fn, device: str):
-    """A function giving ms a launch of fn, each call timing one run of REPS launches (a CUDA
-    graph's replay, or a loop on the CPU: spring_variants.graph_replayer), so variants can alternate."""
-    run = graph_replayer(device, fn, REPS)
-    run()
-    wp.synchronize_device(device)
-
-    def once() -> float:
-        wp.synchronize_device(device)
-        t0 = time.perf_counter()
-        run()
-        wp.synchronize_device(device)
-        return 1e3 * (time.perf_counter() - t0) / REPS
-    return once
-
-
 def measure(mesh: str, device: str, rounds: int) -> dict:
     sim = stepped_sim(mesh, device)
     fns, drag = launchers(sim)
-    timers = {k: timer(f, device) for k, f in fns.items()}
+    timers = {k: replay_timer(device, f, REPS) for k, f in fns.items()}
     times = {k: [] for k in fns}
     for _ in range(rounds):
         for k, t in timers.items():

@@ -22,8 +22,6 @@ wp.config.enable_cpu_blocks runs them as 256 fibers, as the test does.
 """
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import warp as wp
 
@@ -34,7 +32,7 @@ from solver.types import MOMENT_COLUMNS, Body, Control, MomentRow, Params
 from .common import bench_parser, log, make_sim, metadata, print_table, write_csv, write_json
 from .scaling import steady_scene
 from .scenes import timing_cfg
-from .spring_variants import graph_replayer
+from .spring_variants import replay_timer
 
 wp.set_module_options({"enable_backward": False})
 
@@ -146,20 +144,6 @@ def launchers(sim):
     return {"partials": partials, "columns": columns, "table": tabled, "velocity": velocity}, sums
 
 
-def timer(fn, device: str):
-    run = graph_replayer(device, fn, REPS)
-    run()
-    wp.synchronize_device(device)
-
-    def once() -> float:
-        wp.synchronize_device(device)
-        t0 = time.perf_counter()
-        run()
-        wp.synchronize_device(device)
-        return 1e3 * (time.perf_counter() - t0) / REPS
-    return once
-
-
 def measure(mesh: str, device: str, rounds: int) -> dict:
     sim = stepped_sim(mesh, device)
     fns, sums = launchers(sim)
@@ -169,7 +153,7 @@ def measure(mesh: str, device: str, rounds: int) -> dict:
     ref = sums["partials"].numpy()[:, 0]
     scale = np.abs(ref).max()
     agree = {k: float(np.abs(sums[k].numpy()[:, 0] - ref).max() / scale) for k in ("table", "columns")}
-    timers = {k: timer(f, device) for k, f in fns.items()}
+    timers = {k: replay_timer(device, f, REPS) for k, f in fns.items()}
     times = {k: [] for k in fns}
     for _ in range(rounds):
         for k, t in timers.items():

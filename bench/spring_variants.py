@@ -275,6 +275,25 @@ def graph_replayer(device, launch, reps: int):
     return run
 
 
+def replay_timer(device, launch, reps: int):
+    """A function giving ms a launch of `launch`, each call timing one run of `reps` launches (a
+    CUDA graph's replay, or a loop on the CPU: graph_replayer), so variants can alternate round by
+    round (bench.drag_pass, bench.force_pass)."""
+    import time
+
+    run = graph_replayer(device, launch, reps)
+    run()
+    wp.synchronize_device(device)
+
+    def once() -> float:
+        wp.synchronize_device(device)
+        t0 = time.perf_counter()
+        run()
+        wp.synchronize_device(device)
+        return 1e3 * (time.perf_counter() - t0) / reps
+    return once
+
+
 def graph_time(device, launch, reps: int = 50, replays: int = 20) -> float:
     """us per launch of `launch` inside a captured graph of `reps` launches, replayed `replays`
     times after one warm-up replay (on the CPU, for checking a script here: one loop of `reps`)."""
