@@ -102,22 +102,44 @@ def run(args) -> int:
                     rows.append(json.loads(line) | {"round": round_})
             if failed:
                 print(f"{tag} round {round_}: {failed}", flush=True)
-    print("\nmesh, method: ms per frame (mean over rounds), ratio to tree (>1: slower than tree)")
-    keys = sorted({(r["mesh"], r["method"]) for r in rows}, key=lambda k: (k[0], k[1]))
-    for mesh, method in keys:
-        mean = {}
-        for tag in versions:
-            ms = [r["ms"] for r in rows if (r["mesh"], r["method"], r["tag"]) == (mesh, method, tag)]
-            if ms:
-                mean[tag] = sum(ms) / len(ms)
-        base = mean.get("tree")
-        print(f"{mesh}, {method}: " + ", ".join(
-            f"{t} {v:.4f}" + (f" ({v / base:.3f}x)" if base and t != "tree" else "") for t, v in mean.items()))
+    print("\nmesh, method: ms per frame (mean over rounds), ratio to tree (>1: slower than tree): of the means, "
+          "and the median of each round's ratio (a round's two processes ran one after the other)")
+    summary = summarise(rows, list(versions))
+    for s in summary:
+        print(f"{s['mesh']}, {s['method']}: " + ", ".join(
+            f"{t} {v:.4f}" + (f" ({s['ratio_of_means'][t]:.3f}x; rounds' median {s['median_round_ratio'][t]:.3f}x)"
+                              if t in s["ratio_of_means"] else "") for t, v in s["mean_ms"].items()))
     from .common import metadata, write_json
 
     write_json(Path(args.out), f"ab_{args.device.split(':')[0]}", metadata(args.device, False),
-               {"versions": versions, "rows": rows})
+               {"versions": versions, "rows": rows, "summary": summary})
     return 0
+
+
+def summarise(rows: list[dict], tags: list[str]) -> list[dict]:
+    """Per (mesh, method): each version's mean ms over the rounds, its ratio to the tree's mean,
+    and the median over rounds of its ratio to the tree in the same round. On a host whose speed
+    swings within a minute the median of paired ratios keeps one slow round from moving the
+    result, where a mean of means does not."""
+    import statistics
+
+    out = []
+    for mesh, method in sorted({(r["mesh"], r["method"]) for r in rows}):
+        mine = [r for r in rows if (r["mesh"], r["method"]) == (mesh, method)]
+        mean = {t: statistics.fmean(ms) for t in tags if (ms := [r["ms"] for r in mine if r["tag"] == t])}
+        by_round = {(r["tag"], r["round"]): r["ms"] for r in mine}
+        base = mean.get("tree")
+        ratios, medians = {}, {}
+        for t in mean:
+            if t == "tree" or not base:
+                continue
+            ratios[t] = mean[t] / base
+            paired = [by_round[(t, k)] / by_round[("tree", k)] for (tag, k) in by_round
+                      if tag == t and ("tree", k) in by_round]
+            medians[t] = statistics.median(paired) if paired else float("nan")
+        out.append({"mesh": mesh, "method": method, "mean_ms": mean, "ratio_of_means": ratios,
+                    "median_round_ratio": medians})
+    return out
 
 
 def main(argv=None) -> int:
