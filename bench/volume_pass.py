@@ -1,0 +1,147 @@
+"""The volume gather's two block sums (V and sum w |grad V|^2) as two tile sums or one, against the
+gradient alone: the force pass's lesson (bench.force_pass: one tile sum of the 22-column row took
+0.63x the time of 22 at 100k on an H100) applied to `constraints.volume_partials`, which runs six
+times a Jacobi frame (66 µs each at 1M on an H100, session 25's kernel profile).
+
+On the timed scene (bench/scenes.py) after a few frames, each variant is a CUDA graph of REPS
+launches; the variants alternate round by round:
+
+- `partials`: constraints.volume_partials as the solver runs it (two tile sums a block);
+- `vector`: the same with one tile sum of (share, weight) as a wp.vec2d;
+- `gradient`: grad V alone, no sums (what the sums cost over it).
+
+The block sums of `vector` are checked against `partials`' (largest difference over the larger
+sum). CPU: blocks of one thread unless wp.config.enable_cpu_blocks (256 fibers, as the test runs).
+
+    python -m bench.volume_pass [--device cuda] [--meshes icosphere:4,sphere:100000,sphere:1000000] [--rounds 8]
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+from solver.constraints import volume_partials, volume_terms
+from solver.reduce import block_width, n_blocks
+from solver.types import Body
+
+from .common import bench_parser, log, make_sim, metadata, print_table, write_csv, write_json
+from .scaling import steady_scene
+from .scenes import timing_cfg
+from .spring_variants import replay_timer
+
+wp.set_module_options({"enable_backward": False})
+
+REPS = 20  # launches a timed graph
+MESHES = "icosphere:4,sphere:100000,sphere:1000000"
+
+
+@wp.kernel
+def volume_partials_vector(
+    # Model:
+    inv_mass_rest: wp.array(dtype=float),
+    face_offsets: wp.array(dtype=int),
+    face_pair: wp.array(dtype=wp.vec2i),
+    width: int,
+    # State in:
+    body: wp.array(dtype=Body),
+    p: wp.array(dtype=wp.vec3),
+    # State out:
+    grad: wp.array(dtype=wp.vec3),
+    partials: wp.array2d(dtype=wp.float64),
+):
+    """constraints.volume_partials with one tile sum of (share, weight) a block."""
+    blk, lane = wp.tid()
+    i = blk * width + lane
+    terms = wp.vec2d(wp.float64(0.0), wp.float64(0.0))
+    if i < p.shape[0]:
+        g, share, weight = volume_terms(p, face_offsets, face_pair, inv_mass_rest, body[0].mass_scale, i)
+        grad[i] = g
+        terms = wp.vec2d(share, weight)
+    total = wp.tile_sum(wp.tile(terms, preserve_type=True))[0]
+    if lane == 0:
+        partials[0, blk] = total[0]
+        partials[1, blk] = total[1]
+
+
+@wp.kernel
+def volume_gradient_only(
+    inv_mass_rest: wp.array(dtype=float),
+    face_offsets: wp.array(dtype=int),
+    face_pair: wp.array(dtype=wp.vec2i),
+    body: wp.array(dtype=Body),
+    p: wp.array(dtype=wp.vec3),
+    grad: wp.array(dtype=wp.vec3),
+):
+    """grad V alone (the shares volume_terms returns are dropped)."""
+    i = wp.tid()
+    g, share, weight = volume_terms(p, face_offsets, face_pair, inv_mass_rest, body[0].mass_scale, i)
+    grad[i] = g
+
+
+def stepped_sim(mesh: str, device: str):
+    sim = make_sim(timing_cfg(mesh, "jacobi", "geodesic", device, graph=False))
+    steady_scene(sim)
+    for _ in range(5):
+        sim.step()
+    return sim
+
+
+def launchers(sim):
+    """{variant: fn launching it once} and {variant: its (2, blocks) block sums}."""
+    n, dev = sim.n_vertices, sim.device
+    w = block_width(dev)
+    blocks = n_blocks(n, w)
+    grad = wp.zeros_like(sim.x)
+    part = {k: wp.zeros((2, blocks), dtype=wp.float64, device=dev) for k in ("partials", "vector")}
+    model = [sim.d_inv_mass, sim.d_face_offsets, sim.d_face_pair]
+
+    def launch(kernel, key):
+        return lambda: wp.launch(kernel, (blocks, w), block_dim=w, device=dev, inputs=model + [w, sim.body, sim.x],
+                                 outputs=[grad, part[key]])
+    return {"partials": launch(volume_partials, "partials"), "vector": launch(volume_partials_vector, "vector"),
+            "gradient": lambda: wp.launch(volume_gradient_only, n, device=dev, inputs=model + [sim.body, sim.x],
+                                          outputs=[grad])}, part
+
+
+def measure(mesh: str, device: str, rounds: int) -> dict:
+    sim = stepped_sim(mesh, device)
+    fns, part = launchers(sim)
+    for f in fns.values():
+        f()
+    wp.synchronize_device(device)
+    ref, vec = part["partials"].numpy(), part["vector"].numpy()
+    agree = float(np.abs(vec - ref).max() / np.abs(ref).sum(axis=1).max())
+    timers = {k: replay_timer(device, f, REPS) for k, f in fns.items()}
+    times = {k: [] for k in fns}
+    for _ in range(rounds):
+        for k, t in timers.items():
+            times[k].append(t())
+    ms = {k: float(np.median(v)) for k, v in times.items()}
+    row = {"mesh": mesh, "n_vertices": sim.n_vertices, "rounds": rounds} | {f"ms_{k}": v for k, v in ms.items()}
+    row |= {f"{k}_over_partials": ms[k] / ms["partials"] for k in ("vector", "gradient")}
+    row["vector_sums_vs_partials"] = agree
+    log(f"{mesh} ({sim.n_vertices} vertices): ms a pass " + ", ".join(f"{k} {v:.4f}" for k, v in ms.items())
+        + f"; block sums against partials' {agree:.1e}")
+    return row
+
+
+def main(argv=None) -> int:
+    ap = bench_parser("volume_pass", __doc__, device="cuda", meshes=MESHES)
+    ap.add_argument("--rounds", type=int, default=8)
+    a = ap.parse_args(argv)
+    wp.init()
+    rows = [measure(m, a.device, a.rounds) for m in a.meshes.split(",")]
+    print_table(rows, ["mesh", "n_vertices", "ms_partials", "ms_vector", "ms_gradient", "vector_over_partials",
+                       "gradient_over_partials"], "the volume gather, ms (median of rounds)")
+    tag = a.device.split(":")[0]
+    meta = metadata(a.device, False)
+    out = Path(a.out)
+    write_csv(out, f"volume_pass_{tag}", meta, rows)
+    write_json(out, f"volume_pass_{tag}", meta, {"rows": rows})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
