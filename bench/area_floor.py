@@ -6,8 +6,10 @@ scene: inflate for 20 frames, release for 40), for each mesh x iterations x infl
 (the default; Jacobi at 1 substep blows up in these releases, guards off);
 the smallest triangle area seen over its floor (min_area_fraction x rest area x rest_scale^2, what
 the floor holds to). 1.0: the floor held; a run with a vertex 2 m from the mean (blew up) is NaN.
-Cost: the timed scene (bench/scenes.py) with 1 and with 2 passes, two sims stepped in alternating
-rounds in this process (the host's drift between processes is larger than the pass).
+Cost: the timed scene (bench/scenes.py) with 1 and with 2 passes and with the floor off
+(shell.min_area_fraction 0: the whole floor's cost, its first pass's detection included), three
+sims stepped in alternating rounds in this process (the host's drift between processes is larger
+than the pass).
 
     python -m bench.area_floor [--device cpu|cuda] [--meshes meshes/dog_2k5.obj,meshes/star_2k6.obj] [--methods gauss_seidel]
         [--cost-meshes icosphere:4,sphere:20000] [--rounds 6] [--out DIR] [--no-charts]
@@ -75,23 +77,27 @@ def cost(meshes: list[str], device: str, rounds: int) -> list[dict]:
     for mesh in meshes:
         for method in ("gauss_seidel", "jacobi"):
             sims = {}
-            for passes in (1, 2):
+            for passes in (0, 1, 2):  # 0: the floor off (shell.min_area_fraction 0), its whole cost
                 cfg = timing_cfg(mesh, method, "geodesic", device)
-                cfg.setdefault("shell", {})["min_area_passes"] = passes
+                cfg.setdefault("shell", {})["min_area_passes"] = max(passes, 1)
+                if passes == 0:
+                    cfg["shell"]["min_area_fraction"] = 0.0
                 sims[passes] = make_sim(cfg)
                 steady_scene(sims[passes])
                 time_frames(sims[passes], device, 5, warmup=10, per_frame=False)
             frames = 100 if sims[1].n_vertices <= 20000 else 300
-            ms = {1: [], 2: []}
+            ms = {0: [], 1: [], 2: []}
             for _ in range(rounds):
                 for passes, sim in sims.items():
                     ms[passes].append(time_frames(sim, device, frames, warmup=2, per_frame=False)["ms_mean"])
             ratio = float(np.median(np.array(ms[2]) / np.array(ms[1])))
+            floor = float(np.median(np.array(ms[1]) / np.array(ms[0])))
             rows.append({"mesh": mesh, "n_vertices": sims[1].n_vertices, "method": method, "rounds": rounds,
                          "frames": frames, "ms_1_pass": float(np.median(ms[1])), "ms_2_passes": float(np.median(ms[2])),
-                         "two_over_one": ratio})
+                         "two_over_one": ratio, "ms_floor_off": float(np.median(ms[0])), "one_over_off": floor})
             log(f"{mesh} {method}: {rows[-1]['ms_1_pass']:.4f} ms a frame with 1 pass, {rows[-1]['ms_2_passes']:.4f} "
-                f"with 2 (median of the rounds' ratios {ratio:.3f}x)")
+                f"with 2 (median of the rounds' ratios {ratio:.3f}x), {rows[-1]['ms_floor_off']:.4f} with the floor off "
+                f"(1 pass over off: {floor:.3f}x)")
     return rows
 
 
