@@ -23,7 +23,7 @@ import numpy as np
 import warp as wp
 
 from solver.constraints import volume_partials, volume_terms
-from solver.reduce import block_width, n_blocks
+from solver.reduce import block_partial_row, block_width, n_blocks
 from solver.types import Body
 
 from .common import bench_parser, log, make_sim, metadata, print_table, write_csv, write_json
@@ -51,7 +51,7 @@ def volume_partials_vector(
     grad: wp.array(dtype=wp.vec3),
     partials: wp.array2d(dtype=wp.float64),
 ):
-    """constraints.volume_partials with one tile sum of (share, weight) a block."""
+    """constraints.volume_partials with one tile sum of (share, weight) a block (reduce.block_partial_row)."""
     blk, lane = wp.tid()
     i = blk * width + lane
     terms = wp.vec2d(wp.float64(0.0), wp.float64(0.0))
@@ -59,10 +59,7 @@ def volume_partials_vector(
         g, share, weight = volume_terms(p, face_offsets, face_pair, inv_mass_rest, body[0].mass_scale, i)
         grad[i] = g
         terms = wp.vec2d(share, weight)
-    total = wp.tile_sum(wp.tile(terms, preserve_type=True))[0]
-    if lane == 0:
-        partials[0, blk] = total[0]
-        partials[1, blk] = total[1]
+    block_partial_row(terms, blk, lane, partials)
 
 
 @wp.kernel

@@ -7,7 +7,7 @@ import warp as wp
 
 from . import membrane
 from .approx import sqrt_approx
-from .reduce import block_partial
+from .reduce import block_partial, block_partial_row
 from .types import MOMENT_COLUMNS, REACTION_GEODESIC, Body, Control, MomentRow, Params
 
 # forward only: nothing differentiates through the solver (halves the kernels' compile time)
@@ -260,9 +260,9 @@ def apply_forces_partials(
     """apply_forces that sums the moment table over its block instead of writing it (blocks of
     `width` threads, launched (blocks, width)), without the 22 float64 columns' round trip through
     memory (176 MB a substep at 1M vertices). One tile sum of each thread's whole row
-    (moment_row), not one a column: on an H100 the pass takes 0.63x the time of 22 sums at 100k
-    and 0.83x at 1M (bench.force_pass), and its sums are those of reduce.block_sums over the
-    table, bit for bit (tested: test_solver_fused.py)."""
+    (moment_row, reduce.block_partial_row), not one a column: on an H100 the pass takes 0.63x the
+    time of 22 sums at 100k and 0.83x at 1M (bench.force_pass), and its sums are those of
+    reduce.block_sums over the table, bit for bit (tested: test_solver_fused.py)."""
     blk, lane = wp.tid()
     i = blk * width + lane
     row = MomentRow()
@@ -270,7 +270,4 @@ def apply_forces_partials(
         md, r, vd, fd = force_vertex_moments(params, dt, mass_rest, face_offsets, face_pair, control[0], body[0], x,
                                              weight_columns, volume_grad, corner_dm_inv, corner_area0, v, v_out, i)
         row = moment_row(md, r, vd, fd)
-    total = wp.tile_sum(wp.tile(row, preserve_type=True))[0]
-    if lane == 0:
-        for k in range(MOMENT_COLUMNS):
-            partials[k, blk] = total[k]
+    block_partial_row(row, blk, lane, partials)

@@ -4,12 +4,15 @@ A sum is two stages of block reductions: each block of `width` threads sums `wid
 values of a row with one tile sum (`block_sums`, or the producer kernel itself, e.g.
 constraints.volume_partials), then one block per row folds the block partials (`condense`).
 Consumers read the folded total with a plain load. Each kernel issues one tile op per value it
-reduces, and never reads a shared tile that a later tile op could overwrite.
+reduces (or one per row of values: block_partial_row), and never reads a shared tile that a later
+tile op could overwrite.
 
 On the GPU a block is `width` = 256 threads. On the CPU Warp runs one logical thread per block
 (tile semantics of warp 1.19), so `width` = 1 and each tile op is a plain loop in that thread:
 the same kernels, the same order of additions for a given device.
 """
+from typing import Any
+
 import warp as wp
 
 # forward only: nothing differentiates through the solver (halves the kernels' compile time)
@@ -45,6 +48,18 @@ def block_partial(value: wp.float64, row: int, blk: int, lane: int, partials: wp
     total = wp.tile_sum(wp.tile(value))[0]
     if lane == 0:
         partials[row, blk] = total
+
+
+@wp.func
+def block_partial_row(row: Any, blk: int, lane: int, partials: wp.array2d(dtype=wp.float64)):
+    """partials[:, blk] = the sums of a float64 vector `row` (one entry a row of partials) over the
+    block, in one tile op (every thread of the block must call it): the bits of one block_partial a
+    row (the same reduction tree, a component at a time), at a fraction of the time (22 rows on an
+    H100: 0.63x the force pass at 100k vertices, bench.force_pass)."""
+    total = wp.tile_sum(wp.tile(row, preserve_type=True))[0]
+    if lane == 0:
+        for k in range(partials.shape[0]):
+            partials[k, blk] = total[k]
 
 
 @wp.kernel
