@@ -24,10 +24,9 @@ from solver import forces
 from solver.approx import length_approx
 from solver.types import MOMENT_COLUMNS, Body, Control, Params
 
-from .common import bench_parser, chart_beside, log, make_sim, metadata, write_csv, write_json
-from .scaling import steady_scene
-from .scenes import timing_cfg
-from .spring_variants import replay_timer
+from .common import bench_parser, chart_beside, log, metadata, write_csv, write_json
+from .scaling import stepped_scene
+from .spring_variants import alternating_medians
 
 wp.set_module_options({"enable_backward": False})
 
@@ -81,15 +80,6 @@ drag_now = drag_kernel(forces.vertex_drag)
 drag_plain = drag_kernel(plain_vertex_drag)
 
 
-def stepped_sim(mesh: str, device: str):
-    cfg = timing_cfg(mesh, "gauss_seidel", "geodesic", device, graph=False)
-    sim = make_sim(cfg)
-    steady_scene(sim)
-    for _ in range(5):
-        sim.step()
-    return sim
-
-
 def launchers(sim):
     """{variant: fn launching it once}; and the drag arrays the two drag variants write."""
     n, dev = sim.n_vertices, sim.device
@@ -106,19 +96,15 @@ def launchers(sim):
 
 
 def measure(mesh: str, device: str, rounds: int) -> dict:
-    sim = stepped_sim(mesh, device)
+    sim = stepped_scene(mesh, device, "gauss_seidel")
     fns, drag = launchers(sim)
-    timers = {k: replay_timer(device, f, REPS) for k, f in fns.items()}
-    times = {k: [] for k in fns}
-    for _ in range(rounds):
-        for k, t in timers.items():
-            times[k].append(min(t() for _ in range(3)))
+    ms = alternating_medians(fns, device, rounds, REPS, best_of=3)
     now, plain = drag["now"].numpy().astype(np.float64), drag["plain"].numpy().astype(np.float64)
     scale = float(np.abs(plain).max())
     row = {"mesh": mesh, "n_vertices": sim.n_vertices, "rounds": rounds, "reps": REPS,
            "max_difference_over_largest": float(np.abs(now - plain).max() / scale) if scale > 0 else float("nan")}
-    for k, ts in times.items():
-        row[f"ms_{k}"] = float(np.median(ts))
+    for k, v in ms.items():
+        row[f"ms_{k}"] = v
     row["plain_over_now"] = row["ms_plain"] / row["ms_now"]
     return row
 

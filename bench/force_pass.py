@@ -29,10 +29,9 @@ from solver import forces
 from solver.reduce import block_partial, block_sums, block_width, condense, n_blocks
 from solver.types import MOMENT_COLUMNS, Body, Control, MomentRow, Params
 
-from .common import bench_parser, log, make_sim, metadata, print_table, write_csv, write_json
-from .scaling import steady_scene
-from .scenes import timing_cfg
-from .spring_variants import replay_timer
+from .common import bench_parser, log, metadata, print_table, write_csv, write_json
+from .scaling import stepped_scene
+from .spring_variants import alternating_medians
 
 wp.set_module_options({"enable_backward": False})
 
@@ -100,14 +99,6 @@ def apply_forces_velocity(
                                 weight_columns, volume_grad, corner_dm_inv, corner_area0, v, v_out, i)
 
 
-def stepped_sim(mesh: str, device: str):
-    sim = make_sim(timing_cfg(mesh, "jacobi", "geodesic", device, graph=False))
-    steady_scene(sim)
-    for _ in range(5):
-        sim.step()
-    return sim
-
-
 def launchers(sim):
     """{variant: fn launching it once} and {variant: its (22, 1) moment sums}."""
     n, dev = sim.n_vertices, sim.device
@@ -145,7 +136,7 @@ def launchers(sim):
 
 
 def measure(mesh: str, device: str, rounds: int) -> dict:
-    sim = stepped_sim(mesh, device)
+    sim = stepped_scene(mesh, device, "jacobi")
     fns, sums = launchers(sim)
     for f in fns.values():  # each once, for the sums
         f()
@@ -153,12 +144,7 @@ def measure(mesh: str, device: str, rounds: int) -> dict:
     ref = sums["partials"].numpy()[:, 0]
     scale = np.abs(ref).max()
     agree = {k: float(np.abs(sums[k].numpy()[:, 0] - ref).max() / scale) for k in ("table", "columns")}
-    timers = {k: replay_timer(device, f, REPS) for k, f in fns.items()}
-    times = {k: [] for k in fns}
-    for _ in range(rounds):
-        for k, t in timers.items():
-            times[k].append(t())
-    ms = {k: float(np.median(v)) for k, v in times.items()}
+    ms = alternating_medians(fns, device, rounds, REPS)
     row = {"mesh": mesh, "n_vertices": sim.n_vertices, "rounds": rounds}
     row |= {f"ms_{k}": v for k, v in ms.items()}
     row |= {f"{k}_over_partials": ms[k] / ms["partials"] for k in ("columns", "table", "velocity")}

@@ -35,6 +35,17 @@ def steady_scene(sim) -> None:
     sim.set_wind((2.0, 0.0, 0.0))
 
 
+def stepped_scene(mesh: str, device: str, method: str, frames: int = 5):
+    """A sim of the timed scene (no graph) after `frames` frames, so the velocities and the spin
+    are the scene's: what the benches of one kernel alone launch their variants on
+    (bench.drag_pass, bench.force_pass, bench.volume_pass)."""
+    sim = make_sim(timing_cfg(mesh, method, "geodesic", device, graph=False))
+    steady_scene(sim)
+    for _ in range(frames):
+        sim.step()
+    return sim
+
+
 def measure(ctx, mesh: dict, method: str, reaction: str, graph_modes=None, guards: bool = False) -> list[dict]:
     """Time one (mesh, method, reaction) on ctx.device; CUDA: graph on, then off on the same sim."""
     key = (mesh["path"], method, reaction, guards)

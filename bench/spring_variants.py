@@ -278,7 +278,7 @@ def graph_replayer(device, launch, reps: int):
 def replay_timer(device, launch, reps: int):
     """A function giving ms a launch of `launch`, each call timing one run of `reps` launches (a
     CUDA graph's replay, or a loop on the CPU: graph_replayer), so variants can alternate round by
-    round (bench.drag_pass, bench.force_pass)."""
+    round (alternating_medians)."""
     import time
 
     run = graph_replayer(device, launch, reps)
@@ -292,6 +292,20 @@ def replay_timer(device, launch, reps: int):
         wp.synchronize_device(device)
         return 1e3 * (time.perf_counter() - t0) / reps
     return once
+
+
+def alternating_medians(launchers: dict, device, rounds: int, reps: int, best_of: int = 1) -> dict:
+    """{variant: median ms a launch} of `launchers` ({variant: fn launching it once}), timed by
+    replay_timer in `rounds` rounds that take every variant in turn (the best of `best_of` runs a
+    round), so a drift of the host or the card falls on all of them."""
+    import numpy as np
+
+    timers = {k: replay_timer(device, f, reps) for k, f in launchers.items()}
+    times = {k: [] for k in launchers}
+    for _ in range(rounds):
+        for k, t in timers.items():
+            times[k].append(min(t() for _ in range(best_of)))
+    return {k: float(np.median(v)) for k, v in times.items()}
 
 
 def graph_time(device, launch, reps: int = 50, replays: int = 20) -> float:

@@ -26,10 +26,9 @@ from solver.constraints import volume_partials, volume_terms
 from solver.reduce import block_partial_row, block_width, n_blocks
 from solver.types import Body
 
-from .common import bench_parser, log, make_sim, metadata, print_table, write_csv, write_json
-from .scaling import steady_scene
-from .scenes import timing_cfg
-from .spring_variants import replay_timer
+from .common import bench_parser, log, metadata, print_table, write_csv, write_json
+from .scaling import stepped_scene
+from .spring_variants import alternating_medians
 
 wp.set_module_options({"enable_backward": False})
 
@@ -77,14 +76,6 @@ def volume_gradient_only(
     grad[i] = g
 
 
-def stepped_sim(mesh: str, device: str):
-    sim = make_sim(timing_cfg(mesh, "jacobi", "geodesic", device, graph=False))
-    steady_scene(sim)
-    for _ in range(5):
-        sim.step()
-    return sim
-
-
 def launchers(sim):
     """{variant: fn launching it once} and {variant: its (2, blocks) block sums}."""
     n, dev = sim.n_vertices, sim.device
@@ -103,19 +94,14 @@ def launchers(sim):
 
 
 def measure(mesh: str, device: str, rounds: int) -> dict:
-    sim = stepped_sim(mesh, device)
+    sim = stepped_scene(mesh, device, "jacobi")
     fns, part = launchers(sim)
     for f in fns.values():
         f()
     wp.synchronize_device(device)
     ref, vec = part["partials"].numpy(), part["vector"].numpy()
     agree = float(np.abs(vec - ref).max() / np.abs(ref).sum(axis=1).max())
-    timers = {k: replay_timer(device, f, REPS) for k, f in fns.items()}
-    times = {k: [] for k in fns}
-    for _ in range(rounds):
-        for k, t in timers.items():
-            times[k].append(t())
-    ms = {k: float(np.median(v)) for k, v in times.items()}
+    ms = alternating_medians(fns, device, rounds, REPS)
     row = {"mesh": mesh, "n_vertices": sim.n_vertices, "rounds": rounds} | {f"ms_{k}": v for k, v in ms.items()}
     row |= {f"{k}_over_partials": ms[k] / ms["partials"] for k in ("vector", "gradient")}
     row["vector_sums_vs_partials"] = agree
