@@ -187,8 +187,6 @@ def test_skipping_the_second_floor_pass_gives_the_state_of_always_running_it():
     amplify any other difference). The floor must have acted in some substeps (the release) and
     not in others (the inflation). The writer not writing fails here; the reader never running
     fails test_area_floor_second_pass."""
-    import warp as wp
-
     runs = []
     for always in (False, True):
         sim = make_sim(mesh={"path": "meshes/dog_2k5.obj", "size": 0.2},
@@ -201,10 +199,7 @@ def test_skipping_the_second_floor_pass_gives_the_state_of_always_running_it():
                 sim.inflate(0.0)
                 sim.open_outlet(1.0)
             substep = int(sim.body.numpy()[0]["substeps"])
-            if always:
-                sim.floor_stamp.assign(wp.array([substep], dtype=wp.int64, device=sim.device))
-            else:
-                sim.floor_stamp.fill_(-1)  # (so a stamp below is this frame's own)
+            sim.floor_stamp.fill_(substep if always else -1)  # (-1: so a stamp after the step is this frame's own)
             sim.step()
             acted.append(int(sim.floor_stamp.numpy()[0]) == substep)
         runs.append((sim.x.numpy(), sim.v.numpy(), sim.body.numpy()[0], acted))
