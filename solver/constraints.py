@@ -22,7 +22,7 @@ in between. `apply_volume` applies the last pending correction.
 import warp as wp
 
 from .approx import length_approx
-from .reduce import TILE, block_partial
+from .reduce import TILE, block_partial_row
 from .types import Body, Params
 
 # forward only: nothing differentiates through the solver (halves the kernels' compile time)
@@ -220,13 +220,13 @@ def volume_block_partials(share: wp.float64, weight: wp.float64, width: int, blk
                           partials: wp.array2d(dtype=wp.float64)):
     """partials[:, blk] = this block's sums of a volume step's shares (V | w |grad V|^2); every
     thread of the block calls it. Width 1 (the CPU's one-thread blocks, no tile ops there): the
-    thread's own values."""
+    thread's own values. Both sums in one tile op (reduce.block_partial_row: the bits of two tile
+    sums, as bench.volume_pass checks, in less time, as the force pass measured)."""
     if width == 1:
         partials[0, blk] = share
         partials[1, blk] = weight
     else:
-        block_partial(share, 0, blk, lane, partials)
-        block_partial(weight, 1, blk, lane, partials)
+        block_partial_row(wp.vec2d(share, weight), blk, lane, partials)
 
 
 @wp.kernel

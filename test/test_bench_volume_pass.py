@@ -1,5 +1,5 @@
-"""bench.volume_pass: one tile sum of (share, weight) a block gives the block sums of
-constraints.volume_partials' two tile sums, in blocks of 256 (the CPU's fibers: the GPU's block
+"""bench.volume_pass: constraints.volume_partials' one tile sum of (share, weight) a block gives
+the block sums of two tile sums, in blocks of 256 (the CPU's fibers: the GPU's block
 code path), and every variant is timed."""
 import json
 
@@ -14,5 +14,5 @@ def test_one_pair_sum_gives_the_block_sums_of_two_and_every_variant_is_timed(tmp
                              "--out", str(tmp_path)]) == 0
     (row,) = json.loads((tmp_path / "volume_pass_cpu_cpu.json").read_text())["rows"]
     assert row["n_vertices"] == 642  # 3 blocks of 256, the last one partial
-    assert row["vector_sums_vs_partials"] == 0.0
-    assert all(row[f"ms_{k}"] > 0 for k in ("partials", "vector", "gradient"))
+    assert row["partials_sums_vs_two_sums"] == 0.0
+    assert all(row[f"ms_{k}"] > 0 for k in ("partials", "two_sums", "gradient"))
