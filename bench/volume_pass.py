@@ -1,19 +1,19 @@
-"""The volume gather's two block sums (V and sum w |grad V|^2) as one tile sum or two, against the
-gradient alone: the force pass's lesson (bench.force_pass: one tile sum of the 22-column row took
-0.63x the time of 22 at 100k on an H100) applied to `constraints.volume_partials`, which runs six
-times a Jacobi frame (66 µs each at 1M on an H100, session 25's kernel profile). Since session 27
-the solver sums the pair as one wp.vec2d; `two_sums` is the kernel before that.
+"""The volume gather, `constraints.volume_partials` (six launches a Jacobi frame, 66 µs each at
+1M vertices on an H100 in session 25's kernel profile), against the versions it replaced in
+session 27 and the gradient alone:
+
+- `partials`: the solver's kernel: grad V gathered along the walk around each vertex's one-ring
+  (mesh.fan_walks: each neighbour's position loaded once), the block's two sums (V and
+  sum w |grad V|^2) as one tile sum of a wp.vec2d (reduce.block_partial_row);
+- `pairs`: the same sums, grad V gathered over face_pair's rows (two positions a triangle);
+- `two_sums`: `pairs` with a tile sum each (reduce.block_partial twice): the solver until session 26;
+- `gradient`: the solver's grad V alone, no sums (what the sums cost over it).
 
 On the timed scene (bench/scenes.py) after a few frames, each variant is a CUDA graph of REPS
-launches; the variants alternate round by round:
-
-- `partials`: constraints.volume_partials as the solver runs it (one tile sum of (share, weight)
-  as a wp.vec2d, reduce.block_partial_row);
-- `two_sums`: the same with a tile sum each (reduce.block_partial twice: the solver until session 26);
-- `gradient`: grad V alone, no sums (what the sums cost over it).
-
-The block sums of `partials` are checked against `two_sums`' (largest difference over the larger
-sum). CPU: blocks of one thread unless wp.config.enable_cpu_blocks (256 fibers, as the test runs).
+launches; the variants alternate round by round. The block sums are compared: `pairs` against
+`two_sums` (the same reduction tree: the same bits), `partials` against `two_sums` (the walk adds
+a vertex's triangles in another order: rounding), each as the largest difference over the larger
+sum. CPU: blocks of one thread unless wp.config.enable_cpu_blocks (256 fibers, as the test runs).
 
     python -m bench.volume_pass [--device cuda] [--meshes icosphere:4,sphere:100000,sphere:1000000] [--rounds 8]
 """
@@ -25,7 +25,7 @@ import numpy as np
 import warp as wp
 
 from solver.constraints import volume_partials, volume_terms
-from solver.reduce import block_partial, block_width, n_blocks
+from solver.reduce import block_partial, block_partial_row, block_width, n_blocks
 from solver.types import Body
 
 from .common import bench_parser, log, metadata, print_table, write_csv, write_json
@@ -38,46 +38,75 @@ REPS = 20  # launches a timed graph
 MESHES = "icosphere:4,sphere:100000,sphere:1000000"
 
 
-@wp.kernel
-def volume_partials_two_sums(
-    # Model:
-    inv_mass_rest: wp.array(dtype=float),
-    face_offsets: wp.array(dtype=int),
-    face_pair: wp.array(dtype=wp.vec2i),
-    width: int,
-    # State in:
-    body: wp.array(dtype=Body),
-    p: wp.array(dtype=wp.vec3),
-    # State out:
-    grad: wp.array(dtype=wp.vec3),
-    partials: wp.array2d(dtype=wp.float64),
-):
-    """constraints.volume_partials with a tile sum for each of share and weight (the solver until
-    session 26; GPU blocks only: no width-1 branch)."""
-    blk, lane = wp.tid()
-    i = blk * width + lane
-    share = wp.float64(0.0)
-    weight = wp.float64(0.0)
-    if i < p.shape[0]:
-        g, share, weight = volume_terms(p, face_offsets, face_pair, inv_mass_rest, body[0].mass_scale, i)
-        grad[i] = g
-    block_partial(share, 0, blk, lane, partials)
-    block_partial(weight, 1, blk, lane, partials)
+@wp.func
+def pair_volume_terms(p: wp.array(dtype=wp.vec3), face_offsets: wp.array(dtype=int),
+                      face_pair: wp.array(dtype=wp.vec2i), inv_mass_rest: wp.array(dtype=float),
+                      mass_scale: wp.float64, i: int):
+    """constraints.volume_terms until session 26: two positions loaded a triangle."""
+    g = wp.vec3(0.0)
+    for s in range(face_offsets[i], face_offsets[i + 1]):
+        jk = face_pair[s]
+        g += wp.cross(p[jk[0]], p[jk[1]])
+    g = g / 6.0
+    share = wp.float64(wp.dot(p[i], g)) / wp.float64(3.0)
+    weight = wp.float64(inv_mass_rest[i] * wp.dot(g, g)) / mass_scale
+    return g, share, weight
+
+
+def _pair_kernel(one_sum: bool):
+    """volume_partials over face_pair's rows, its sums in one tile op or two (GPU blocks only:
+    no width-1 branch)."""
+
+    @wp.kernel(module="unique")
+    def kernel(
+        # Model:
+        inv_mass_rest: wp.array(dtype=float),
+        face_offsets: wp.array(dtype=int),
+        face_pair: wp.array(dtype=wp.vec2i),
+        width: int,
+        # State in:
+        body: wp.array(dtype=Body),
+        p: wp.array(dtype=wp.vec3),
+        # State out:
+        grad: wp.array(dtype=wp.vec3),
+        partials: wp.array2d(dtype=wp.float64),
+    ):
+        blk, lane = wp.tid()
+        i = blk * width + lane
+        share = wp.float64(0.0)
+        weight = wp.float64(0.0)
+        if i < p.shape[0]:
+            g, share, weight = pair_volume_terms(p, face_offsets, face_pair, inv_mass_rest, body[0].mass_scale, i)
+            grad[i] = g
+        if wp.static(one_sum):
+            block_partial_row(wp.vec2d(share, weight), blk, lane, partials)
+        else:
+            block_partial(share, 0, blk, lane, partials)
+            block_partial(weight, 1, blk, lane, partials)
+
+    return kernel
+
+
+volume_partials_pairs = _pair_kernel(one_sum=True)
+volume_partials_two_sums = _pair_kernel(one_sum=False)
 
 
 @wp.kernel
 def volume_gradient_only(
     inv_mass_rest: wp.array(dtype=float),
-    face_offsets: wp.array(dtype=int),
-    face_pair: wp.array(dtype=wp.vec2i),
+    ring_offsets: wp.array(dtype=int),
+    ring: wp.array(dtype=int),
     body: wp.array(dtype=Body),
     p: wp.array(dtype=wp.vec3),
     grad: wp.array(dtype=wp.vec3),
 ):
     """grad V alone (the shares volume_terms returns are dropped)."""
     i = wp.tid()
-    g, share, weight = volume_terms(p, face_offsets, face_pair, inv_mass_rest, body[0].mass_scale, i)
+    g, share, weight = volume_terms(p, ring_offsets, ring, inv_mass_rest, body[0].mass_scale, i)
     grad[i] = g
+
+
+VARIANTS = ("partials", "pairs", "two_sums")
 
 
 def launchers(sim):
@@ -86,14 +115,17 @@ def launchers(sim):
     w = block_width(dev)
     blocks = n_blocks(n, w)
     grad = wp.zeros_like(sim.x)
-    part = {k: wp.zeros((2, blocks), dtype=wp.float64, device=dev) for k in ("partials", "two_sums")}
-    model = [sim.d_inv_mass, sim.d_face_offsets, sim.d_face_pair]
+    part = {k: wp.zeros((2, blocks), dtype=wp.float64, device=dev) for k in VARIANTS}
+    walk = [sim.d_inv_mass, sim.d_ring_offsets, sim.d_ring]
+    rows = [sim.d_inv_mass, sim.d_face_offsets, sim.d_face_pair]
 
-    def launch(kernel, key):
+    def launch(kernel, model, key):
         return lambda: wp.launch(kernel, (blocks, w), block_dim=w, device=dev, inputs=model + [w, sim.body, sim.x],
                                  outputs=[grad, part[key]])
-    return {"partials": launch(volume_partials, "partials"), "two_sums": launch(volume_partials_two_sums, "two_sums"),
-            "gradient": lambda: wp.launch(volume_gradient_only, n, device=dev, inputs=model + [sim.body, sim.x],
+    return {"partials": launch(volume_partials, walk, "partials"),
+            "pairs": launch(volume_partials_pairs, rows, "pairs"),
+            "two_sums": launch(volume_partials_two_sums, rows, "two_sums"),
+            "gradient": lambda: wp.launch(volume_gradient_only, n, device=dev, inputs=walk + [sim.body, sim.x],
                                           outputs=[grad])}, part
 
 
@@ -103,14 +135,15 @@ def measure(mesh: str, device: str, rounds: int) -> dict:
     for f in fns.values():
         f()
     wp.synchronize_device(device)
-    ref, one = part["two_sums"].numpy(), part["partials"].numpy()
-    agree = float(np.abs(one - ref).max() / np.abs(ref).sum(axis=1).max())
+    sums = {k: part[k].numpy() for k in VARIANTS}
+    scale = np.abs(sums["two_sums"]).sum(axis=1).max()
+    agree = {k: float(np.abs(sums[k] - sums["two_sums"]).max() / scale) for k in ("partials", "pairs")}
     ms = alternating_medians(fns, device, rounds, REPS)
     row = {"mesh": mesh, "n_vertices": sim.n_vertices, "rounds": rounds} | {f"ms_{k}": v for k, v in ms.items()}
-    row |= {f"{k}_over_two_sums": ms[k] / ms["two_sums"] for k in ("partials", "gradient")}
-    row["partials_sums_vs_two_sums"] = agree
+    row |= {f"{k}_over_two_sums": ms[k] / ms["two_sums"] for k in ("partials", "pairs", "gradient")}
+    row |= {f"{k}_sums_vs_two_sums": v for k, v in agree.items()}
     log(f"{mesh} ({sim.n_vertices} vertices): ms a pass " + ", ".join(f"{k} {v:.4f}" for k, v in ms.items())
-        + f"; block sums against two_sums' {agree:.1e}")
+        + "; block sums against two_sums' " + ", ".join(f"{k} {v:.1e}" for k, v in agree.items()))
     return row
 
 
@@ -120,8 +153,9 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     wp.init()
     rows = [measure(m, a.device, a.rounds) for m in a.meshes.split(",")]
-    print_table(rows, ["mesh", "n_vertices", "ms_two_sums", "ms_partials", "ms_gradient",
-                       "partials_over_two_sums", "gradient_over_two_sums"], "the volume gather, ms (median of rounds)")
+    print_table(rows, ["mesh", "n_vertices", "ms_two_sums", "ms_pairs", "ms_partials", "ms_gradient",
+                       "pairs_over_two_sums", "partials_over_two_sums", "gradient_over_two_sums"],
+                "the volume gather, ms (median of rounds)")
     tag = a.device.split(":")[0]
     meta = metadata(a.device, False)
     out = Path(a.out)

@@ -235,8 +235,8 @@ def _substep_kernel(block_sums: bool):
             block_barrier(team)
 
     @wp.func
-    def volume_sums(inv_mass_rest: wp.array(dtype=float), face_offsets: wp.array(dtype=int),
-                    face_pair: wp.array(dtype=wp.vec2i), mass_scale: wp.float64, p: wp.array(dtype=wp.vec3),
+    def volume_sums(inv_mass_rest: wp.array(dtype=float), ring_offsets: wp.array(dtype=int),
+                    ring: wp.array(dtype=int), mass_scale: wp.float64, p: wp.array(dtype=wp.vec3),
                     grad: wp.array(dtype=wp.vec3), sums: wp.array(dtype=wp.float64), lane: int, team: Team):
         """grad V at p, and V and sum w |grad V|^2 into sums (read them after a block_barrier)."""
         share = wp.float64(0.0)
@@ -244,7 +244,7 @@ def _substep_kernel(block_sums: bool):
         r = lane_span(0, p.shape[0], lane, team)
         i = r[0]
         while i < r[1]:
-            g, sh, wt = volume_terms(p, face_offsets, face_pair, inv_mass_rest, mass_scale, i)
+            g, sh, wt = volume_terms(p, ring_offsets, ring, inv_mass_rest, mass_scale, i)
             grad[i] = g
             share += sh
             weight += wt
@@ -261,12 +261,12 @@ def _substep_kernel(block_sums: bool):
 
     @wp.func
     def volume_phase(params: Params, inv_dt2_64: wp.float64, inv_mass_rest: wp.array(dtype=float),
-                     face_offsets: wp.array(dtype=int), face_pair: wp.array(dtype=wp.vec2i), body: Body,
+                     ring_offsets: wp.array(dtype=int), ring: wp.array(dtype=int), body: Body,
                      lam_v: wp.float64, p: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3),
                      sums: wp.array(dtype=wp.float64), lane: int, team: Team):
         """The XPBD volume step, applied to p in place; returns it (constraints.volume_gradient /
         volume_multiplier / project_volume in one)."""
-        volume_sums(inv_mass_rest, face_offsets, face_pair, body.mass_scale, p, grad, sums, lane, team)
+        volume_sums(inv_mass_rest, ring_offsets, ring, body.mass_scale, p, grad, sums, lane, team)
         block_barrier(team)
         dlam = volume_dlambda(params, inv_dt2_64, sums[0], sums[1], body.rest_volume, lam_v)
         shift = float(dlam / body.mass_scale)
@@ -299,6 +299,8 @@ def _substep_kernel(block_sums: bool):
         colour_offsets: wp.array(dtype=wp.vec2i),  # (C+1,) each colour's structural and bending runs
         face_offsets: wp.array(dtype=int),
         face_pair: wp.array(dtype=wp.vec2i),
+        ring_offsets: wp.array(dtype=int),
+        ring: wp.array(dtype=int),  # mesh.fan_walks (the volume gradient)
         area_rest: wp.array(dtype=float),
         min_area_fraction: float,  # 0: no area floor
         min_area_passes: int,  # 1 or 2 (shell.min_area_passes)
@@ -427,10 +429,10 @@ def _substep_kernel(block_sums: bool):
             if last == 0 and (it + 1) % volume_every != 0:  # config.volume_step_after's test, inline
                 continue  # (solver.volume_every: no volume step after this pass)
             if jacobi != 0 and odd == 0:
-                dlam = volume_phase(params, inv_dt2_64, inv_mass_rest, face_offsets, face_pair, b, lam_v, p_b, grad,
+                dlam = volume_phase(params, inv_dt2_64, inv_mass_rest, ring_offsets, ring, b, lam_v, p_b, grad,
                                     sums, lane, team)
             else:
-                dlam = volume_phase(params, inv_dt2_64, inv_mass_rest, face_offsets, face_pair, b, lam_v, p_a, grad,
+                dlam = volume_phase(params, inv_dt2_64, inv_mass_rest, ring_offsets, ring, b, lam_v, p_a, grad,
                                     sums, lane, team)
             lam_v = lam_v + dlam
             if last != 0:
@@ -447,7 +449,7 @@ def _substep_kernel(block_sums: bool):
             finish_phase(inv_mass_rest, face_offsets, face_pair, area_rest, min_area_fraction, min_area_passes, h, b,
                          p_a, p_b, p_pred, x, v, floor_stamp, lane, team)
         block_barrier(team)
-        volume_sums(inv_mass_rest, face_offsets, face_pair, b.mass_scale, x, grad, sums, lane, team)
+        volume_sums(inv_mass_rest, ring_offsets, ring, b.mass_scale, x, grad, sums, lane, team)
         block_barrier(team)
         if lane == 0:  # the body as the multi-launch sequence leaves it
             b.volume_dlambda = dlam

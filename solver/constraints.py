@@ -30,14 +30,23 @@ wp.set_module_options({"enable_backward": False})
 
 
 @wp.func
-def volume_terms(p: wp.array(dtype=wp.vec3), face_offsets: wp.array(dtype=int), face_pair: wp.array(dtype=wp.vec2i),
+def volume_terms(p: wp.array(dtype=wp.vec3), ring_offsets: wp.array(dtype=int), ring: wp.array(dtype=int),
                  inv_mass_rest: wp.array(dtype=float), mass_scale: wp.float64, i: int):
-    """grad_i V (a gather over vertex i's triangles) and vertex i's shares of V (p.grad/3) and of
-    sum w |grad V|^2."""
+    """grad_i V = sum over vertex i's triangles (i, j, k) of p_j x p_k / 6, and vertex i's shares
+    of V (p.grad/3) and of sum w |grad V|^2. The triangles are the steps of the walk around the
+    one-ring (mesh.fan_walks): each neighbour is loaded once, not once a triangle it is in."""
     g = wp.vec3(0.0)
-    for s in range(face_offsets[i], face_offsets[i + 1]):
-        jk = face_pair[s]
-        g += wp.cross(p[jk[0]], p[jk[1]])
+    s0 = ring_offsets[i]
+    j_prev = ring[s0]
+    prev = p[j_prev]
+    for s in range(s0 + 1, ring_offsets[i + 1]):
+        j = ring[s]
+        if j >= 0:
+            cur = p[j]
+            if j_prev >= 0:
+                g += wp.cross(prev, cur)
+            prev = cur
+        j_prev = j  # (RING_BREAK: the next entry starts a chain)
     g = g / 6.0
     share = wp.float64(wp.dot(p[i], g)) / wp.float64(3.0)
     weight = wp.float64(inv_mass_rest[i] * wp.dot(g, g)) / mass_scale
@@ -60,8 +69,8 @@ def volume_dlambda(params: Params, inv_dt2: wp.float64, volume: wp.float64, weig
 def volume_gradient(
     # Model:
     inv_mass_rest: wp.array(dtype=float),
-    face_offsets: wp.array(dtype=int),
-    face_pair: wp.array(dtype=wp.vec2i),
+    ring_offsets: wp.array(dtype=int),
+    ring: wp.array(dtype=int),  # mesh.fan_walks
     # State in:
     body: wp.array(dtype=Body),
     p: wp.array(dtype=wp.vec3),
@@ -70,7 +79,7 @@ def volume_gradient(
     columns: wp.array2d(dtype=wp.float64),  # (2, N): p.grad/3, w |grad|^2
 ):
     i = wp.tid()
-    g, share, weight = volume_terms(p, face_offsets, face_pair, inv_mass_rest, body[0].mass_scale, i)
+    g, share, weight = volume_terms(p, ring_offsets, ring, inv_mass_rest, body[0].mass_scale, i)
     grad[i] = g
     columns[0, i] = share
     columns[1, i] = weight
@@ -233,8 +242,8 @@ def volume_block_partials(share: wp.float64, weight: wp.float64, width: int, blk
 def volume_partials(
     # Model:
     inv_mass_rest: wp.array(dtype=float),
-    face_offsets: wp.array(dtype=int),
-    face_pair: wp.array(dtype=wp.vec2i),
+    ring_offsets: wp.array(dtype=int),
+    ring: wp.array(dtype=int),  # mesh.fan_walks
     width: int,
     # State in:
     body: wp.array(dtype=Body),
@@ -249,7 +258,7 @@ def volume_partials(
     share = wp.float64(0.0)
     weight = wp.float64(0.0)
     if i < p.shape[0]:
-        g, share, weight = volume_terms(p, face_offsets, face_pair, inv_mass_rest, body[0].mass_scale, i)
+        g, share, weight = volume_terms(p, ring_offsets, ring, inv_mass_rest, body[0].mass_scale, i)
         grad[i] = g
     volume_block_partials(share, weight, width, blk, lane, partials)
 

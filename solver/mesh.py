@@ -171,6 +171,9 @@ class Topology:
     face_offsets: np.ndarray  # (N+1,) int32 CSR over vertices
     face_pair: np.ndarray  # (3F,2) int32 the other two vertices of an incident face, cyclic order
     face_index: np.ndarray  # (3F,) int32 which face
+    ring_offsets: np.ndarray  # (N+1,) int32 CSR over vertices into ring
+    ring: np.ndarray  # int32 vertex i's one-ring as a walk (fan_walks): sum cross(p[ring[s]], p[ring[s+1]])
+    #                   over its steps is sum cross(p_j, p_k) over face_pair's rows, one gather a neighbour
     jacobi_scale: np.ndarray  # (S,) float32 1 / max(degree of the two ends): keeps Jacobi stable
     colour_offsets: np.ndarray  # (C+1, 2): colour c = springs[o[c,0]:o[c+1,0]] (structural) and
     #                             springs[o[c,1]:o[c+1,1]] (bending); no two springs of a colour share a vertex
@@ -240,18 +243,103 @@ def _build_topology(faces: np.ndarray, n_vertices: int) -> Topology:
     fcounts = np.bincount(corner, minlength=n_vertices)
     face_offsets = np.concatenate([[0], np.cumsum(fcounts)])
 
+    ring_offsets, ring = fan_walks(face_offsets, pair[forder], n_vertices)
     scale = 1.0 / np.maximum(counts[springs[:, 0]], counts[springs[:, 1]])
     topo = Topology(
         springs=springs.astype(np.int32), n_structural=n_struct,
         spring_offsets=spring_offsets.astype(np.int32), spring_other=others[order].astype(np.int32),
         spring_index=sids[order].astype(np.int32),
         face_offsets=face_offsets.astype(np.int32), face_pair=pair[forder].astype(np.int32),
-        face_index=fids[forder].astype(np.int32), jacobi_scale=scale.astype(np.float32),
+        face_index=fids[forder].astype(np.int32), ring_offsets=ring_offsets, ring=ring,
+        jacobi_scale=scale.astype(np.float32),
         colour_offsets=colour_offsets.astype(np.int64))
     for a in vars(topo).values():
         if isinstance(a, np.ndarray):
             a.flags.writeable = False  # shared by every simulator on this mesh
     return topo
+
+
+RING_BREAK = -1  # in a fan walk: the next entry starts a new chain (no step into or out of it)
+_WALKED_DEGREE = 32  # vertices of more faces (a UV sphere's poles) are walked in Python: a bounded table
+
+
+def fan_walks(face_offsets: np.ndarray, face_pair: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each vertex's incident faces as a walk around its one-ring: (offsets (N+1,), walk) int32.
+
+    Vertex i's rows (j, k) of face_pair chain up, k of one row being j of the next, around a
+    closed fan: the walk is j0 j1 ... j(d-1) j0 (d + 1 entries), and its steps (walk[s], walk[s+1])
+    are exactly the rows. A sum of cross(p_j, p_k) over the rows (the volume gradient) then loads
+    each neighbour once instead of twice. Where the rows do not make one closed fan (a vertex two
+    fans touch at, an open edge), each chain of rows is walked on its own and chains are separated
+    by RING_BREAK, so the steps are still exactly the rows. Vectorised: a walk step is one NumPy
+    pass over all vertices; vertices of several chains or many faces are walked in Python (meshes
+    have few)."""
+    offs = np.asarray(face_offsets, dtype=np.int64)
+    pair = np.asarray(face_pair, dtype=np.int64)
+    deg = np.diff(offs)
+    corner = np.repeat(np.arange(n_vertices, dtype=np.int64), deg)
+    n = max(int(n_vertices), 1)
+    key = corner * n + pair[:, 0]  # (corner, j) -> row: the row a walk at j takes next
+    order = np.argsort(key, kind="stable")
+    want = corner * n + pair[:, 1]
+    pos = np.minimum(np.searchsorted(key[order], want), len(key) - 1) if len(key) else want
+    succ = np.where(key[order][pos] == want, order[pos], -1) if len(key) else want
+    unique_key = np.ones(len(key), dtype=bool)
+    if len(key):
+        dup = key[order][1:] == key[order][:-1]
+        unique_key[order[1:][dup]] = unique_key[order[:-1][dup]] = False
+    # Walk every vertex from its first row, d steps; one closed fan: back at the first row after
+    # exactly d steps, every row visited once.
+    first = offs[:-1]
+    has = deg > 0
+    cur = first.copy()
+    ok = has & (deg <= _WALKED_DEGREE)
+    walk = np.full((n_vertices, int(deg[ok].max(initial=0)) + 1), RING_BREAK, dtype=np.int32)
+    visited = np.zeros(len(pair), dtype=np.int64)
+    for t in range(walk.shape[1] - 1):
+        live = ok & (t < deg)
+        rows = cur[live]
+        walk[live, t] = pair[rows, 0]
+        visited[rows] += 1
+        nxt = succ[rows]
+        bad = (nxt < 0) | ~unique_key[rows]
+        idx = np.flatnonzero(live)
+        ok[idx[bad]] = False
+        cur[idx[~bad]] = nxt[~bad]
+    ok &= cur == first
+    ok &= np.bincount(corner, weights=(visited == 1), minlength=n_vertices).astype(np.int64) == deg
+    walk[ok, deg[ok]] = pair[first[ok], 0]
+    lengths = np.where(ok, deg + 1, 0)
+    chains = {}
+    for i in np.flatnonzero(has & ~ok):  # several fans, open, or a hub: each chain of rows walked alone
+        chains[int(i)] = _chain_walk(pair[offs[i]:offs[i + 1]])
+        lengths[i] = len(chains[int(i)])
+    ring_offsets = np.concatenate([[0], np.cumsum(lengths)])
+    ring = np.empty(int(ring_offsets[-1]), dtype=np.int64)
+    simple = np.flatnonzero(ok)
+    mask = np.arange(walk.shape[1])[None, :] < lengths[simple, None]
+    ring[np.repeat(ring_offsets[simple], lengths[simple]) + (np.cumsum(mask, axis=1) - 1)[mask]] = walk[simple][mask]
+    for i, w in chains.items():
+        ring[ring_offsets[i]:ring_offsets[i + 1]] = w
+    return ring_offsets.astype(np.int32), ring.astype(np.int32)
+
+
+def _chain_walk(rows: np.ndarray) -> list[int]:
+    """One vertex's rows (j, k) as chains j -> k -> ..., each closed or open, RING_BREAK between."""
+    left = [(int(j), int(k)) for j, k in rows]
+    walk: list[int] = []
+    while left:
+        j, k = left.pop(0)
+        if walk:
+            walk.append(RING_BREAK)
+        walk += [j, k]
+        while True:
+            nxt = next((r for r in left if r[0] == walk[-1]), None)
+            if nxt is None:
+                break
+            left.remove(nxt)
+            walk.append(nxt[1])
+    return walk
 
 
 def colour_springs(pairs: np.ndarray, n_vertices: int) -> np.ndarray:

@@ -142,6 +142,8 @@ class BalloonSim(Commands):
         self.d_spring_index = arr(topo.spring_index, int)
         self.d_face_offsets = arr(topo.face_offsets, int)
         self.d_face_pair = arr(topo.face_pair, wp.vec2i)
+        self.d_ring_offsets = arr(topo.ring_offsets, int)
+        self.d_ring = arr(topo.ring, int)
         self.d_springs = arr(topo.springs, wp.vec2i)
         self.colour_offsets = topo.colour_offsets.tolist()  # (C+1) x [structural, bending] run starts
         # Rubber: each vertex's incident triangles with that vertex as corner 0 (the CSR order of
@@ -532,7 +534,7 @@ class BalloonSim(Commands):
                 return [prm, h, h, inv_h2, inv_h2, self.cfg.solver.damping, self.d_rest_offset,
                         self.d_inv_mass, self.d_spring_offsets, self.d_spring_other, self.d_spring_index,
                         self.d_rest_length, self.d_jacobi_scale, self.d_springs, self.d_colour_offsets,
-                        self.d_face_offsets, self.d_face_pair, self.d_pair_area,
+                        self.d_face_offsets, self.d_face_pair, self.d_ring_offsets, self.d_ring, self.d_pair_area,
                         self.cfg.shell.min_area_fraction, self.cfg.shell.min_area_passes, self.cfg.solver.iterations,
                         int(self.cfg.solver.method == "jacobi"), self.volume_every, team,
                         self.d_mass, self.d_geo,
@@ -619,7 +621,7 @@ class BalloonSim(Commands):
         consumer that adds the block partials itself may get them unsummed (fold_volume_sums)."""
         dev, w = self.device, self.width
         self._launch(constraints.volume_partials, (self.blocks, w), block_dim=w, device=dev,
-                  inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, w, self.body, p],
+                  inputs=[self.d_inv_mass, self.d_ring_offsets, self.d_ring, w, self.body, p],
                   outputs=[self.grad, self.volume_partials])
         return self._volume_totals(self.volume_partials, self.blocks, fold and self.fold_volume_sums)
 
@@ -637,7 +639,7 @@ class BalloonSim(Commands):
         """grad V at p, and V and sum w |grad V|^2 into volume_sums."""
         if not self.fused:
             self._launch(constraints.volume_gradient, self.n_vertices, device=self.device,
-                      inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.body, p],
+                      inputs=[self.d_inv_mass, self.d_ring_offsets, self.d_ring, self.body, p],
                       outputs=[self.grad, self.volume_cols])
             self._sum_volume(self.volume_cols, self.volume_sums2, self._launch)
             return
@@ -733,7 +735,7 @@ class BalloonSim(Commands):
     def _project_volume(self, p, inv_h2):
         dev, n = self.device, self.n_vertices
         self._launch(constraints.volume_gradient, n, device=dev,
-                  inputs=[self.d_inv_mass, self.d_face_offsets, self.d_face_pair, self.body, p],
+                  inputs=[self.d_inv_mass, self.d_ring_offsets, self.d_ring, self.body, p],
                   outputs=[self.grad, self.volume_cols])
         self._sum_volume(self.volume_cols, self.volume_sums2, self._launch)
         self._launch(constraints.volume_multiplier, 1, device=dev,

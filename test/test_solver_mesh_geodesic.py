@@ -1,5 +1,6 @@
 """Meshes in (refusals with reasons, seams merged) and geodesic weights against great circles."""
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -225,3 +226,43 @@ def test_large_icosphere_is_numbered_by_cuthill_mckee_on_the_same_surface():
     assert _triangles(v, f) == _triangles(m.vertices, m.faces)
     span = lambda faces: np.median(np.abs(faces[:, [0, 1, 2]] - faces[:, [1, 2, 0]]))  # noqa: E731
     assert span(f) < 0.5 * span(np.asarray(m.faces)), (span(f), span(np.asarray(m.faces)))  # measured: 225 / 8036
+
+
+def _walk_steps(offsets, ring, i):
+    from solver.mesh import RING_BREAK
+    w = ring[offsets[i]:offsets[i + 1]]
+    return sorted((int(a), int(b)) for a, b in zip(w[:-1], w[1:]) if RING_BREAK not in (a, b))
+
+
+def _rows(topo, i):
+    return sorted(map(tuple, topo.face_pair[topo.face_offsets[i]:topo.face_offsets[i + 1]].tolist()))
+
+
+@pytest.mark.parametrize("mesh", ["icosphere:3", "sphere:5000", "star_2k6.obj"])
+def test_each_fan_walk_steps_through_exactly_the_vertexs_triangles(mesh):
+    """The volume gradient sums p_j x p_k over a vertex's triangles (i, j, k) along the walk around
+    its one-ring (mesh.fan_walks); its steps must be face_pair's rows, each once. A closed fan of
+    d triangles is one walk of d + 1 entries that ends where it began."""
+    from solver.mesh import RING_BREAK, build_topology
+    m = load_mesh(mesh if ":" in mesh else str(Path(__file__).resolve().parents[1] / "meshes" / mesh), 1.0)
+    topo = build_topology(m.faces, len(m.vertices))
+    off, ring = topo.ring_offsets, topo.ring
+    assert not (ring == RING_BREAK).any()  # closed manifold meshes: one fan a vertex
+    assert (np.diff(off) == np.diff(topo.face_offsets) + 1).all()
+    assert (ring[off[:-1]] == ring[off[1:] - 1]).all()
+    for i in range(len(m.vertices)):
+        assert _walk_steps(off, ring, i) == _rows(topo, i), i
+
+
+def test_fan_walks_of_a_pinched_vertex_and_an_open_fan_keep_every_triangle_once():
+    """Two tetrahedra sharing one vertex (two fans there) and a tetrahedron missing a face (open
+    fans): each chain is walked alone, RING_BREAK between chains, so no step joins two chains."""
+    from solver.mesh import RING_BREAK, _build_topology
+    tet = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]])
+    other = np.where(tet > 0, tet + 3, 0)
+    for faces, n in ((np.concatenate([tet, other]), 7), (tet[:3], 4)):
+        topo = _build_topology(faces, n)
+        for i in range(n):
+            assert _walk_steps(topo.ring_offsets, topo.ring, i) == _rows(topo, i), (n, i)
+    pinched = _build_topology(np.concatenate([tet, other]), 7)
+    assert (pinched.ring[pinched.ring_offsets[0]:pinched.ring_offsets[1]] == RING_BREAK).sum() == 1
