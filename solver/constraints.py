@@ -633,10 +633,19 @@ def area_floor_vertex(inv_mass_rest: wp.array(dtype=float), face_offsets: wp.arr
     p_i = corrected(p_in, grad, inv_mass_rest, i, shift, pending)
     w_i = inv_mass_rest[i]
     dp = wp.vec3(0.0)
+    k_last = int(-1)  # the rows follow the fan's walk (mesh.fan_walks): a row's j is the last row's k
+    p_k = wp.vec3(0.0)
+    w_k = float(0.0)
     for s in range(face_offsets[i], face_offsets[i + 1]):
         jk = face_pair[s]
-        p_j = corrected(p_in, grad, inv_mass_rest, jk[0], shift, pending)
+        p_j = p_k
+        w_j = w_k
+        if jk[0] != k_last:
+            p_j = corrected(p_in, grad, inv_mass_rest, jk[0], shift, pending)
+            w_j = inv_mass_rest[jk[0]]
         p_k = corrected(p_in, grad, inv_mass_rest, jk[1], shift, pending)
+        w_k = inv_mass_rest[jk[1]]
+        k_last = jk[1]
         c = wp.cross(p_j - p_i, p_k - p_i)
         twice = wp.length(c)
         floor = 2.0 * min_fraction * area_rest[s] * rs * rs
@@ -645,8 +654,7 @@ def area_floor_vertex(inv_mass_rest: wp.array(dtype=float), face_offsets: wp.arr
             g_i = 0.5 * wp.cross(n, p_k - p_j)  # dA/dp, in the plane, away from the opposite edge
             g_j = 0.5 * wp.cross(n, p_i - p_k)
             g_k = 0.5 * wp.cross(n, p_j - p_i)
-            denom = (w_i * wp.dot(g_i, g_i) + inv_mass_rest[jk[0]] * wp.dot(g_j, g_j)
-                     + inv_mass_rest[jk[1]] * wp.dot(g_k, g_k))
+            denom = w_i * wp.dot(g_i, g_i) + w_j * wp.dot(g_j, g_j) + w_k * wp.dot(g_k, g_k)
             if denom > 0.0:
                 dp += (-0.5 * (twice - floor) / denom * w_i) * g_i
                 acted = 1

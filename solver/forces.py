@@ -19,12 +19,21 @@ THIRD = wp.constant(1.0 / 3.0)  # each corner's share of a face
 @wp.func
 def vertex_normal(i: int, x: wp.array(dtype=wp.vec3), face_offsets: wp.array(dtype=int),
                   face_pair: wp.array(dtype=wp.vec2i)):
-    """Area-weighted outward normal at vertex i (unit)."""
+    """Area-weighted outward normal at vertex i (unit). The rows follow the walk around the fan
+    (mesh.fan_walks): a row's j is the last row's k, whose position is kept."""
     xi = x[i]
     acc = wp.vec3(0.0)
+    k_last = int(-1)
+    dk_last = wp.vec3(0.0)
     for s in range(face_offsets[i], face_offsets[i + 1]):
         jk = face_pair[s]
-        acc += wp.cross(x[jk[0]] - xi, x[jk[1]] - xi)
+        dj = dk_last
+        if jk[0] != k_last:
+            dj = x[jk[0]] - xi
+        dk = x[jk[1]] - xi
+        acc += wp.cross(dj, dk)
+        k_last = jk[1]
+        dk_last = dk
     return wp.normalize(acc)
 
 
@@ -110,12 +119,22 @@ def vertex_drag(params: Params, face_offsets: wp.array(dtype=int), face_pair: wp
     third_rho_cd = float(wp.float64(0.5) / wp.float64(3.0) * params.ambient_density * params.drag_coefficient)
     third_rho_cf = float(wp.float64(0.5) / wp.float64(3.0) * params.ambient_density * params.skin_friction)
     f = wp.vec3(0.0)
+    vi = v[i]
+    k_last = int(-1)  # the rows follow the fan's walk (mesh.fan_walks): a row's j is the last row's k
+    xk = wp.vec3(0.0)
+    vk = wp.vec3(0.0)
     for s in range(face_offsets[i], face_offsets[i + 1]):
         jk = face_pair[s]
-        xj = x[jk[0]]
+        xj = xk
+        vj = vk
+        if jk[0] != k_last:
+            xj = x[jk[0]]
+            vj = v[jk[0]]
         xk = x[jk[1]]
+        vk = v[jk[1]]
+        k_last = jk[1]
         centre = (xi + xj + xk) * THIRD
-        vf = (v[i] + v[jk[0]] + v[jk[1]]) * THIRD + wp.cross(omega, centre - com) - wind
+        vf = (vi + vj + vk) * THIRD + wp.cross(omega, centre - com) - wind
         area_vector = 0.5 * wp.cross(xj - xi, xk - xi)
         flux = wp.dot(area_vector, vf)  # projected area x speed, > 0 where the face meets the flow
         f -= (third_rho_cd * wp.max(flux, 0.0)) * vf  # (no branch: half the faces meet the flow)

@@ -169,7 +169,8 @@ class Topology:
     spring_other: np.ndarray  # (2S,) int32 the other vertex of each incident spring
     spring_index: np.ndarray  # (2S,) int32 which spring
     face_offsets: np.ndarray  # (N+1,) int32 CSR over vertices
-    face_pair: np.ndarray  # (3F,2) int32 the other two vertices of an incident face, cyclic order
+    face_pair: np.ndarray  # (3F,2) int32 the other two vertices of an incident face, cyclic order; a
+    #                        vertex's rows in walk order (fan_walks): a row's k is the next row's j
     face_index: np.ndarray  # (3F,) int32 which face
     ring_offsets: np.ndarray  # (N+1,) int32 CSR over vertices into ring
     ring: np.ndarray  # int32 vertex i's one-ring as a walk (fan_walks): sum cross(p[ring[s]], p[ring[s+1]])
@@ -243,7 +244,10 @@ def _build_topology(faces: np.ndarray, n_vertices: int) -> Topology:
     fcounts = np.bincount(corner, minlength=n_vertices)
     face_offsets = np.concatenate([[0], np.cumsum(fcounts)])
 
-    ring_offsets, ring = fan_walks(face_offsets, pair[forder], n_vertices)
+    # each vertex's rows in walk order around its fan (fan_walks), so every array per row (face_pair,
+    # face_index, the sim's rest areas and corner matrices) follows the walk
+    ring_offsets, ring, walked = fan_walks(face_offsets, pair[forder], n_vertices)
+    forder = forder[walked]
     scale = 1.0 / np.maximum(counts[springs[:, 0]], counts[springs[:, 1]])
     topo = Topology(
         springs=springs.astype(np.int32), n_structural=n_struct,
@@ -263,17 +267,20 @@ RING_BREAK = -1  # in a fan walk: the next entry starts a new chain (no step int
 _WALKED_DEGREE = 32  # vertices of more faces (a UV sphere's poles) are walked in Python: a bounded table
 
 
-def fan_walks(face_offsets: np.ndarray, face_pair: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
-    """Each vertex's incident faces as a walk around its one-ring: (offsets (N+1,), walk) int32.
+def fan_walks(face_offsets: np.ndarray, face_pair: np.ndarray,
+              n_vertices: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each vertex's incident faces as a walk around its one-ring: (offsets (N+1,), walk, rows)
+    int32, `rows` the permutation of face_pair's rows that lists each vertex's in walk order.
 
     Vertex i's rows (j, k) of face_pair chain up, k of one row being j of the next, around a
     closed fan: the walk is j0 j1 ... j(d-1) j0 (d + 1 entries), and its steps (walk[s], walk[s+1])
     are exactly the rows. A sum of cross(p_j, p_k) over the rows (the volume gradient) then loads
-    each neighbour once instead of twice. Where the rows do not make one closed fan (a vertex two
-    fans touch at, an open edge), each chain of rows is walked on its own and chains are separated
-    by RING_BREAK, so the steps are still exactly the rows. Vectorised: a walk step is one NumPy
-    pass over all vertices; vertices of several chains or many faces are walked in Python (meshes
-    have few)."""
+    each neighbour once instead of twice, and so does a loop over the rows in walk order that
+    keeps the last row's k for the next row's j. Where the rows do not make one closed fan (a
+    vertex two fans touch at, an open edge), each chain of rows is walked on its own and chains
+    are separated by RING_BREAK, so the steps are still exactly the rows. Vectorised: a walk step
+    is one NumPy pass over all vertices; vertices of several chains or many faces are walked in
+    Python (meshes have few)."""
     offs = np.asarray(face_offsets, dtype=np.int64)
     pair = np.asarray(face_pair, dtype=np.int64)
     deg = np.diff(offs)
@@ -282,10 +289,11 @@ def fan_walks(face_offsets: np.ndarray, face_pair: np.ndarray, n_vertices: int) 
     key = corner * n + pair[:, 0]  # (corner, j) -> row: the row a walk at j takes next
     order = np.argsort(key, kind="stable")
     want = corner * n + pair[:, 1]
-    pos = np.minimum(np.searchsorted(key[order], want), len(key) - 1) if len(key) else want
-    succ = np.where(key[order][pos] == want, order[pos], -1) if len(key) else want
+    succ = np.full(len(key), -1, dtype=np.int64)
     unique_key = np.ones(len(key), dtype=bool)
     if len(key):
+        pos = np.minimum(np.searchsorted(key[order], want), len(key) - 1)
+        succ = np.where(key[order][pos] == want, order[pos], -1)
         dup = key[order][1:] == key[order][:-1]
         unique_key[order[1:][dup]] = unique_key[order[:-1][dup]] = False
     # Walk every vertex from its first row, d steps; one closed fan: back at the first row after
@@ -294,12 +302,15 @@ def fan_walks(face_offsets: np.ndarray, face_pair: np.ndarray, n_vertices: int) 
     has = deg > 0
     cur = first.copy()
     ok = has & (deg <= _WALKED_DEGREE)
-    walk = np.full((n_vertices, int(deg[ok].max(initial=0)) + 1), RING_BREAK, dtype=np.int32)
+    width = int(deg[ok].max(initial=0))
+    walk = np.full((n_vertices, width + 1), RING_BREAK, dtype=np.int32)
+    walk_rows = np.zeros((n_vertices, width), dtype=np.int64)
     visited = np.zeros(len(pair), dtype=np.int64)
-    for t in range(walk.shape[1] - 1):
+    for t in range(width):
         live = ok & (t < deg)
         rows = cur[live]
         walk[live, t] = pair[rows, 0]
+        walk_rows[live, t] = rows
         visited[rows] += 1
         nxt = succ[rows]
         bad = (nxt < 0) | ~unique_key[rows]
@@ -310,36 +321,47 @@ def fan_walks(face_offsets: np.ndarray, face_pair: np.ndarray, n_vertices: int) 
     ok &= np.bincount(corner, weights=(visited == 1), minlength=n_vertices).astype(np.int64) == deg
     walk[ok, deg[ok]] = pair[first[ok], 0]
     lengths = np.where(ok, deg + 1, 0)
+    row_order = np.arange(len(pair), dtype=np.int64)
+    simple = np.flatnonzero(ok)
+    in_rows = np.arange(width)[None, :] < deg[simple, None]
+    row_order[np.repeat(first[simple], deg[simple]) + (np.cumsum(in_rows, axis=1) - 1)[in_rows]] = \
+        walk_rows[simple][in_rows]
     chains = {}
     for i in np.flatnonzero(has & ~ok):  # several fans, open, or a hub: each chain of rows walked alone
-        chains[int(i)] = _chain_walk(pair[offs[i]:offs[i + 1]])
-        lengths[i] = len(chains[int(i)])
+        w, taken = _chain_walk(pair[offs[i]:offs[i + 1]])
+        chains[int(i)] = w
+        row_order[offs[i]:offs[i + 1]] = offs[i] + np.asarray(taken, dtype=np.int64)
+        lengths[i] = len(w)
     ring_offsets = np.concatenate([[0], np.cumsum(lengths)])
     ring = np.empty(int(ring_offsets[-1]), dtype=np.int64)
-    simple = np.flatnonzero(ok)
-    mask = np.arange(walk.shape[1])[None, :] < lengths[simple, None]
-    ring[np.repeat(ring_offsets[simple], lengths[simple]) + (np.cumsum(mask, axis=1) - 1)[mask]] = walk[simple][mask]
+    in_walk = np.arange(width + 1)[None, :] < lengths[simple, None]
+    ring[np.repeat(ring_offsets[simple], lengths[simple]) + (np.cumsum(in_walk, axis=1) - 1)[in_walk]] = \
+        walk[simple][in_walk]
     for i, w in chains.items():
         ring[ring_offsets[i]:ring_offsets[i + 1]] = w
-    return ring_offsets.astype(np.int32), ring.astype(np.int32)
+    return ring_offsets.astype(np.int32), ring.astype(np.int32), row_order
 
 
-def _chain_walk(rows: np.ndarray) -> list[int]:
-    """One vertex's rows (j, k) as chains j -> k -> ..., each closed or open, RING_BREAK between."""
-    left = [(int(j), int(k)) for j, k in rows]
+def _chain_walk(rows: np.ndarray) -> tuple[list[int], list[int]]:
+    """One vertex's rows (j, k) as chains j -> k -> ..., each closed or open, RING_BREAK between;
+    and the rows' indices in the order walked."""
+    left = list(range(len(rows)))
     walk: list[int] = []
+    taken: list[int] = []
     while left:
-        j, k = left.pop(0)
+        r = left.pop(0)
         if walk:
             walk.append(RING_BREAK)
-        walk += [j, k]
+        walk += [int(rows[r, 0]), int(rows[r, 1])]
+        taken.append(r)
         while True:
-            nxt = next((r for r in left if r[0] == walk[-1]), None)
-            if nxt is None:
+            r = next((q for q in left if int(rows[q, 0]) == walk[-1]), None)
+            if r is None:
                 break
-            left.remove(nxt)
-            walk.append(nxt[1])
-    return walk
+            left.remove(r)
+            taken.append(r)
+            walk.append(int(rows[r, 1]))
+    return walk, taken
 
 
 def colour_springs(pairs: np.ndarray, n_vertices: int) -> np.ndarray:

@@ -250,6 +250,9 @@ def test_each_fan_walk_steps_through_exactly_the_vertexs_triangles(mesh):
     assert not (ring == RING_BREAK).any()  # closed manifold meshes: one fan a vertex
     assert (np.diff(off) == np.diff(topo.face_offsets) + 1).all()
     assert (ring[off[:-1]] == ring[off[1:] - 1]).all()
+    # face_pair's rows follow the walk: row t of vertex i is its step t
+    steps = np.stack([np.delete(ring, off[1:] - 1), np.delete(ring, off[:-1])], axis=1)
+    assert (steps == topo.face_pair).all()
     for i in range(len(m.vertices)):
         assert _walk_steps(off, ring, i) == _rows(topo, i), i
 
