@@ -11,6 +11,8 @@
 #              at 1M, the frame split at 1M), each its own tarball, for calls kept short: a machine taken back
 #              mid-call returns nothing of that call
 #   drag       bench.drag_pass at 2.6k / 100k / 1M: the drag's arithmetic now against before session 23 -> $OUT/drag.tgz
+#   ab         bench.ab of the tree against .carry_ab's commits alone (carry .carry_ab), 2.6k / 100k / 1M, both
+#              methods -> $OUT/ab.tgz (~115 s a version on an H100)
 #   floor      bench.area_floor on CUDA (the floor's 1 and 2 passes: how close each holds, the frame cost at 2.6k /
 #              100k / 1M) and bench.ab of the tree against .carry_ab's commits (carry .carry_ab) -> $OUT/floor.tgz
 #   peers      bench.newton_peer (Newton's XPBD on our meshes and springs, beside our default path) and the CEO's two probes
@@ -38,9 +40,10 @@ drag_gpu() { timeout ${PROF_S:-200} python3 -m bench.drag_pass --device cuda --m
   --no-charts --out "$1"; }
 split_1m() { timeout ${PROF_S:-200} python3 -m bench.frame_split --meshes sphere:1000000 --iterations 1,5,10,20 --rounds 1 \
   --no-charts --out "$1"; }
-floor_gpu() { timeout ${PROF_S:-200} python3 -m bench.area_floor --device cuda --cost-meshes icosphere:4,sphere:100000,sphere:1000000 \
-  --no-charts --out "$1"; [ -d .carry_ab ] && timeout ${AB_S:-300} python3 -m bench.ab run --device cuda \
+ab_gpu() { [ -d .carry_ab ] && timeout ${AB_S:-300} python3 -m bench.ab run --device cuda \
   --meshes icosphere:4,sphere:100000,sphere:1000000 --methods jacobi,gauss_seidel --rounds 2 --out "$1"; }
+floor_gpu() { timeout ${PROF_S:-200} python3 -m bench.area_floor --device cuda --cost-meshes icosphere:4,sphere:100000,sphere:1000000 \
+  --no-charts --out "$1"; ab_gpu "$1"; }
 peers_gpu() { mkdir -p "$1"; timeout ${PEER_S:-240} python3 -m bench.newton_peer --device cuda \
   --meshes icosphere:4,icosphere:5,sphere:100000,icosphere:7,sphere:1000000 --out "$1"
   for p in pbd_probe newton_probe; do timeout ${PROBE_S:-120} python3 .baselines/$p.py cuda 4 5 7 > "$1/$p.log" 2>&1; done; }
@@ -68,6 +71,7 @@ for stage in "$@"; do
     kprof1m) packed kprof1m kprof_1m ;;
     split1m) packed split1m split_1m ;;
     drag) packed drag drag_gpu ;;
+    ab) packed ab ab_gpu ;;
     floor) packed floor floor_gpu ;;
     peers) packed peers peers_gpu ;;
     forcepass) packed forcepass forcepass_gpu ;;
