@@ -85,7 +85,7 @@ def kernel_rows(mesh: str, device: str, table: dict) -> dict:
                                                      block_dim=TILE, device=device, inputs=model + [0] + state,
                                                      outputs=[p_out, l_out, res]),
         "volume_partials": lambda k: wp.launch(k, (sim.blocks, TILE), block_dim=TILE, device=device,
-                                               inputs=[sim.d_inv_mass, sim.d_face_offsets, sim.d_face_pair, TILE,
+                                               inputs=[sim.d_inv_mass, sim.d_ring_offsets, sim.d_ring, TILE,
                                                        sim.body, p_in], outputs=[grad, parts]),
     }
     outputs = {"project_springs_fused": (p_out, l_out), "project_springs_split": (p_out, l_out),

@@ -10,10 +10,10 @@ session 27 and the gradient alone:
 - `gradient`: the solver's grad V alone, no sums (what the sums cost over it).
 
 On the timed scene (bench/scenes.py) after a few frames, each variant is a CUDA graph of REPS
-launches; the variants alternate round by round. The block sums are compared: `pairs` against
-`two_sums` (the same reduction tree: the same bits), `partials` against `two_sums` (the walk adds
-a vertex's triangles in another order: rounding), each as the largest difference over the larger
-sum. CPU: blocks of one thread unless wp.config.enable_cpu_blocks (256 fibers, as the test runs).
+launches; the variants alternate round by round. The block sums of `partials` and `pairs` are
+compared with `two_sums`' (largest difference over the larger sum): the same bits, as face_pair's
+rows are in walk order (so both gathers add a vertex's triangles in one order) and one tile sum of
+a vec2d runs the reduction tree of two. CPU: blocks of one thread unless wp.config.enable_cpu_blocks (256 fibers, as the test runs).
 
     python -m bench.volume_pass [--device cuda] [--meshes icosphere:4,sphere:100000,sphere:1000000] [--rounds 8]
 """

@@ -36,17 +36,16 @@ def volume_terms(p: wp.array(dtype=wp.vec3), ring_offsets: wp.array(dtype=int), 
     of V (p.grad/3) and of sum w |grad V|^2. The triangles are the steps of the walk around the
     one-ring (mesh.fan_walks): each neighbour is loaded once, not once a triangle it is in."""
     g = wp.vec3(0.0)
-    s0 = ring_offsets[i]
-    j_prev = ring[s0]
-    prev = p[j_prev]
-    for s in range(s0 + 1, ring_offsets[i + 1]):
+    j_prev = int(-1)  # (RING_BREAK: the next entry starts a chain; a vertex of no faces has no entry)
+    prev = wp.vec3(0.0)
+    for s in range(ring_offsets[i], ring_offsets[i + 1]):
         j = ring[s]
         if j >= 0:
             cur = p[j]
             if j_prev >= 0:
                 g += wp.cross(prev, cur)
             prev = cur
-        j_prev = j  # (RING_BREAK: the next entry starts a chain)
+        j_prev = j
     g = g / 6.0
     share = wp.float64(wp.dot(p[i], g)) / wp.float64(3.0)
     weight = wp.float64(inv_mass_rest[i] * wp.dot(g, g)) / mass_scale

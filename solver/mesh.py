@@ -269,8 +269,8 @@ _WALKED_DEGREE = 32  # vertices of more faces (a UV sphere's poles) are walked i
 
 def fan_walks(face_offsets: np.ndarray, face_pair: np.ndarray,
               n_vertices: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Each vertex's incident faces as a walk around its one-ring: (offsets (N+1,), walk, rows)
-    int32, `rows` the permutation of face_pair's rows that lists each vertex's in walk order.
+    """Each vertex's incident faces as a walk around its one-ring: (offsets (N+1,), walk) int32,
+    and `rows` (int64), the permutation of face_pair's rows that lists each vertex's in walk order.
 
     Vertex i's rows (j, k) of face_pair chain up, k of one row being j of the next, around a
     closed fan: the walk is j0 j1 ... j(d-1) j0 (d + 1 entries), and its steps (walk[s], walk[s+1])
@@ -297,59 +297,59 @@ def fan_walks(face_offsets: np.ndarray, face_pair: np.ndarray,
         dup = key[order][1:] == key[order][:-1]
         unique_key[order[1:][dup]] = unique_key[order[:-1][dup]] = False
     # Walk every vertex from its first row, d steps; one closed fan: back at the first row after
-    # exactly d steps, every row visited once.
+    # exactly d steps, every row visited once. walked[i, t]: the row vertex i's walk takes at step t.
     first = offs[:-1]
-    has = deg > 0
     cur = first.copy()
-    ok = has & (deg <= _WALKED_DEGREE)
+    ok = (deg > 0) & (deg <= _WALKED_DEGREE)
     width = int(deg[ok].max(initial=0))
-    walk = np.full((n_vertices, width + 1), RING_BREAK, dtype=np.int32)
-    walk_rows = np.zeros((n_vertices, width), dtype=np.int64)
+    walked = np.zeros((n_vertices, width), dtype=np.int32 if len(pair) < 2**31 else np.int64)
     visited = np.zeros(len(pair), dtype=np.int64)
     for t in range(width):
-        live = ok & (t < deg)
+        live = np.flatnonzero(ok & (t < deg))
         rows = cur[live]
-        walk[live, t] = pair[rows, 0]
-        walk_rows[live, t] = rows
+        walked[live, t] = rows
         visited[rows] += 1
         nxt = succ[rows]
         bad = (nxt < 0) | ~unique_key[rows]
-        idx = np.flatnonzero(live)
-        ok[idx[bad]] = False
-        cur[idx[~bad]] = nxt[~bad]
+        ok[live[bad]] = False
+        cur[live[~bad]] = nxt[~bad]
     ok &= cur == first
     ok &= np.bincount(corner, weights=(visited == 1), minlength=n_vertices).astype(np.int64) == deg
-    walk[ok, deg[ok]] = pair[first[ok], 0]
-    lengths = np.where(ok, deg + 1, 0)
     row_order = np.arange(len(pair), dtype=np.int64)
     simple = np.flatnonzero(ok)
     in_rows = np.arange(width)[None, :] < deg[simple, None]
     row_order[np.repeat(first[simple], deg[simple]) + (np.cumsum(in_rows, axis=1) - 1)[in_rows]] = \
-        walk_rows[simple][in_rows]
+        walked[simple][in_rows]
+    del walked
+    lengths = np.where(ok, deg + 1, 0)
     chains = {}
-    for i in np.flatnonzero(has & ~ok):  # several fans, open, or a hub: each chain of rows walked alone
+    for i in np.flatnonzero((deg > 0) & ~ok):  # several fans, open, or a hub: each chain walked alone
         w, taken = _chain_walk(pair[offs[i]:offs[i + 1]])
         chains[int(i)] = w
         row_order[offs[i]:offs[i + 1]] = offs[i] + np.asarray(taken, dtype=np.int64)
         lengths[i] = len(w)
     ring_offsets = np.concatenate([[0], np.cumsum(lengths)])
+    # a closed fan's walk: its rows' j in walk order, then the first j again
+    j_walked = pair[row_order, 0]
     ring = np.empty(int(ring_offsets[-1]), dtype=np.int64)
-    in_walk = np.arange(width + 1)[None, :] < lengths[simple, None]
-    ring[np.repeat(ring_offsets[simple], lengths[simple]) + (np.cumsum(in_walk, axis=1) - 1)[in_walk]] = \
-        walk[simple][in_walk]
+    in_simple = ok[corner]
+    ring[(ring_offsets[:-1][corner] + np.arange(len(pair)) - offs[:-1][corner])[in_simple]] = j_walked[in_simple]
+    ring[ring_offsets[simple] + deg[simple]] = j_walked[first[simple]]
     for i, w in chains.items():
         ring[ring_offsets[i]:ring_offsets[i + 1]] = w
     return ring_offsets.astype(np.int32), ring.astype(np.int32), row_order
 
 
 def _chain_walk(rows: np.ndarray) -> tuple[list[int], list[int]]:
-    """One vertex's rows (j, k) as chains j -> k -> ..., each closed or open, RING_BREAK between;
-    and the rows' indices in the order walked."""
+    """One vertex's rows (j, k) as chains j -> k -> ..., RING_BREAK between; and the rows' indices
+    in the order walked. An open chain starts at a row whose j ends no row (its first row)."""
     left = list(range(len(rows)))
     walk: list[int] = []
     taken: list[int] = []
     while left:
-        r = left.pop(0)
+        ends = {int(rows[q, 1]) for q in left}
+        r = next((q for q in left if int(rows[q, 0]) not in ends), left[0])
+        left.remove(r)
         if walk:
             walk.append(RING_BREAK)
         walk += [int(rows[r, 0]), int(rows[r, 1])]

@@ -1,10 +1,9 @@
 """bench.volume_pass, in blocks of 256 (the CPU's fibers: the GPU's block code path): one tile sum
-of (share, weight) a block gives the bits of two tile sums; the solver's walk around the one-ring
-gives the sums of face_pair's rows to rounding (float32 cross products added in another order:
-a few float32 ulps of the largest sum); every variant is timed."""
+of (share, weight) a block gives the bits of two tile sums, and the solver's walk around the
+one-ring the bits of the gather over face_pair's rows (in walk order: the same triangles in the
+same order, each neighbour loaded once); every variant is timed."""
 import json
 
-import numpy as np
 import warp as wp
 
 from bench import volume_pass
@@ -17,5 +16,5 @@ def test_the_solvers_volume_sums_match_face_pairs_and_one_tile_sum_is_two(tmp_pa
     (row,) = json.loads((tmp_path / "volume_pass_cpu_cpu.json").read_text())["rows"]
     assert row["n_vertices"] == 642  # 3 blocks of 256, the last one partial
     assert row["pairs_sums_vs_two_sums"] == 0.0
-    assert row["partials_sums_vs_two_sums"] < 8 * np.finfo(np.float32).eps
+    assert row["partials_sums_vs_two_sums"] == 0.0
     assert all(row[f"ms_{k}"] > 0 for k in ("partials", "pairs", "two_sums", "gradient"))

@@ -125,12 +125,12 @@ def smallest_area_ratio(min_area_fraction, iterations):
 def test_area_floor(floor):
     """Without the floor a dog's triangle collapses to ~1% of its rest area or less in one of four
     releases (3, 4, 5 and 6 iterations); with shell.min_area_fraction 0.05 none goes below ~0.05
-    in any (measured 7.9-9.0%, asserted 4%). Which release collapses furthest is chaotic: on the
+    in any (measured 8.1-8.4%, asserted 4%). Which release collapses furthest is chaotic: on the
     CPU at 4 / 5 / 6 iterations 0.60 / 1.74 / 0.27% before the drag's arithmetic was simplified
-    (session 23), 0.82 / 1.22 / 3.33% after, 2.46 / 2.89 / 2.61% once the volume gradient added
-    each vertex's triangles in another order (session 27; 0.19% at 3 iterations); at 2 substeps
-    1.7% on the CPU but 3.6% on an H200 (session 5). So the smallest of the four is asserted, not
-    one release's."""
+    (session 23), 0.82 / 1.22 / 3.33% after; 2.46 / 2.89 / 2.61% with only the volume gradient's
+    triangles added in walk order (session 27, 0.19% at 3 iterations), 0.89 / 1.84 / 1.29% (0.81%
+    at 3) with every gather in walk order; at 2 substeps 1.7% on the CPU but 3.6% on an H200
+    (session 5). So the smallest of the four is asserted, not one release's."""
     worst = min(smallest_area_ratio(floor, iterations) for iterations in (3, 4, 5, 6))
     if floor == 0.0:
         assert worst < 0.02

@@ -269,3 +269,36 @@ def test_fan_walks_of_a_pinched_vertex_and_an_open_fan_keep_every_triangle_once(
             assert _walk_steps(topo.ring_offsets, topo.ring, i) == _rows(topo, i), (n, i)
     pinched = _build_topology(np.concatenate([tet, other]), 7)
     assert (pinched.ring[pinched.ring_offsets[0]:pinched.ring_offsets[1]] == RING_BREAK).sum() == 1
+
+
+def test_volume_gradient_along_the_walks_is_the_sum_over_faces_and_zero_at_a_vertex_of_none():
+    """grad_i V = sum over vertex i's triangles (i, j, k) of p_j x p_k / 6 (a NumPy sum over the
+    faces, float64), gathered along the walks (constraints.volume_gradient) on a tetrahedron,
+    a pinched pair and an open tetrahedron; a vertex of no faces, last in the numbering, has no
+    walk entry and gets zero (it once read past the end of the walk)."""
+    import warp as wp
+
+    from solver.constraints import volume_gradient
+    from solver.mesh import _build_topology
+    from solver.types import Body
+    tet = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]])
+    rng = np.random.default_rng(3)
+    cases = [(tet, 5), (np.concatenate([tet, np.where(tet > 0, tet + 3, 0)]), 8), (tet[:3], 5)]
+    for faces, n in cases:
+        p = rng.normal(size=(n, 3))
+        expected = np.zeros((n, 3))
+        for a, b, c in faces:
+            for i, j, k in ((a, b, c), (b, c, a), (c, a, b)):
+                expected[i] += np.cross(p[j], p[k]) / 6.0
+        topo = _build_topology(faces, n)
+        assert topo.ring_offsets[-1] == topo.ring_offsets[-2] == len(topo.ring)  # the last vertex: none
+        dev = TEST_DEVICE
+        grad = wp.zeros(n, dtype=wp.vec3, device=dev)
+        wp.launch(volume_gradient, n, device=dev,
+                  inputs=[wp.ones(n, dtype=float, device=dev), wp.array(topo.ring_offsets, dtype=int, device=dev),
+                          wp.array(topo.ring, dtype=int, device=dev), wp.zeros(1, dtype=Body, device=dev),
+                          wp.array(p.astype(np.float32), dtype=wp.vec3, device=dev)],
+                  outputs=[grad, wp.zeros((2, n), dtype=wp.float64, device=dev)])
+        got = grad.numpy()
+        assert np.abs(got - expected).max() < 1e-6 * np.abs(expected).max(), (n, got, expected)
+        assert (got[n - 1] == 0).all()
