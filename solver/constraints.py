@@ -10,7 +10,8 @@ linear and angular momentum, and the multiplier records what was applied (XPBD s
 
 Volume: V = (1/3) sum_i p_i . grad_i V (Euler's theorem, V is cubic in p), so one gather over each
 vertex's triangles gives both the gradient and its share of V; a column sum gives V and
-sum w |grad V|^2, and the multiplier step follows.
+sum w |grad V|^2, and the multiplier step follows. The gather walks around the vertex's one-ring
+(mesh.fan_walks), loading each neighbour once.
 
 Fused iteration (the GPU path, 3 launches per Jacobi iteration): `volume_partials` writes
 grad V and per-block partial sums, reduce.condense folds them; the next `project_springs_fused`
