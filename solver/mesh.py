@@ -288,14 +288,17 @@ def fan_walks(face_offsets: np.ndarray, face_pair: np.ndarray,
     n = max(int(n_vertices), 1)
     key = corner * n + pair[:, 0]  # (corner, j) -> row: the row a walk at j takes next
     order = np.argsort(key, kind="stable")
-    want = corner * n + pair[:, 1]
+    key = key[order]  # sorted
     succ = np.full(len(key), -1, dtype=np.int64)
     unique_key = np.ones(len(key), dtype=bool)
     if len(key):
-        pos = np.minimum(np.searchsorted(key[order], want), len(key) - 1)
-        succ = np.where(key[order][pos] == want, order[pos], -1)
-        dup = key[order][1:] == key[order][:-1]
+        want = corner * n + pair[:, 1]
+        pos = np.minimum(np.searchsorted(key, want), len(key) - 1)
+        succ = np.where(key[pos] == want, order[pos], -1)
+        del want, pos
+        dup = key[1:] == key[:-1]
         unique_key[order[1:][dup]] = unique_key[order[:-1][dup]] = False
+    del key, order
     # Walk every vertex from its first row, d steps; one closed fan: back at the first row after
     # exactly d steps, every row visited once. walked[i, t]: the row vertex i's walk takes at step t.
     first = offs[:-1]
