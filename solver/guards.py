@@ -16,7 +16,7 @@ wp.set_module_options({"enable_backward": False})
 NONFINITE_VERTICES = 0  # count
 MAX_DEFORMATION_SPEED = 1  # m/s, |v - v_com| (spin is exact and excluded)
 BAD_BODY = 2  # 1 if a body scalar is non-finite or non-physical
-FLIPPED_CORNERS = 3  # triangle corners whose face normal turned by more than 90 deg in the frame
+FLIPPED_FACES = 3  # triangles whose normal turned by more than 90 deg in the frame
 FINAL_STRAIN = 4  # max |L - L0| / L0 of the structural springs at the end of the frame
 
 
@@ -25,43 +25,46 @@ def finite3(a: wp.vec3):
     return wp.isfinite(a[0]) and wp.isfinite(a[1]) and wp.isfinite(a[2])
 
 
+@wp.func
+def raise_max(verdict: wp.array(dtype=float), slot: int, value: float):
+    """verdict[slot] = max(verdict[slot], value); the atomic only where it could raise the max
+    (the max only grows, so a stale read can only let an atomic through, never skip one that
+    matters), so a GPU's threads do not all queue on one address."""
+    if value > verdict[slot]:
+        wp.atomic_max(verdict, slot, value)
+
+
 @wp.kernel
 def check_frame(body: wp.array(dtype=Body), x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3),
                 x_before: wp.array(dtype=wp.vec3), body_before: wp.array(dtype=Body),
-                face_offsets: wp.array(dtype=int),
-                face_pair: wp.array(dtype=wp.vec2i), spring_offsets: wp.array(dtype=int),
-                spring_other: wp.array(dtype=int), spring_index: wp.array(dtype=int),
+                faces: wp.array(dtype=wp.vec3i), springs: wp.array(dtype=wp.vec2i),
                 rest_length: wp.array(dtype=float), n_structural: int,
                 verdict: wp.array(dtype=float)):
-    i = wp.tid()
+    """Thread t checks structural spring t, triangle t and vertex t (those that exist: launched
+    over the largest count), so each is checked once (a gather over each vertex's springs and
+    triangles saw each from every end: 2.9 ms of a 20k-vertex frame on one CPU thread)."""
+    t = wp.tid()
     b = body[0]
-    # Strain of the final shape (the solver's own residual is taken inside the last iteration).
-    strain = float(0.0)
-    for e in range(spring_offsets[i], spring_offsets[i + 1]):
-        s = spring_index[e]
-        if s < n_structural:
-            rest = rest_length[s] * float(b.rest_scale)
-            strain = wp.max(strain, wp.abs(wp.length(x[i] - x[spring_other[e]]) - rest) / rest)
-    if strain > 0.0:
-        wp.atomic_max(verdict, FINAL_STRAIN, strain)
-    # A triangle that folds over within one frame (its normal turns > 90 deg relative to the
-    # body's own rotation): the step was too large for it. (Normals are translation invariant,
-    # so the floating origin does not matter.)
-    turn = wp.quat(b.orientation * wp.quat_inverse(body_before[0].orientation))
-    flipped = float(0.0)
-    for s in range(face_offsets[i], face_offsets[i + 1]):
-        jk = face_pair[s]
-        n_now = wp.cross(x[jk[0]] - x[i], x[jk[1]] - x[i])
-        n_before = wp.quat_rotate(turn, wp.cross(x_before[jk[0]] - x_before[i], x_before[jk[1]] - x_before[i]))
+    if t < n_structural:  # the final shape's strain (the solver's own residual is taken inside the last iteration)
+        ab = springs[t]
+        rest = rest_length[t] * float(b.rest_scale)
+        raise_max(verdict, FINAL_STRAIN, wp.abs(wp.length(x[ab[0]] - x[ab[1]]) - rest) / rest)
+    if t < faces.shape[0]:
+        # A triangle that folds over within one frame (its normal turns > 90 deg relative to the
+        # body's own rotation): the step was too large for it. (Normals are translation
+        # invariant, so the floating origin does not matter.)
+        f = faces[t]
+        turn = wp.quat(b.orientation * wp.quat_inverse(body_before[0].orientation))
+        n_now = wp.cross(x[f[1]] - x[f[0]], x[f[2]] - x[f[0]])
+        n_before = wp.quat_rotate(turn, wp.cross(x_before[f[1]] - x_before[f[0]], x_before[f[2]] - x_before[f[0]]))
         if wp.dot(n_now, n_before) < 0.0:
-            flipped += 1.0
-    if flipped > 0.0:
-        wp.atomic_add(verdict, FLIPPED_CORNERS, flipped)
-    if not (finite3(x[i]) and finite3(v[i])):
-        wp.atomic_add(verdict, NONFINITE_VERTICES, 1.0)  # integer-valued: order cannot matter
-    else:
-        wp.atomic_max(verdict, MAX_DEFORMATION_SPEED, wp.length(v[i] - wp.vec3(b.com_velocity)))
-    if i == 0:
+            wp.atomic_add(verdict, FLIPPED_FACES, 1.0)  # integer-valued: order cannot matter
+    if t < x.shape[0]:
+        if not (finite3(x[t]) and finite3(v[t])):
+            wp.atomic_add(verdict, NONFINITE_VERTICES, 1.0)
+        else:
+            raise_max(verdict, MAX_DEFORMATION_SPEED, wp.length(v[t] - wp.vec3(b.com_velocity)))
+    if t == 0:
         ok = wp.isfinite(b.moles) and wp.isfinite(b.volume) and wp.isfinite(b.pressure)
         ok = ok and wp.isfinite(b.angular_momentum[0] + b.angular_momentum[1] + b.angular_momentum[2])
         ok = ok and wp.isfinite(b.com[0] + b.com[1] + b.com[2])

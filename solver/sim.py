@@ -144,6 +144,7 @@ class BalloonSim(Commands):
         self.d_face_pair = arr(topo.face_pair, wp.vec2i)
         self.d_ring_offsets = arr(topo.ring_offsets, int)
         self.d_ring = arr(topo.ring, int)
+        self.d_faces = arr(np.asarray(f, dtype=np.int32), wp.vec3i)  # (the guards check each triangle once)
         self.d_springs = arr(topo.springs, wp.vec2i)
         self.colour_offsets = topo.colour_offsets.tolist()  # (C+1) x [structural, bending] run starts
         # Rubber: each vertex's incident triangles with that vertex as corner 0 (the CSR order of
@@ -485,11 +486,10 @@ class BalloonSim(Commands):
         always reject it; deforming too fast, folding triangles and a large spring residual
         reject it while more substeps are still allowed (at the limit they are only logged)."""
         self.verdict.zero_()
-        wp.launch(guards.check_frame, self.n_vertices, device=self.device,
-                  inputs=[self.body, self.x, self.v, self.backup[0], self.backup[2], self.d_face_offsets,
-                          self.d_face_pair,
-                          self.d_spring_offsets, self.d_spring_other, self.d_spring_index, self.d_rest_length,
-                          0 if self.rubber else self.topology.n_structural],
+        n_structural = 0 if self.rubber else self.topology.n_structural
+        wp.launch(guards.check_frame, max(self.n_vertices, self.n_faces, n_structural), device=self.device,
+                  inputs=[self.body, self.x, self.v, self.backup[0], self.backup[2], self.d_faces, self.d_springs,
+                          self.d_rest_length, n_structural],
                   outputs=[self.verdict])
         bad_vertices, speed, bad_body, flipped, strain = self.verdict.numpy()
         if bad_vertices > 0:
@@ -503,7 +503,7 @@ class BalloonSim(Commands):
         if speed * h > limit:
             soft.append(f"vertices deform {speed * h * 1e3:.3g} mm per substep, more than "
                         f"{limit * 1e3:.3g} mm ({self.cfg.solver.max_edge_fraction} of an edge)")
-        folded = int(round(flipped / 3))  # each triangle is seen from its three corners
+        folded = int(round(flipped))  # (a count of triangles, in a float slot)
         if folded > self.cfg.solver.max_folded_fraction * self.n_faces:
             soft.append(f"{folded} triangles folded over within the frame")
         if strain > self.cfg.solver.max_spring_residual:

@@ -311,3 +311,47 @@ def test_an_emptied_balloon_lies_slack_at_ambient_pressure():
     # the pressure bound above (CPU 2e-6, H200 4e-5), so that bound is this one's tolerance too
     assert st.moles == pytest.approx(P_ATM * st.volume / (R_GAS * 293.15), rel=2e-4)
     assert worst == 0
+
+
+def test_check_frame_counts_what_a_numpy_scan_counts():
+    """guards.check_frame (a thread a structural spring, a triangle and a vertex) against NumPy on
+    a scrambled, turned sphere: the triangles whose normal turned by more than 90 degrees once the
+    body's own turn is taken out, the largest structural strain |L - rest_scale L0| / (rest_scale L0),
+    the largest deformation speed |v - v_com|, and a non-finite vertex."""
+    import warp as wp
+    from scipy.spatial.transform import Rotation
+
+    from solver import guards
+    from solver_scenes import TEST_DEVICE
+    sim = make_sim(mesh={"path": "icosphere:3", "size": 0.2})
+    dev, f = TEST_DEVICE, sim.mesh.faces
+    rng = np.random.default_rng(7)
+    before = sim.vertices() - sim.state().com
+    turn = Rotation.from_rotvec([0.3, -1.1, 2.0])  # the body's turn over the frame
+    now = turn.apply(before + rng.normal(scale=0.02, size=before.shape))  # some triangles fold over
+    v = rng.normal(size=before.shape)
+    v[17] = np.nan
+    body_before, body_now = sim.body.numpy().copy(), sim.body.numpy().copy()  # (on the CPU numpy() is a view)
+    q0 = Rotation.from_quat(np.asarray(body_before[0]["orientation"], float))  # (x, y, z, w), as Warp's
+    body_now[0]["orientation"] = (turn * q0).as_quat()
+    body_now[0]["rest_scale"] = 1.07
+    body_now[0]["com_velocity"] = (0.1, -0.2, 0.3)
+    topo = sim.topology
+    springs, rest = topo.springs[:topo.n_structural], sim.d_rest_length.numpy()[:topo.n_structural] * 1.07
+    verdict = wp.zeros(5, dtype=float, device=dev)
+    arr = lambda a, t: wp.array(np.asarray(a), dtype=t, device=dev)  # noqa: E731
+    n = max(len(now), len(f), topo.n_structural)
+    wp.launch(guards.check_frame, n, device=dev,
+              inputs=[arr(body_now, sim.body.dtype), arr(now.astype(np.float32), wp.vec3), arr(v.astype(np.float32), wp.vec3),
+                      arr(before.astype(np.float32), wp.vec3), arr(body_before, sim.body.dtype), sim.d_faces, sim.d_springs,
+                      sim.d_rest_length, topo.n_structural], outputs=[verdict])
+    bad, speed, bad_body, flipped, strain = verdict.numpy()
+    normal = lambda x: np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]])  # noqa: E731
+    expected_flipped = int((np.einsum("ij,ij->i", normal(now), turn.apply(normal(before))) < 0).sum())
+    assert 0 < expected_flipped < len(f) // 2
+    assert flipped == expected_flipped
+    lengths = np.linalg.norm(now[springs[:, 0]] - now[springs[:, 1]], axis=1)
+    assert strain == pytest.approx(np.max(np.abs(lengths - rest) / rest), rel=1e-5)
+    finite = np.isfinite(v).all(axis=1)
+    assert bad == 1 and bad_body == 0
+    assert speed == pytest.approx(np.linalg.norm(v[finite] - [0.1, -0.2, 0.3], axis=1).max(), rel=1e-5)
