@@ -236,7 +236,7 @@ class BalloonSim(Commands):
         # only then (rotation.area_floor_again, block_loop.finish_phase)
         self.floor_stamp = wp.full(1, -1, dtype=wp.int64, device=dev)
         self.shift = wp.zeros(1, dtype=wp.vec3, device=dev)
-        self.verdict = wp.zeros(5, dtype=float, device=dev)
+        self.verdict = wp.zeros((self.cpu_threads, 5), dtype=float, device=dev)  # a row a CPU thread
         self.mean_edge = float(rest[: topo.n_structural].mean())
         self.body = wp.zeros(1, dtype=Body, device=dev)
         self.control = wp.zeros(1, dtype=Control, device=dev)
@@ -456,11 +456,26 @@ class BalloonSim(Commands):
         cmd.launch()
         self._recording.append(cmd.launch)
 
+    def _in_threads(self, cmds):
+        """Run recorded launches at once, one a CPU thread (this thread runs the first), and wait
+        for all; a launch's own error is raised once every one has returned."""
+        others = [self._pool(len(cmds)).submit(c.launch) for c in cmds[1:]]
+        try:
+            cmds[0].launch()
+        finally:
+            concurrent.futures.wait(others)
+        for f in others:
+            f.result()
+
+    def _pool(self, lanes: int):
+        """The threads after the caller's, made once."""
+        if self._team_pool is None and lanes > 1:
+            self._team_pool = concurrent.futures.ThreadPoolExecutor(lanes - 1, thread_name_prefix="balloon-lane")
+        return self._team_pool
+
     def _run_team(self, cmds):
         """Run one recorded launch per CPU thread at once (this thread runs the first) and wait."""
-        if self._team_pool is None:
-            self._team_pool = concurrent.futures.ThreadPoolExecutor(len(cmds) - 1, thread_name_prefix="balloon-lane")
-        others = [self._team_pool.submit(c.launch) for c in cmds[1:]]
+        others = [self._pool(len(cmds)).submit(c.launch) for c in cmds[1:]]
         try:
             cmds[0].launch()
         finally:
@@ -487,11 +502,18 @@ class BalloonSim(Commands):
         reject it while more substeps are still allowed (at the limit they are only logged)."""
         self.verdict.zero_()
         n_structural = 0 if self.rubber else self.topology.n_structural
-        wp.launch(guards.check_frame, max(self.n_vertices, self.n_faces, n_structural), device=self.device,
-                  inputs=[self.body, self.x, self.v, self.backup[0], self.backup[2], self.d_faces, self.d_springs,
-                          self.d_rest_length, n_structural],
-                  outputs=[self.verdict])
-        bad_vertices, speed, bad_body, flipped, strain = self.verdict.numpy()
+        n = max(self.n_vertices, self.n_faces, n_structural)
+        lanes = self.verdict.shape[0]
+        cmds = [wp.launch(guards.check_frame, len(range(lane, n, lanes)), device=self.device, record_cmd=True,
+                          inputs=[self.body, self.x, self.v, self.backup[0], self.backup[2], self.d_faces,
+                                  self.d_springs, self.d_rest_length, n_structural, lane, lanes],
+                          outputs=[self.verdict]) for lane in range(lanes)]
+        self._in_threads(cmds)
+        rows = self.verdict.numpy()
+        counts, maxima = rows.sum(axis=0), rows.max(axis=0)
+        bad_vertices, flipped = counts[guards.NONFINITE_VERTICES], counts[guards.FLIPPED_FACES]
+        speed, bad_body, strain = (maxima[guards.MAX_DEFORMATION_SPEED], maxima[guards.BAD_BODY],
+                                   maxima[guards.FINAL_STRAIN])
         if bad_vertices > 0:
             return f"{int(bad_vertices)} vertices got non-finite positions or velocities"
         if bad_body > 0:

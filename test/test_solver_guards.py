@@ -317,7 +317,8 @@ def test_check_frame_counts_what_a_numpy_scan_counts():
     """guards.check_frame (a thread a structural spring, a triangle and a vertex) against NumPy on
     a scrambled, turned sphere: the triangles whose normal turned by more than 90 degrees once the
     body's own turn is taken out, the largest structural strain |L - rest_scale L0| / (rest_scale L0),
-    the largest deformation speed |v - v_com|, and a non-finite vertex."""
+    the largest deformation speed |v - v_com|, and a non-finite vertex; one launch and two
+    interleaved lanes (a CPU thread each, a row of the verdict each) give the same verdict."""
     import warp as wp
     from scipy.spatial.transform import Rotation
 
@@ -338,14 +339,22 @@ def test_check_frame_counts_what_a_numpy_scan_counts():
     body_now[0]["com_velocity"] = (0.1, -0.2, 0.3)
     topo = sim.topology
     springs, rest = topo.springs[:topo.n_structural], sim.d_rest_length.numpy()[:topo.n_structural] * 1.07
-    verdict = wp.zeros(5, dtype=float, device=dev)
     arr = lambda a, t: wp.array(np.asarray(a), dtype=t, device=dev)  # noqa: E731
     n = max(len(now), len(f), topo.n_structural)
-    wp.launch(guards.check_frame, n, device=dev,
-              inputs=[arr(body_now, sim.body.dtype), arr(now.astype(np.float32), wp.vec3), arr(v.astype(np.float32), wp.vec3),
-                      arr(before.astype(np.float32), wp.vec3), arr(body_before, sim.body.dtype), sim.d_faces, sim.d_springs,
-                      sim.d_rest_length, topo.n_structural], outputs=[verdict])
-    bad, speed, bad_body, flipped, strain = verdict.numpy()
+    inputs = [arr(body_now, sim.body.dtype), arr(now.astype(np.float32), wp.vec3), arr(v.astype(np.float32), wp.vec3),
+              arr(before.astype(np.float32), wp.vec3), arr(body_before, sim.body.dtype), sim.d_faces, sim.d_springs,
+              sim.d_rest_length, topo.n_structural]
+    verdicts = []
+    for lanes in (1, 2):  # one launch (a GPU), or interleaved lanes a CPU thread each (run in turn here)
+        verdict = wp.zeros((lanes, 5), dtype=float, device=dev)
+        for lane in range(lanes):
+            wp.launch(guards.check_frame, len(range(lane, n, lanes)), device=dev, inputs=inputs + [lane, lanes],
+                      outputs=[verdict])
+        rows = verdict.numpy()
+        verdicts.append(np.where(np.isin(np.arange(5), [guards.NONFINITE_VERTICES, guards.FLIPPED_FACES]),
+                                 rows.sum(axis=0), rows.max(axis=0)))
+    assert np.array_equal(verdicts[0], verdicts[1])
+    bad, speed, bad_body, flipped, strain = verdicts[0]
     normal = lambda x: np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]])  # noqa: E731
     expected_flipped = int((np.einsum("ij,ij->i", normal(now), turn.apply(normal(before))) < 0).sum())
     assert 0 < expected_flipped < len(f) // 2
