@@ -458,7 +458,7 @@ class BalloonSim(Commands):
 
     def _in_threads(self, cmds):
         """Run recorded launches at once, one a CPU thread (this thread runs the first), and wait
-        for all; a launch's own error is raised once every one has returned."""
+        for all: every one has returned before anything is raised, then a launch's own error."""
         others = [self._pool(len(cmds)).submit(c.launch) for c in cmds[1:]]
         try:
             cmds[0].launch()
@@ -474,17 +474,13 @@ class BalloonSim(Commands):
         return self._team_pool
 
     def _run_team(self, cmds):
-        """Run one recorded launch per CPU thread at once (this thread runs the first) and wait."""
-        others = [self._pool(len(cmds)).submit(c.launch) for c in cmds[1:]]
+        """The block loop's lanes, one a CPU thread (_in_threads), then its barrier's verdict."""
         try:
-            cmds[0].launch()
+            self._in_threads(cmds)  # a lane's own error first: it is why the others waited in vain
         finally:
-            concurrent.futures.wait(others)  # every lane has returned before anything is raised
             lost = bool(self._team_sync.numpy()[2])
             if lost:  # the barrier starts clean next time, whatever is raised now
                 self._team_sync.zero_()
-        for f in others:
-            f.result()  # a lane's own error first: it is why the others waited in vain
         if lost:  # a lane never reached a barrier
             raise LostLaneError("the CPU threads of a substep lost each other at a barrier (the state "
                                 "is the one before the frame when solver.guards is on); set "
