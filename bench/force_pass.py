@@ -29,9 +29,9 @@ from solver import forces
 from solver.reduce import block_partial, block_sums, block_width, condense, n_blocks
 from solver.types import MOMENT_COLUMNS, Body, Control, MomentRow, Params
 
-from .common import bench_parser, log, metadata, print_table, write_csv, write_json
+from .common import log
 from .scaling import stepped_scene
-from .spring_variants import alternating_medians
+from .spring_variants import alternating_medians, variant_bench_main
 
 wp.set_module_options({"enable_backward": False})
 
@@ -155,21 +155,10 @@ def measure(mesh: str, device: str, rounds: int) -> dict:
 
 
 def main(argv=None) -> int:
-    from pathlib import Path
-
-    ap = bench_parser("force_pass", __doc__, device="cuda", meshes=MESHES)
-    ap.add_argument("--rounds", type=int, default=8)
-    a = ap.parse_args(argv)
-    wp.init()
-    rows = [measure(m, a.device, a.rounds) for m in a.meshes.split(",")]
-    print_table(rows, ["mesh", "n_vertices", "ms_partials", "ms_columns", "ms_table", "ms_velocity",
-                       "columns_over_partials", "velocity_over_partials"], "the force pass, ms (median of rounds)")
-    tag = a.device.split(":")[0]
-    meta = metadata(a.device, False)
-    out = Path(a.out)
-    write_csv(out, f"force_pass_{tag}", meta, rows)
-    write_json(out, f"force_pass_{tag}", meta, {"rows": rows})
-    return 0
+    return variant_bench_main("force_pass", __doc__, MESHES, measure,
+                              ["mesh", "n_vertices", "ms_partials", "ms_columns", "ms_table", "ms_velocity",
+                               "columns_over_partials", "velocity_over_partials"],
+                              "the force pass, ms (median of rounds)", argv)
 
 
 if __name__ == "__main__":

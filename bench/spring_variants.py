@@ -32,7 +32,7 @@ import warp as wp
 
 from solver.reduce import sum_partials
 
-from .common import bench_parser, init_cuda_only, log, make_sim, metadata, write_json
+from .common import bench_parser, init_cuda_only, log, make_sim, metadata, print_table, write_csv, write_json
 from .scenes import timing_cfg
 
 
@@ -306,6 +306,23 @@ def alternating_medians(launchers: dict, device, rounds: int, reps: int, best_of
         for k, t in timers.items():
             times[k].append(min(t() for _ in range(best_of)))
     return {k: float(np.median(v)) for k, v in times.items()}
+
+
+def variant_bench_main(name: str, doc: str, meshes: str, measure, columns: list, title: str, argv=None) -> int:
+    """The command line of a bench that times one pass's variants a mesh (bench.force_pass,
+    bench.volume_pass): --device (cuda), --meshes, --rounds (8), --out; rows = measure(mesh,
+    device, rounds), printed as `columns` under `title` and written to <name>_<device>.csv/.json."""
+    ap = bench_parser(name, doc, device="cuda", meshes=meshes)
+    ap.add_argument("--rounds", type=int, default=8)
+    a = ap.parse_args(argv)
+    wp.init()
+    rows = [measure(m, a.device, a.rounds) for m in a.meshes.split(",")]
+    print_table(rows, columns, title)
+    tag = a.device.split(":")[0]
+    meta = metadata(a.device, False)
+    write_csv(Path(a.out), f"{name}_{tag}", meta, rows)
+    write_json(Path(a.out), f"{name}_{tag}", meta, {"rows": rows})
+    return 0
 
 
 def graph_time(device, launch, reps: int = 50, replays: int = 20) -> float:

@@ -19,8 +19,6 @@ a vec2d runs the reduction tree of two. CPU: blocks of one thread unless wp.conf
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import warp as wp
 
@@ -28,9 +26,9 @@ from solver.constraints import volume_partials, volume_terms
 from solver.reduce import block_partial, block_partial_row, block_width, n_blocks
 from solver.types import Body
 
-from .common import bench_parser, log, metadata, print_table, write_csv, write_json
+from .common import log
 from .scaling import stepped_scene
-from .spring_variants import alternating_medians
+from .spring_variants import alternating_medians, variant_bench_main
 
 wp.set_module_options({"enable_backward": False})
 
@@ -148,20 +146,10 @@ def measure(mesh: str, device: str, rounds: int) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = bench_parser("volume_pass", __doc__, device="cuda", meshes=MESHES)
-    ap.add_argument("--rounds", type=int, default=8)
-    a = ap.parse_args(argv)
-    wp.init()
-    rows = [measure(m, a.device, a.rounds) for m in a.meshes.split(",")]
-    print_table(rows, ["mesh", "n_vertices", "ms_two_sums", "ms_pairs", "ms_partials", "ms_gradient",
-                       "pairs_over_two_sums", "partials_over_two_sums", "gradient_over_two_sums"],
-                "the volume gather, ms (median of rounds)")
-    tag = a.device.split(":")[0]
-    meta = metadata(a.device, False)
-    out = Path(a.out)
-    write_csv(out, f"volume_pass_{tag}", meta, rows)
-    write_json(out, f"volume_pass_{tag}", meta, {"rows": rows})
-    return 0
+    return variant_bench_main("volume_pass", __doc__, MESHES, measure,
+                              ["mesh", "n_vertices", "ms_two_sums", "ms_pairs", "ms_partials", "ms_gradient",
+                               "pairs_over_two_sums", "partials_over_two_sums", "gradient_over_two_sums"],
+                              "the volume gather, ms (median of rounds)", argv)
 
 
 if __name__ == "__main__":
