@@ -6,12 +6,15 @@ session 27 and the gradient alone:
   (mesh.fan_walks: each neighbour's position loaded once), the block's two sums (V and
   sum w |grad V|^2) as one tile sum of a wp.vec2d (reduce.block_partial_row);
 - `pairs`: the same sums, grad V gathered over face_pair's rows (two positions a triangle);
+- `rows_carry`: `pairs` keeping the last row's k for the next row's j, as the normal, drag and
+  floor gathers do: one position a neighbour like the walk, but 8 B of row a triangle instead of
+  4 B of walk a neighbour. It would let the solver drop `Topology.ring` (32 B a vertex);
 - `two_sums`: `pairs` with a tile sum each (reduce.block_partial twice): the solver until session 26;
 - `gradient`: the solver's grad V alone, no sums (what the sums cost over it).
 
 On the timed scene (bench/scenes.py) after a few frames, each variant is a CUDA graph of REPS
 launches; the variants alternate round by round. The block sums of `partials` and `pairs` are
-compared with `two_sums`' (largest difference over the larger sum): the same bits, as face_pair's
+(and `rows_carry`'s) are compared with `two_sums`' (largest difference over the larger sum): the same bits, as face_pair's
 rows are in walk order (so both gathers add a vertex's triangles in one order) and one tile sum of
 a vec2d runs the reduction tree of two. CPU: blocks of one thread unless wp.config.enable_cpu_blocks (256 fibers, as the test runs).
 
@@ -51,9 +54,33 @@ def pair_volume_terms(p: wp.array(dtype=wp.vec3), face_offsets: wp.array(dtype=i
     return g, share, weight
 
 
-def _pair_kernel(one_sum: bool):
-    """volume_partials over face_pair's rows, its sums in one tile op or two (GPU blocks only:
-    no width-1 branch)."""
+@wp.func
+def rows_carry_volume_terms(p: wp.array(dtype=wp.vec3), face_offsets: wp.array(dtype=int),
+                            face_pair: wp.array(dtype=wp.vec2i), inv_mass_rest: wp.array(dtype=float),
+                            mass_scale: wp.float64, i: int):
+    """pair_volume_terms with the carry of forces.vertex_normal: a row's j is the last row's k
+    (rows in walk order), whose position is kept; the same products in the same order."""
+    g = wp.vec3(0.0)
+    k_last = int(-1)
+    pk_last = wp.vec3(0.0)
+    for s in range(face_offsets[i], face_offsets[i + 1]):
+        jk = face_pair[s]
+        pj = pk_last
+        if jk[0] != k_last:
+            pj = p[jk[0]]
+        pk = p[jk[1]]
+        g += wp.cross(pj, pk)
+        k_last = jk[1]
+        pk_last = pk
+    g = g / 6.0
+    share = wp.float64(wp.dot(p[i], g)) / wp.float64(3.0)
+    weight = wp.float64(inv_mass_rest[i] * wp.dot(g, g)) / mass_scale
+    return g, share, weight
+
+
+def _pair_kernel(one_sum: bool, carry: bool = False):
+    """volume_partials over face_pair's rows (each triangle's two positions, or the carry), its
+    sums in one tile op or two (GPU blocks only: no width-1 branch)."""
 
     @wp.kernel(module="unique")
     def kernel(
@@ -74,7 +101,11 @@ def _pair_kernel(one_sum: bool):
         share = wp.float64(0.0)
         weight = wp.float64(0.0)
         if i < p.shape[0]:
-            g, share, weight = pair_volume_terms(p, face_offsets, face_pair, inv_mass_rest, body[0].mass_scale, i)
+            if wp.static(carry):
+                g, share, weight = rows_carry_volume_terms(p, face_offsets, face_pair, inv_mass_rest,
+                                                           body[0].mass_scale, i)
+            else:
+                g, share, weight = pair_volume_terms(p, face_offsets, face_pair, inv_mass_rest, body[0].mass_scale, i)
             grad[i] = g
         if wp.static(one_sum):
             block_partial_row(wp.vec2d(share, weight), blk, lane, partials)
@@ -87,6 +118,7 @@ def _pair_kernel(one_sum: bool):
 
 volume_partials_pairs = _pair_kernel(one_sum=True)
 volume_partials_two_sums = _pair_kernel(one_sum=False)
+volume_partials_rows_carry = _pair_kernel(one_sum=True, carry=True)
 
 
 @wp.kernel
@@ -104,7 +136,7 @@ def volume_gradient_only(
     grad[i] = g
 
 
-VARIANTS = ("partials", "pairs", "two_sums")
+VARIANTS = ("partials", "pairs", "rows_carry", "two_sums")
 
 
 def launchers(sim):
@@ -122,6 +154,7 @@ def launchers(sim):
                                  outputs=[grad, part[key]])
     return {"partials": launch(volume_partials, walk, "partials"),
             "pairs": launch(volume_partials_pairs, rows, "pairs"),
+            "rows_carry": launch(volume_partials_rows_carry, rows, "rows_carry"),
             "two_sums": launch(volume_partials_two_sums, rows, "two_sums"),
             "gradient": lambda: wp.launch(volume_gradient_only, n, device=dev, inputs=walk + [sim.body, sim.x],
                                           outputs=[grad])}, part
@@ -135,10 +168,10 @@ def measure(mesh: str, device: str, rounds: int) -> dict:
     wp.synchronize_device(device)
     sums = {k: part[k].numpy() for k in VARIANTS}
     scale = np.abs(sums["two_sums"]).sum(axis=1).max()
-    agree = {k: float(np.abs(sums[k] - sums["two_sums"]).max() / scale) for k in ("partials", "pairs")}
+    agree = {k: float(np.abs(sums[k] - sums["two_sums"]).max() / scale) for k in ("partials", "pairs", "rows_carry")}
     ms = alternating_medians(fns, device, rounds, REPS)
     row = {"mesh": mesh, "n_vertices": sim.n_vertices, "rounds": rounds} | {f"ms_{k}": v for k, v in ms.items()}
-    row |= {f"{k}_over_two_sums": ms[k] / ms["two_sums"] for k in ("partials", "pairs", "gradient")}
+    row |= {f"{k}_over_two_sums": ms[k] / ms["two_sums"] for k in ("partials", "pairs", "rows_carry", "gradient")}
     row |= {f"{k}_sums_vs_two_sums": v for k, v in agree.items()}
     log(f"{mesh} ({sim.n_vertices} vertices): ms a pass " + ", ".join(f"{k} {v:.4f}" for k, v in ms.items())
         + "; block sums against two_sums' " + ", ".join(f"{k} {v:.1e}" for k, v in agree.items()))
@@ -147,8 +180,9 @@ def measure(mesh: str, device: str, rounds: int) -> dict:
 
 def main(argv=None) -> int:
     return variant_bench_main("volume_pass", __doc__, MESHES, measure,
-                              ["mesh", "n_vertices", "ms_two_sums", "ms_pairs", "ms_partials", "ms_gradient",
-                               "pairs_over_two_sums", "partials_over_two_sums", "gradient_over_two_sums"],
+                              ["mesh", "n_vertices", "ms_two_sums", "ms_pairs", "ms_rows_carry", "ms_partials", "ms_gradient",
+                               "pairs_over_two_sums", "rows_carry_over_two_sums", "partials_over_two_sums",
+                               "gradient_over_two_sums"],
                               "the volume gather, ms (median of rounds)", argv)
 
 
