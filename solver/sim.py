@@ -237,6 +237,7 @@ class BalloonSim(Commands):
         self.floor_stamp = wp.full(1, -1, dtype=wp.int64, device=dev)
         self.shift = wp.zeros(1, dtype=wp.vec3, device=dev)
         self.verdict = wp.zeros((self.cpu_threads, 5), dtype=float, device=dev)  # a row a CPU thread
+        self._check_cmds = None  # (n_structural, the arrays named, guards.check_frame's launches): _check_launches
         self.mean_edge = float(rest[: topo.n_structural].mean())
         self.body = wp.zeros(1, dtype=Body, device=dev)
         self.control = wp.zeros(1, dtype=Control, device=dev)
@@ -492,19 +493,28 @@ class BalloonSim(Commands):
         if self._recording is not None:
             self._recording.append(fn)
 
+    def _check_launches(self):
+        """guards.check_frame's recorded launches, a lane each, made again only when an array they
+        name is replaced (recording them took ~60 us of Python a frame, 20k vertices on the CPU)."""
+        n_structural = 0 if self.rubber else self.topology.n_structural
+        arrays = (self.body, self.x, self.v, self.backup[0], self.backup[2], self.d_faces, self.d_springs,
+                  self.d_rest_length, self.verdict)
+        cached = self._check_cmds
+        if cached is None or cached[0] != n_structural or any(a is not b for a, b in zip(cached[1], arrays)):
+            n = max(self.n_vertices, self.n_faces, n_structural)
+            lanes = self.verdict.shape[0]
+            cmds = [wp.launch(guards.check_frame, len(range(lane, n, lanes)), device=self.device, record_cmd=True,
+                              inputs=[*arrays[:-1], n_structural, lane, lanes], outputs=[self.verdict])
+                    for lane in range(lanes)]
+            self._check_cmds = cached = (n_structural, arrays, cmds)
+        return cached[2]
+
     def _check_frame(self, h: float, last_try: bool) -> str | None:
         """What is wrong with the frame just run, or None. Non-finite or non-physical numbers
         always reject it; deforming too fast, folding triangles and a large spring residual
         reject it while more substeps are still allowed (at the limit they are only logged)."""
         self.verdict.zero_()
-        n_structural = 0 if self.rubber else self.topology.n_structural
-        n = max(self.n_vertices, self.n_faces, n_structural)
-        lanes = self.verdict.shape[0]
-        cmds = [wp.launch(guards.check_frame, len(range(lane, n, lanes)), device=self.device, record_cmd=True,
-                          inputs=[self.body, self.x, self.v, self.backup[0], self.backup[2], self.d_faces,
-                                  self.d_springs, self.d_rest_length, n_structural, lane, lanes],
-                          outputs=[self.verdict]) for lane in range(lanes)]
-        self._in_threads(cmds)
+        self._in_threads(self._check_launches())
         rows = self.verdict.numpy()
         counts, maxima = rows.sum(axis=0), rows.max(axis=0)
         bad_vertices, flipped = counts[guards.NONFINITE_VERTICES], counts[guards.FLIPPED_FACES]

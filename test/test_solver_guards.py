@@ -364,3 +364,26 @@ def test_check_frame_counts_what_a_numpy_scan_counts():
     finite = np.isfinite(v).all(axis=1)
     assert bad == 1 and bad_body == 0
     assert speed == pytest.approx(np.linalg.norm(v[finite] - [0.1, -0.2, 0.3], axis=1).max(), rel=1e-5)
+
+
+def test_the_frame_check_reads_the_state_each_time_it_runs():
+    """sim._check_frame records guards.check_frame's launches once and replays them: each replay
+    must read the arrays' contents then (a NaN put in after the first check is found, and gone
+    once taken out), and the record is made again if an array it names is replaced."""
+    import warp as wp
+    sim = make_sim(mesh={"path": "icosphere:3", "size": 0.2})
+    sim.step(1 / 60)
+    assert sim._check_frame(1 / 240, False) is None
+    first = sim._check_launches()
+    good = sim.x.numpy().copy()
+    bad = good.copy()
+    bad[5] = np.nan
+    wp.copy(sim.x, wp.array(bad, dtype=wp.vec3, device=sim.device))
+    assert sim._check_launches() is first  # replayed, not recorded again
+    assert sim._check_frame(1 / 240, False) == "1 vertices got non-finite positions or velocities"
+    wp.copy(sim.x, wp.array(good, dtype=wp.vec3, device=sim.device))
+    assert sim._check_frame(1 / 240, False) is None
+    sim.verdict = wp.zeros_like(sim.verdict)  # an array it names replaced: recorded afresh, into the new one
+    assert sim._check_launches() is not first
+    wp.copy(sim.x, wp.array(bad, dtype=wp.vec3, device=sim.device))
+    assert sim._check_frame(1 / 240, False) == "1 vertices got non-finite positions or velocities"
