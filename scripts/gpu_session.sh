@@ -20,6 +20,8 @@
 #   forcepass  bench.force_pass at 2.6k / 100k / 1M: the force pass's 22 moment sums a block against the force itself
 #              -> $OUT/forcepass.tgz
 #   volumepass bench.volume_pass at 2.6k / 100k / 1M: the volume gather's two block sums as two tile sums or one -> $OUT/volumepass.tgz
+#   layout     bench.spring_layout at 2.6k / 100k / 1M: the Jacobi spring pass's CSR rows against SELL-32 slices
+#              (entries slot-major, a warp's loads one line) -> $OUT/layout.tgz; also notes whether Nsight Compute is there
 #   stability  python -m bench.stability --device cuda --quick --jobs N -> $OUT/stability.tgz (H200: 137 s with 8 jobs)
 # Limits (s) and knobs from the environment: TEST_S, BENCH_S, BENCH_PART, BENCH_MIN, STAB_S, STAB_JOBS;
 # pass BENCH_COMMIT=<sha of this checkout> too: the device copy's .git can be stale.
@@ -48,6 +50,8 @@ peers_gpu() { mkdir -p "$1"; timeout ${PEER_S:-240} python3 -m bench.newton_peer
   --meshes icosphere:4,icosphere:5,sphere:100000,icosphere:7,sphere:1000000 --out "$1"
   for p in pbd_probe newton_probe; do timeout ${PROBE_S:-120} python3 .baselines/$p.py cuda 4 5 7 > "$1/$p.log" 2>&1; done; }
 forcepass_gpu() { timeout ${PROF_S:-200} python3 -m bench.force_pass --device cuda --out "$1"; }
+layout_gpu() { { command -v ncu nsys; ls -d /usr/local/cuda*/bin /opt/nvidia/nsight* 2>&1; } > "$1.tools.txt" 2>&1
+  timeout ${PROF_S:-200} python3 -m bench.spring_layout --device cuda --out "$1"; mv "$1.tools.txt" "$1/"; }
 volumepass_gpu() { timeout ${PROF_S:-200} python3 -m bench.volume_pass --device cuda --out "$1"; }
 # packed NAME FN: FN writes into $OUT/NAME, logging to $OUT/NAME.log; both then go into $OUT/NAME.tgz and are
 # removed ($OUT brings back 8 files at most)
@@ -76,6 +80,7 @@ for stage in "$@"; do
     peers) packed peers peers_gpu ;;
     forcepass) packed forcepass forcepass_gpu ;;
     volumepass) packed volumepass volumepass_gpu ;;
+    layout) packed layout layout_gpu ;;
     stability)
       timeout ${STAB_S:-560} python3 -m bench.stability --device cuda --quick --jobs ${STAB_JOBS:-8} --no-charts --out "$OUT/stab" \
         > "$OUT/stability.log" 2>&1
