@@ -297,6 +297,15 @@ def make_sim(cfg: dict):
     return factory(c, mesh)
 
 
+def csr_springs(sim):
+    """(offsets, other, index): the sim's spring entries as CSR rows on its device, for a bench's
+    own kernels that walk rows by offsets (the sim's entries may be sliced: sim.sliced_springs)."""
+    import warp as wp
+
+    t = sim.topology
+    return tuple(wp.array(a, dtype=int, device=sim.device) for a in (t.spring_offsets, t.spring_other, t.spring_index))
+
+
 def deep_update(base: dict, extra: dict) -> dict:
     out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in base.items()}
     for k, v in extra.items():

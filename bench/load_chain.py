@@ -52,7 +52,7 @@ import warp as wp
 
 from solver.approx import sqrt_approx
 
-from .common import bench_parser, log, make_sim, metadata, write_json
+from .common import bench_parser, csr_springs, log, make_sim, metadata, write_json
 from .scenes import timing_cfg
 from .spring_variants import (graph_time, pass_kernel, plain_pass, plain_spring, plain_springs, plain_vertex,
                               spring_loop)
@@ -204,6 +204,7 @@ def measure(mesh: str, device: str) -> dict:
     sim = make_sim(timing_cfg(mesh, "jacobi", "geodesic", device))
     sim.step()
     n = sim.n_vertices
+    csr_off, csr_other, csr_index = csr_springs(sim)  # (the sim's own may be sliced)
     l_in, l_out = sim.lam
     p_in, p_out = sim.p
     # the rest shape moved by 0.1 mm noise, so every spring has a correction to make (the checks
@@ -211,7 +212,7 @@ def measure(mesh: str, device: str) -> dict:
     rng = np.random.default_rng(0)
     p_in.assign(sim.x.numpy() + rng.normal(0.0, 1e-4, (n, 3)).astype(np.float32))
     alpha_t = 1e-9
-    model = [sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index, sim.d_rest_length,
+    model = [sim.d_inv_mass, csr_off, csr_other, csr_index, sim.d_rest_length,
              sim.d_jacobi_scale, alpha_t]
     rows = {}
     nxt = wp.array(rng.permutation(n).astype(np.int32), dtype=int, device=device)

@@ -71,7 +71,7 @@ def kernel_rows(mesh: str, device: str, table: dict) -> dict:
     l_in, l_out = sim.lam
     sums, count = sim._volume_partials(p_in)  # a volume step pending, as in every pass but the first
     inv_h2 = 3600.0
-    model = [sim.params, inv_h2, sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index,
+    model = [sim.params, inv_h2, sim.d_inv_mass, sim.d_spring_rows, sim.d_spring_other, sim.d_spring_index,
              sim.d_rest_length, sim.d_jacobi_scale]
     vol_lam = wp.zeros(4, dtype=wp.float64, device=device)
     res = wp.zeros(1, dtype=float, device=device)

@@ -5,10 +5,12 @@ ELL / SELL-C). Four versions of the same arithmetic (bench.spring_variants' plai
 volume step, Body or tile prologue), each as a CUDA graph of REPS launches, alternating round by
 round:
 
-- `csr`: the solver's layout: spring_offsets / spring_other / spring_index by row, the rest
-  length, Jacobi scale and multiplier gathered by spring (spring_variants.plain_pass);
+- `csr`: spring_offsets / spring_other / spring_index by row (the solver's layout on the CPU and
+  up to sim.JACOBI_SPLIT_MAX_VERTICES), the rest length, Jacobi scale and multiplier gathered by
+  spring (spring_variants.plain_pass);
 - `sliced`: SELL-32: each run of 32 vertices is a slice, padded to its longest row, entry k of
-  lane l at slice_offset + 32 k + l (other and spring coalesced; the rest gathered as in csr);
+  lane l at slice_offset + 32 k + l (other and spring coalesced; the rest gathered as in csr):
+  the solver's layout on a GPU above that since session 28 (mesh.spring_rows, sim.sliced_springs);
 - `sliced_entries`: sliced, with each entry's rest length and scale stored in it (copies at both
   ends of a spring): only the multiplier and the neighbour's position and mass are gathered;
 - `sliced_all`: sliced_entries with the multiplier in the entry too (each end keeps and writes its
@@ -26,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .common import log, make_sim
+from .common import csr_springs, log, make_sim
 from .scenes import timing_cfg
 from .spring_variants import alternating_medians, plain_pass, plain_spring, variant_bench_main
 
@@ -40,7 +42,8 @@ ALPHA_T = 1e-9  # compliance / h^2 (spring_variants' value)
 
 
 def sliced_layout(offsets: np.ndarray, width: int = 32):
-    """SELL-`width` of a CSR pattern: (slice_offsets, degree, pos) where entry e of row i (its k-th)
+    """SELL-`width` of a CSR pattern (written before the solver's mesh.spring_rows, which the test
+    checks it against): (slice_offsets, degree, pos) where entry e of row i (its k-th)
     goes to pos[e] = slice_offsets[i // width] + width k + i % width, a slice padded to its longest
     row (padding entries are never read: a row stops at its degree)."""
     n = len(offsets) - 1
@@ -128,6 +131,7 @@ def measure(mesh: str, device: str, rounds: int) -> dict:
     sim = make_sim(timing_cfg(mesh, "jacobi", "geodesic", device))
     sim.step()
     topo, n = sim.topology, sim.n_vertices
+    csr_off, csr_other, csr_index = csr_springs(sim)  # (the sim's own may be sliced)
     slice_offsets, degree, pos = sliced_layout(topo.spring_offsets)
     total = int(slice_offsets[-1])
 
@@ -150,7 +154,7 @@ def measure(mesh: str, device: str, rounds: int) -> dict:
     outs = {k: (wp.zeros_like(p_in), wp.array(lam0, dtype=float, device=device)) for k in VARIANTS}
     outs["sliced_all"] = (outs["sliced_all"][0], wp.zeros(total, dtype=float, device=device))
     m = sim.d_inv_mass
-    args = {"csr": (plain_pass, [m, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index, sim.d_rest_length,
+    args = {"csr": (plain_pass, [m, csr_off, csr_other, csr_index, sim.d_rest_length,
                                  sim.d_jacobi_scale, ALPHA_T, p_in, lam_in]),
             "sliced": (sliced_pass, [m, d_slices, d_degree, s_other, s_index, sim.d_rest_length, sim.d_jacobi_scale,
                                      ALPHA_T, p_in, lam_in]),

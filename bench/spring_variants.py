@@ -32,7 +32,7 @@ import warp as wp
 
 from solver.reduce import sum_partials
 
-from .common import bench_parser, init_cuda_only, log, make_sim, metadata, print_table, write_csv, write_json
+from .common import bench_parser, csr_springs, init_cuda_only, log, make_sim, metadata, print_table, write_csv, write_json
 from .scenes import timing_cfg
 
 
@@ -348,6 +348,7 @@ def measure(mesh: str, device: str) -> dict:
     sim = make_sim(timing_cfg(mesh, "jacobi", "geodesic", device))
     sim.step()
     topo, n = sim.topology, sim.n_vertices
+    csr_off, csr_other, csr_index = csr_springs(sim)  # (the sim's own may be sliced)
     rest = sim.d_rest_length.numpy()
     scale = sim.d_jacobi_scale.numpy()
     ent = np.zeros(len(topo.spring_other), dtype=Entry.numpy_dtype())
@@ -373,7 +374,7 @@ def measure(mesh: str, device: str) -> dict:
     rows["real+volume"] = graph_time(device, lambda: sim._jacobi_pass(inv_h2, p_in, p_out, l_in, l_out, False,
                                                                        sim.volume_sums2, 1, 0))
     rows["plain"] = graph_time(device, lambda: wp.launch(
-        plain_pass, n, inputs=[sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index,
+        plain_pass, n, inputs=[sim.d_inv_mass, csr_off, csr_other, csr_index,
                                sim.d_rest_length, sim.d_jacobi_scale, alpha_t, p_in, l_in],
         outputs=[p_out, l_out], device=device))
     # per spring, then a contiguous gather: two launches a pass, no dependent index loads
@@ -390,11 +391,11 @@ def measure(mesh: str, device: str) -> dict:
         wp.launch(per_spring_pass, len(topo.springs), inputs=[sim.d_inv_mass, sim.d_springs, sim.d_rest_length,
                                                             sim.d_jacobi_scale, slot, alpha_t, p_in, l_in],
                   outputs=[corr, l_out], device=device)
-        wp.launch(gather_pass, n, inputs=[sim.d_spring_offsets, corr, p_in], outputs=[out], device=device)
+        wp.launch(gather_pass, n, inputs=[csr_off, corr, p_in], outputs=[out], device=device)
 
     rows["per_spring+gather"] = graph_time(device, lambda: two_pass(p_out))  # us per pass (both launches)
     ref3 = wp.zeros_like(p_out)
-    wp.launch(plain_pass, n, inputs=[sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index,
+    wp.launch(plain_pass, n, inputs=[sim.d_inv_mass, csr_off, csr_other, csr_index,
                                      sim.d_rest_length, sim.d_jacobi_scale, alpha_t, p_in, l_in],
               outputs=[ref3, l_out], device=device)
     two_pass(p_out)
@@ -402,24 +403,24 @@ def measure(mesh: str, device: str) -> dict:
     # the same kernel in blocks of 64 (2.6k vertices: 41 multiprocessors instead of 11, if the
     # pass is bound by each multiprocessor's uncoalesced gathers rather than by latency)
     rows["plain_block64"] = graph_time(device, lambda: wp.launch(
-        plain_pass, n, inputs=[sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index,
+        plain_pass, n, inputs=[sim.d_inv_mass, csr_off, csr_other, csr_index,
                                sim.d_rest_length, sim.d_jacobi_scale, alpha_t, p_in, l_in],
         outputs=[p_out, l_out], device=device, block_dim=64))
     rows["packed"] = graph_time(device, lambda: wp.launch(
-        packed_pass, n, inputs=[sim.d_spring_offsets, entries, alpha_t, p4, l_in], outputs=[p4_out, l_out],
+        packed_pass, n, inputs=[csr_off, entries, alpha_t, p4, l_in], outputs=[p4_out, l_out],
         device=device))
     rows["unroll4"] = graph_time(device, lambda: wp.launch(
-        unroll4_pass, n, inputs=[sim.d_spring_offsets, entries, alpha_t, p4, l_in], outputs=[p4_out, l_out],
+        unroll4_pass, n, inputs=[csr_off, entries, alpha_t, p4, l_in], outputs=[p4_out, l_out],
         device=device))
     ref = wp.zeros_like(p4)
-    wp.launch(packed_pass, n, inputs=[sim.d_spring_offsets, entries, alpha_t, p4, l_in], outputs=[ref, l_out], device=device)
-    wp.launch(unroll4_pass, n, inputs=[sim.d_spring_offsets, entries, alpha_t, p4, l_in], outputs=[p4_out, l_out],
+    wp.launch(packed_pass, n, inputs=[csr_off, entries, alpha_t, p4, l_in], outputs=[ref, l_out], device=device)
+    wp.launch(unroll4_pass, n, inputs=[csr_off, entries, alpha_t, p4, l_in], outputs=[p4_out, l_out],
               device=device)
     rows["unroll4_max_abs_diff_vs_packed"] = float(np.abs(ref.numpy() - p4_out.numpy()).max())
     parts = wp.zeros((VOLUME_COLUMNS, blocks), dtype=wp.float64, device=device)
     rows["packed+sums"] = graph_time(device, lambda: wp.launch(
         packed_sums_pass, (blocks, w), block_dim=w,
-        inputs=[sim.d_spring_offsets, entries, alpha_t, p4, l_in, parts, blocks, w], outputs=[p4_out, l_out],
+        inputs=[csr_off, entries, alpha_t, p4, l_in, parts, blocks, w], outputs=[p4_out, l_out],
         device=device))
     red_out = wp.zeros((VOLUME_COLUMNS, 1), dtype=wp.float64, device=device)
     rows["condense"] = graph_time(device, lambda: wp.launch(

@@ -134,7 +134,7 @@ def threads_max(value: float, lane: int, team: Team):
 
 @wp.func
 def jacobi_phase(params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=float),
-                 spring_offsets: wp.array(dtype=int), spring_other: wp.array(dtype=int),
+                 spring_rows: wp.array(dtype=wp.vec3i), spring_other: wp.array(dtype=int),
                  spring_index: wp.array(dtype=int), rest_length: wp.array(dtype=float),
                  jacobi_scale: wp.array(dtype=float), mass_scale: float, rest_scale: float,
                  p_in: wp.array(dtype=wp.vec3), grad: wp.array(dtype=wp.vec3), lambda_in: wp.array(dtype=float),
@@ -144,7 +144,7 @@ def jacobi_phase(params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=f
     r = lane_span(0, p_in.shape[0], lane, team)
     i = r[0]
     while i < r[1]:
-        p_i, dp, w = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+        p_i, dp, w = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_rows, spring_other, spring_index,
                                    rest_length, jacobi_scale, mass_scale, rest_scale, p_in, grad, 0.0, 0,
                                    lambda_in, lambda_out, report, i, 0, 1)
         p_out[i] = p_i + dp
@@ -290,7 +290,7 @@ def _substep_kernel(block_sums: bool):
         damping: float,
         rest_offset: wp.array(dtype=wp.vec3),
         inv_mass_rest: wp.array(dtype=float),
-        spring_offsets: wp.array(dtype=int),
+        spring_rows: wp.array(dtype=wp.vec3i),
         spring_other: wp.array(dtype=int),
         spring_index: wp.array(dtype=int),
         rest_length: wp.array(dtype=float),
@@ -407,11 +407,11 @@ def _substep_kernel(block_sums: bool):
             last = int(it == iterations - 1)  # only the last iteration's strain is reported
             if jacobi != 0:
                 if odd == 0:
-                    worst = jacobi_phase(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                    worst = jacobi_phase(params, inv_dt2, inv_mass_rest, spring_rows, spring_other, spring_index,
                                          rest_length, jacobi_scale, mass_scale, rest_scale, p_a, grad, lambda_a,
                                          p_b, lambda_b, last, lane, team)
                 else:
-                    worst = jacobi_phase(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+                    worst = jacobi_phase(params, inv_dt2, inv_mass_rest, spring_rows, spring_other, spring_index,
                                          rest_length, jacobi_scale, mass_scale, rest_scale, p_b, grad, lambda_b,
                                          p_a, lambda_a, last, lane, team)
                 block_barrier(team)

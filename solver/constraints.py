@@ -301,14 +301,14 @@ def jacobi_term(params: Params, inv_dt2: float, p_i: wp.vec3, w_i: float, p_j: w
 
 @wp.func
 def jacobi_vertex(
-    params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=float), spring_offsets: wp.array(dtype=int),
+    params: Params, inv_dt2: float, inv_mass_rest: wp.array(dtype=float), spring_rows: wp.array(dtype=wp.vec3i),
     spring_other: wp.array(dtype=int), spring_index: wp.array(dtype=int), rest_length: wp.array(dtype=float),
     jacobi_scale: wp.array(dtype=float), mass_scale: float, rest_scale: float, p_in: wp.array(dtype=wp.vec3),
     grad: wp.array(dtype=wp.vec3), shift: float, pending: int, lambda_in: wp.array(dtype=float),
     lambda_out: wp.array(dtype=float), report: int, i: int, first: int, step: int,
 ):
-    """Vertex i's Jacobi spring pass over its springs first, first + step, ... (its CSR row; 0, 1:
-    all of them), after the pending volume correction `shift` (pending 0: none): its position
+    """Vertex i's Jacobi spring pass over its springs first, first + step, ... (its row of entries,
+    in the CSR layout or the sliced one, sim.sliced_springs; 0, 1: all of them), after the pending volume correction `shift` (pending 0: none): its position
     p_i, the sum dp of those springs' corrections (the new position is p_i + dp) and (when
     `report`) their largest |C| / L0; writes the multipliers of the springs it owns (the
     lower-numbered end). (Taking four springs at a time, loads first, made the pass slower on an
@@ -320,7 +320,8 @@ def jacobi_vertex(
     p_i = corrected(p_in, grad, inv_mass_rest, i, shift, pending)
     dp = wp.vec3(0.0)
     worst = float(0.0)
-    for e in range(spring_offsets[i] + first, spring_offsets[i + 1], step):
+    row = spring_rows[i]  # (first entry, end, stride): CSR or sliced (mesh.spring_rows)
+    for e in range(row[0] + first * row[2], row[1], step * row[2]):
         j = spring_other[e]
         s = spring_index[e]
         lam = lambda_in[s]
@@ -340,7 +341,7 @@ def project_springs_fused(
     params: Params,
     inv_dt2: float,
     inv_mass_rest: wp.array(dtype=float),
-    spring_offsets: wp.array(dtype=int),
+    spring_rows: wp.array(dtype=wp.vec3i),
     spring_other: wp.array(dtype=int),
     spring_index: wp.array(dtype=int),
     rest_length: wp.array(dtype=float),
@@ -367,7 +368,7 @@ def project_springs_fused(
     b = body[0]
     dlam_v = take_volume_step(params, inv_dt2, b, partials, count, volume_lambda, k, i)
     if i < p_in.shape[0]:
-        p_i, dp, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+        p_i, dp, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_rows, spring_other, spring_index,
                                        rest_length, jacobi_scale, float(b.mass_scale), float(b.rest_scale), p_in, grad,
                                        float(dlam_v / b.mass_scale), count, lambda_in, lambda_out, report, i, 0, 1)
         p_out[i] = p_i + dp
@@ -396,7 +397,7 @@ def project_springs_split(
     params: Params,
     inv_dt2: float,
     inv_mass_rest: wp.array(dtype=float),
-    spring_offsets: wp.array(dtype=int),
+    spring_rows: wp.array(dtype=wp.vec3i),
     spring_other: wp.array(dtype=int),
     spring_index: wp.array(dtype=int),
     rest_length: wp.array(dtype=float),
@@ -430,7 +431,7 @@ def project_springs_split(
     p_i = wp.vec3(0.0)
     dp = wp.vec3(0.0)
     if i < p_in.shape[0]:
-        p_i, dp, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+        p_i, dp, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_rows, spring_other, spring_index,
                                        rest_length, jacobi_scale, float(b.mass_scale), float(b.rest_scale), p_in, grad,
                                        float(dlam_v / b.mass_scale), count, lambda_in, lambda_out, report, i,
                                        lane % wp.static(SPLIT_LANES), wp.static(SPLIT_LANES))
@@ -474,7 +475,7 @@ def project_springs_predicted(
     params: Params,
     inv_dt2: float,
     inv_mass_rest: wp.array(dtype=float),
-    spring_offsets: wp.array(dtype=int),
+    spring_rows: wp.array(dtype=wp.vec3i),
     spring_other: wp.array(dtype=int),
     spring_index: wp.array(dtype=int),
     rest_length: wp.array(dtype=float),
@@ -512,7 +513,7 @@ def project_springs_predicted(
     share = wp.float64(0.0)
     weight = wp.float64(0.0)
     if i < p_in.shape[0]:
-        p_i, dp, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+        p_i, dp, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_rows, spring_other, spring_index,
                                        rest_length, jacobi_scale, float(b.mass_scale), float(b.rest_scale), p_in, grad,
                                        shift, count, lambda_in, lambda_out, report, i, 0, 1)
         g = corrected_gradient(p_in, grad, inv_mass_rest, face_offsets, face_pair, shift, count, i, 0, 1) * (1.0 / 6.0)
@@ -530,7 +531,7 @@ def project_springs_split_predicted(
     params: Params,
     inv_dt2: float,
     inv_mass_rest: wp.array(dtype=float),
-    spring_offsets: wp.array(dtype=int),
+    spring_rows: wp.array(dtype=wp.vec3i),
     spring_other: wp.array(dtype=int),
     spring_index: wp.array(dtype=int),
     rest_length: wp.array(dtype=float),
@@ -567,7 +568,7 @@ def project_springs_split_predicted(
     dp = wp.vec3(0.0)
     g = wp.vec3(0.0)
     if i < p_in.shape[0]:
-        p_i, dp, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_offsets, spring_other, spring_index,
+        p_i, dp, worst = jacobi_vertex(params, inv_dt2, inv_mass_rest, spring_rows, spring_other, spring_index,
                                        rest_length, jacobi_scale, float(b.mass_scale), float(b.rest_scale), p_in, grad,
                                        shift, count, lambda_in, lambda_out, report, i, sub, wp.static(SPLIT_LANES))
         g = corrected_gradient(p_in, grad, inv_mass_rest, face_offsets, face_pair, shift, count, i, sub,

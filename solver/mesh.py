@@ -263,6 +263,30 @@ def _build_topology(faces: np.ndarray, n_vertices: int) -> Topology:
     return topo
 
 
+SLICE_ROWS = 32  # rows a slice of the sliced spring layout: a warp
+
+
+def spring_rows(spring_offsets: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Where each vertex's spring entries lie in a sliced layout (SELL-`width`): runs of `width`
+    vertices are a slice, padded to its longest row, and entry k of the slice's row l lies at
+    slice_start + width k + l, so a warp's threads, each at its entry k, load neighbouring words
+    (bench.spring_layout: 0.81x the CSR pass at 1M vertices, H100). width 1 is the CSR layout.
+    Returns (rows, pos, total): rows (N, 3) int32 (first entry, end, stride) a vertex, pos (2S,)
+    the place of each CSR entry, total the entries with the padding (never read: a row ends)."""
+    n = len(spring_offsets) - 1
+    degree = np.diff(spring_offsets).astype(np.int64)
+    slices = (n + width - 1) // width
+    padded = np.zeros(slices * width, dtype=np.int64)
+    padded[:n] = degree
+    slice_start = np.concatenate([[0], np.cumsum(padded.reshape(slices, width).max(axis=1) * width)])
+    vertex = np.arange(n)
+    first = slice_start[vertex // width] + vertex % width
+    rows = np.stack([first, first + width * degree, np.full(n, width)], axis=1).astype(np.int32)
+    owner = np.repeat(vertex, degree)
+    pos = first[owner] + width * (np.arange(spring_offsets[-1]) - spring_offsets[owner])
+    return rows, pos, int(slice_start[-1])
+
+
 RING_BREAK = -1  # in a fan walk: the next entry starts a new chain (no step into or out of it)
 _WALKED_DEGREE = 32  # vertices of more faces (a UV sphere's poles) are walked in Python: a bounded table
 

@@ -20,7 +20,7 @@ from . import block_loop, constraints, forces, gas, guards, membrane, reduce, ro
 from .config import GASES, R_GAS, SimConfig, volume_cadence, volume_step_after
 from .guards import DivergenceError
 from .geodesic import equivalent_radius, geodesic_distances, geodesic_factor
-from .mesh import ShellMesh, build_topology, load_mesh, lumped_masses
+from .mesh import SLICE_ROWS, ShellMesh, build_topology, load_mesh, lumped_masses, spring_rows
 from .commands import CommandError, Commands, finite as _finite
 from .reduce import ColumnSum, block_width, n_blocks
 from .types import (FLOW_BERNOULLI, FLOW_ISENTROPIC, MOMENT_COLUMNS, REACTION_GEODESIC,
@@ -41,6 +41,16 @@ MOMENT_PARTIALS_FROM = 50_000
 # sim (bench.ab, H200) Jacobi frames 1.24x / 1.26x / 1.02x faster at 2.6k / 10k / 41k than with the
 # one-thread pass (both with solver.approx)
 JACOBI_SPLIT_MAX_VERTICES = 50_000
+
+
+def sliced_springs(is_cpu: bool, n: int) -> bool:
+    """Whether the Jacobi pass's spring entries lie in slices of a warp (mesh.spring_rows) rather
+    than CSR rows: on a GPU above JACOBI_SPLIT_MAX_VERTICES, where the pass runs a thread a vertex
+    and a warp's threads then load neighbouring words. The bare pass (bench.spring_layout, H100,
+    session 28) took 0.81x the CSR layout's time at 1M vertices and 0.97x at 100k, but 1.14x at
+    2.6k; the same bits (each vertex adds its springs in one order). The CPU's threads read a row
+    each: CSR."""
+    return not is_cpu and n > JACOBI_SPLIT_MAX_VERTICES
 
 
 @dataclass
@@ -137,9 +147,14 @@ class BalloonSim(Commands):
         self.d_rest_length = arr(rest.astype(np.float32), float)
         self.d_rest_offset = wp.zeros(len(v), dtype=wp.vec3, device=dev)  # set by reset() (mass-weighted CoM)
         self.d_jacobi_scale = arr(topo.jacobi_scale, float)
-        self.d_spring_offsets = arr(topo.spring_offsets, int)
-        self.d_spring_other = arr(topo.spring_other, int)
-        self.d_spring_index = arr(topo.spring_index, int)
+        # each vertex's spring entries (first, end, stride) and the entries in that layout
+        self.sliced_springs = sliced_springs(wp.get_device(dev).is_cpu, len(v))
+        rows, pos, total = spring_rows(topo.spring_offsets, SLICE_ROWS if self.sliced_springs else 1)
+        other, index = np.zeros(total, np.int32), np.zeros(total, np.int32)  # (padding: never read)
+        other[pos], index[pos] = topo.spring_other, topo.spring_index
+        self.d_spring_rows = arr(rows, wp.vec3i)
+        self.d_spring_other = arr(other, int)
+        self.d_spring_index = arr(index, int)
         self.d_face_offsets = arr(topo.face_offsets, int)
         self.d_face_pair = arr(topo.face_pair, wp.vec2i)
         self.d_ring_offsets = arr(topo.ring_offsets, int)
@@ -560,7 +575,7 @@ class BalloonSim(Commands):
         if self.block_loop:  # the whole substep in one launch (block_loop.py)
             def inputs(team):
                 return [prm, h, h, inv_h2, inv_h2, self.cfg.solver.damping, self.d_rest_offset,
-                        self.d_inv_mass, self.d_spring_offsets, self.d_spring_other, self.d_spring_index,
+                        self.d_inv_mass, self.d_spring_rows, self.d_spring_other, self.d_spring_index,
                         self.d_rest_length, self.d_jacobi_scale, self.d_springs, self.d_colour_offsets,
                         self.d_face_offsets, self.d_face_pair, self.d_ring_offsets, self.d_ring, self.d_pair_area,
                         self.cfg.shell.min_area_fraction, self.cfg.shell.min_area_passes, self.cfg.solver.iterations,
@@ -675,7 +690,7 @@ class BalloonSim(Commands):
 
     def _jacobi_model(self, inv_h2):
         """The Jacobi passes' model arguments (constraints.project_springs_*)."""
-        return [self.params, inv_h2, self.d_inv_mass, self.d_spring_offsets, self.d_spring_other,
+        return [self.params, inv_h2, self.d_inv_mass, self.d_spring_rows, self.d_spring_other,
                 self.d_spring_index, self.d_rest_length, self.d_jacobi_scale]
 
     def _jacobi_pass(self, inv_h2, p_in, p_out, lam_in, lam_out, last, partials, count, k):

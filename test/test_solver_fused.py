@@ -124,7 +124,7 @@ def test_split_pass_matches_fused(pending, monkeypatch):
     assert count == (sim.blocks if pending == "block partials" else 1)
     if pending == "none":
         count = 0
-    model = [sim.params, 3600.0, sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index,
+    model = [sim.params, 3600.0, sim.d_inv_mass, sim.d_spring_rows, sim.d_spring_other, sim.d_spring_index,
              sim.d_rest_length, sim.d_jacobi_scale]
     outs = []
     for split in (False, True):

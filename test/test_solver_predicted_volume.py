@@ -61,7 +61,7 @@ def test_predicted_pass_forms_the_volume_sums_of_its_output(layout, pending, mon
     else:
         count = 0
     width = 1 if layout == "one thread a vertex" else TILE
-    model = [sim.params, 3600.0, sim.d_inv_mass, sim.d_spring_offsets, sim.d_spring_other, sim.d_spring_index,
+    model = [sim.params, 3600.0, sim.d_inv_mass, sim.d_spring_rows, sim.d_spring_other, sim.d_spring_index,
              sim.d_rest_length, sim.d_jacobi_scale]
     faces_csr = [sim.d_face_offsets, sim.d_face_pair]
 
