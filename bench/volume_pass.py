@@ -9,6 +9,9 @@ session 27 and the gradient alone:
 - `rows_carry`: `pairs` keeping the last row's k for the next row's j, as the normal, drag and
   floor gathers do: one position a neighbour like the walk, but 8 B of row a triangle instead of
   4 B of walk a neighbour. It would let the solver drop `Topology.ring` (32 B a vertex);
+- `sliced`: `partials` with the walk laid out in slices of a warp (mesh.spring_rows' SELL-32, as
+  the Jacobi pass's springs above 50k vertices since session 28): a warp's threads, each at its
+  k-th walk entry, load neighbouring words;
 - `two_sums`: `pairs` with a tile sum each (reduce.block_partial twice): the solver until session 26;
 - `gradient`: the solver's grad V alone, no sums (what the sums cost over it).
 
@@ -26,6 +29,7 @@ import numpy as np
 import warp as wp
 
 from solver.constraints import volume_partials, volume_terms
+from solver.mesh import RING_BREAK, SLICE_ROWS, spring_rows
 from solver.reduce import block_partial, block_partial_row, block_width, n_blocks
 from solver.types import Body
 
@@ -76,6 +80,60 @@ def rows_carry_volume_terms(p: wp.array(dtype=wp.vec3), face_offsets: wp.array(d
     share = wp.float64(wp.dot(p[i], g)) / wp.float64(3.0)
     weight = wp.float64(inv_mass_rest[i] * wp.dot(g, g)) / mass_scale
     return g, share, weight
+
+
+@wp.func
+def sliced_volume_terms(p: wp.array(dtype=wp.vec3), ring_rows: wp.array(dtype=wp.vec3i), ring: wp.array(dtype=int),
+                        inv_mass_rest: wp.array(dtype=float), mass_scale: wp.float64, i: int):
+    """constraints.volume_terms over a walk in slices (ring_rows: first entry, end, stride)."""
+    g = wp.vec3(0.0)
+    j_prev = int(-1)
+    prev = wp.vec3(0.0)
+    row = ring_rows[i]
+    for s in range(row[0], row[1], row[2]):
+        j = ring[s]
+        if j >= 0:
+            cur = p[j]
+            if j_prev >= 0:
+                g += wp.cross(prev, cur)
+            prev = cur
+        j_prev = j
+    g = g / 6.0
+    share = wp.float64(wp.dot(p[i], g)) / wp.float64(3.0)
+    weight = wp.float64(inv_mass_rest[i] * wp.dot(g, g)) / mass_scale
+    return g, share, weight
+
+
+@wp.kernel
+def volume_partials_sliced(
+    # Model:
+    inv_mass_rest: wp.array(dtype=float),
+    ring_rows: wp.array(dtype=wp.vec3i),
+    ring: wp.array(dtype=int),
+    width: int,
+    # State in:
+    body: wp.array(dtype=Body),
+    p: wp.array(dtype=wp.vec3),
+    # State out:
+    grad: wp.array(dtype=wp.vec3),
+    partials: wp.array2d(dtype=wp.float64),
+):
+    blk, lane = wp.tid()
+    i = blk * width + lane
+    share = wp.float64(0.0)
+    weight = wp.float64(0.0)
+    if i < p.shape[0]:
+        g, share, weight = sliced_volume_terms(p, ring_rows, ring, inv_mass_rest, body[0].mass_scale, i)
+        grad[i] = g
+    block_partial_row(wp.vec2d(share, weight), blk, lane, partials)
+
+
+def sliced_ring(sim):
+    """The sim's walk (Topology.ring) in SELL-32 slices: (ring_rows, ring) on its device."""
+    rows, pos, total = spring_rows(sim.topology.ring_offsets, SLICE_ROWS)
+    ring = np.full(total, RING_BREAK, dtype=np.int32)  # (padding: never read)
+    ring[pos] = sim.topology.ring
+    return wp.array(rows, dtype=wp.vec3i, device=sim.device), wp.array(ring, dtype=int, device=sim.device)
 
 
 def _pair_kernel(one_sum: bool, carry: bool = False):
@@ -136,7 +194,7 @@ def volume_gradient_only(
     grad[i] = g
 
 
-VARIANTS = ("partials", "pairs", "rows_carry", "two_sums")
+VARIANTS = ("partials", "sliced", "pairs", "rows_carry", "two_sums")
 
 
 def launchers(sim):
@@ -148,11 +206,13 @@ def launchers(sim):
     part = {k: wp.zeros((2, blocks), dtype=wp.float64, device=dev) for k in VARIANTS}
     walk = [sim.d_inv_mass, sim.d_ring_offsets, sim.d_ring]
     rows = [sim.d_inv_mass, sim.d_face_offsets, sim.d_face_pair]
+    sliced = [sim.d_inv_mass, *sliced_ring(sim)]
 
     def launch(kernel, model, key):
         return lambda: wp.launch(kernel, (blocks, w), block_dim=w, device=dev, inputs=model + [w, sim.body, sim.x],
                                  outputs=[grad, part[key]])
     return {"partials": launch(volume_partials, walk, "partials"),
+            "sliced": launch(volume_partials_sliced, sliced, "sliced"),
             "pairs": launch(volume_partials_pairs, rows, "pairs"),
             "rows_carry": launch(volume_partials_rows_carry, rows, "rows_carry"),
             "two_sums": launch(volume_partials_two_sums, rows, "two_sums"),
@@ -168,10 +228,11 @@ def measure(mesh: str, device: str, rounds: int) -> dict:
     wp.synchronize_device(device)
     sums = {k: part[k].numpy() for k in VARIANTS}
     scale = np.abs(sums["two_sums"]).sum(axis=1).max()
-    agree = {k: float(np.abs(sums[k] - sums["two_sums"]).max() / scale) for k in ("partials", "pairs", "rows_carry")}
+    compared = ("partials", "sliced", "pairs", "rows_carry")
+    agree = {k: float(np.abs(sums[k] - sums["two_sums"]).max() / scale) for k in compared}
     ms = alternating_medians(fns, device, rounds, REPS)
     row = {"mesh": mesh, "n_vertices": sim.n_vertices, "rounds": rounds} | {f"ms_{k}": v for k, v in ms.items()}
-    row |= {f"{k}_over_two_sums": ms[k] / ms["two_sums"] for k in ("partials", "pairs", "rows_carry", "gradient")}
+    row |= {f"{k}_over_two_sums": ms[k] / ms["two_sums"] for k in compared + ("gradient",)}
     row |= {f"{k}_sums_vs_two_sums": v for k, v in agree.items()}
     log(f"{mesh} ({sim.n_vertices} vertices): ms a pass " + ", ".join(f"{k} {v:.4f}" for k, v in ms.items())
         + "; block sums against two_sums' " + ", ".join(f"{k} {v:.1e}" for k, v in agree.items()))
@@ -180,9 +241,9 @@ def measure(mesh: str, device: str, rounds: int) -> dict:
 
 def main(argv=None) -> int:
     return variant_bench_main("volume_pass", __doc__, MESHES, measure,
-                              ["mesh", "n_vertices", "ms_two_sums", "ms_pairs", "ms_rows_carry", "ms_partials", "ms_gradient",
-                               "pairs_over_two_sums", "rows_carry_over_two_sums", "partials_over_two_sums",
-                               "gradient_over_two_sums"],
+                              ["mesh", "n_vertices", "ms_two_sums", "ms_pairs", "ms_rows_carry", "ms_partials",
+                               "ms_sliced", "ms_gradient", "pairs_over_two_sums", "rows_carry_over_two_sums",
+                               "partials_over_two_sums", "sliced_over_two_sums", "gradient_over_two_sums"],
                               "the volume gather, ms (median of rounds)", argv)
 
 

@@ -19,4 +19,5 @@ def test_the_solvers_volume_sums_match_face_pairs_and_one_tile_sum_is_two(tmp_pa
     assert row["pairs_sums_vs_two_sums"] == 0.0
     assert row["partials_sums_vs_two_sums"] == 0.0
     assert row["rows_carry_sums_vs_two_sums"] == 0.0  # the carry reuses a loaded k: the same products
-    assert all(row[f"ms_{k}"] > 0 for k in ("partials", "pairs", "rows_carry", "two_sums", "gradient"))
+    assert row["sliced_sums_vs_two_sums"] == 0.0  # the walk in slices of a warp: the same walk
+    assert all(row[f"ms_{k}"] > 0 for k in ("partials", "sliced", "pairs", "rows_carry", "two_sums", "gradient"))
