@@ -16,9 +16,10 @@ Roofline: `traffic` counts the bytes the kernels of one frame move, from the sim
 Per constraint iteration:
   Gauss-Seidel springs (per spring): vec2i ends 8 + 2 inverse masses 8 + 2 positions read 24 +
       written 24 + rest length 4 + lambda read/write 8 = 76 B  (compulsory: 20 S + 28 N)
-  Jacobi springs: per vertex CSR offsets 8 + own position 12 + inverse mass 4 + new position 12,
-      per incident spring (2S entries) other/index/inverse mass/position/rest/scale/lambda
-      4+4+4+12+4+4+4, + lambda out 4 S  ->  36 N + 76 S  (compulsory: 32 N + 32 S)
+  Jacobi springs: per vertex its row (first entry, end, stride) 12 + own position 12 + inverse
+      mass 4 + new position 12, per incident spring (2S entries) other/index/inverse mass/position/
+      rest/scale/lambda 4+4+4+12+4+4+4, + lambda out 4 S  ->  40 N + 76 S  (compulsory: 40 N + 32 S;
+      the sliced layout's padding, < 1.3% of the entries, not counted)
   volume step (both): gradient gather (per vertex 52 B, per face entry 2 positions + pair 32 B),
       column sum 16 N, projection 40 N  ->  108 N + 32 (3F)  (compulsory: 104 N + 8 (3F)), taken
       after every solver.volume_every-th pass and after the last (Jacobi's default: every 2nd)
@@ -131,7 +132,7 @@ def traffic(sim, method: str | None = None) -> dict:
     if method == "gauss_seidel":
         spr_a, spr_c = 76 * s, 20 * s + 28 * n
     else:
-        spr_a, spr_c = 36 * n + 76 * s, 32 * n + 32 * s
+        spr_a, spr_c = 40 * n + 76 * s, 40 * n + 32 * s
     vol_a, vol_c = 108 * n + 32 * fe, 104 * n + 8 * fe
     # per substep, outside the iterations
     # the force pass writes its 22-column moment table (176 B a vertex, in the 232 / 228) and a

@@ -2,7 +2,9 @@
 CUDA graph of back-to-back launches (so launch gaps are what a frame's graph sees):
 
   copy            p_out[i] = p_in[i]: the floor of one launch over N vertices
-  real            constraints.project_springs_fused, no volume step pending (what a frame runs
+  real            constraints.project_springs_fused, no volume step pending, in the sim's own spring
+                  layout (SELL-32 slices on a GPU above 50k vertices since session 28; plain and
+                  the rest read CSR rows, as the figures below did) (what a frame runs
                   from 20k vertices on; below, the predicted form, solver.predicted_volume_max_vertices)
   real+volume     the same with a volume step pending (reads grad V of each neighbour)
   plain           the same arithmetic in a bare 1-D kernel (no Body / tile / multiplier prologue)
@@ -32,7 +34,8 @@ import warp as wp
 
 from solver.reduce import sum_partials
 
-from .common import bench_parser, csr_springs, init_cuda_only, log, make_sim, metadata, print_table, write_csv, write_json
+from .common import (bench_parser, csr_springs, init_cuda_only, log, make_sim, metadata, print_table, write_csv,
+                     write_json)
 from .scenes import timing_cfg
 
 

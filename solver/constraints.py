@@ -308,8 +308,8 @@ def jacobi_vertex(
     lambda_out: wp.array(dtype=float), report: int, i: int, first: int, step: int,
 ):
     """Vertex i's Jacobi spring pass over its springs first, first + step, ... (its row of entries,
-    in the CSR layout or the sliced one, sim.sliced_springs; 0, 1: all of them), after the pending volume correction `shift` (pending 0: none): its position
-    p_i, the sum dp of those springs' corrections (the new position is p_i + dp) and (when
+    in the CSR layout or the sliced one, sim.sliced_springs; 0, 1: all of them), after the pending
+    volume correction `shift` (pending 0: none): its position p_i, the sum dp of those springs' corrections (the new position is p_i + dp) and (when
     `report`) their largest |C| / L0; writes the multipliers of the springs it owns (the
     lower-numbered end). (Taking four springs at a time, loads first, made the pass slower on an
     H200: 0.63 against 0.50 ms a frame at 100k, 4.4 against 3.0 at 1M; session 4. Unrolling all

@@ -284,6 +284,8 @@ def spring_rows(spring_offsets: np.ndarray, width: int) -> tuple[np.ndarray, np.
     rows = np.stack([first, first + width * degree, np.full(n, width)], axis=1).astype(np.int32)
     owner = np.repeat(vertex, degree)
     pos = first[owner] + width * (np.arange(spring_offsets[-1]) - spring_offsets[owner])
+    if slice_start[-1] >= 2**31:  # (int32 entries: ~178M vertices of 12 springs)
+        raise ValueError(f"{slice_start[-1]} spring entries do not fit int32 indices")
     return rows, pos, int(slice_start[-1])
 
 

@@ -47,7 +47,7 @@ def sliced_springs(is_cpu: bool, n: int) -> bool:
     """Whether the Jacobi pass's spring entries lie in slices of a warp (mesh.spring_rows) rather
     than CSR rows: on a GPU above JACOBI_SPLIT_MAX_VERTICES, where the pass runs a thread a vertex
     and a warp's threads then load neighbouring words. The bare pass (bench.spring_layout, H100,
-    session 28) took 0.81x the CSR layout's time at 1M vertices and 0.97x at 100k, but 1.14x at
+    session 28) took 0.81x the CSR layout's time at 1M vertices and 0.98x at 100k, but 1.13x at
     2.6k; the same bits (each vertex adds its springs in one order). The CPU's threads read a row
     each: CSR."""
     return not is_cpu and n > JACOBI_SPLIT_MAX_VERTICES

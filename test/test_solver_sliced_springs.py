@@ -2,7 +2,7 @@
 GPU's layout above JACOBI_SPLIT_MAX_VERTICES) against CSR rows. A vertex adds its springs in its
 CSR order in either layout, so every Jacobi path gives the CSR layout's state bit for bit: the
 multi-launch pass a thread a vertex (what the sliced layout is for), the split pass of four
-threads a vertex, and the block loop."""
+threads a vertex, the block loop, and the predicted volume step's two passes."""
 import numpy as np
 import pytest
 
@@ -39,33 +39,52 @@ def test_spring_rows_lay_each_row_out_in_order(offsets):
     assert total - entries < SLICE_ROWS * 20 * (n // SLICE_ROWS + 1)  # padding: at most a slice's longest row
 
 
+PATHS = {  # path: (block loop, split pass, predicted volume step)
+    "thread_a_vertex": (False, False, False),  # what the sliced layout is for
+    "split": (False, True, False),
+    "block_loop": (True, False, False),
+    "predicted": (False, False, True),  # (solver.predicted_volume_max_vertices: a step every pass)
+    "predicted_split": (False, True, True),
+}
+
+
 def jacobi_run(sliced: bool, path: str, monkeypatch):
+    from solver.config import PREDICTED_VOLUME_ALWAYS
+
+    loop, split, predicted = PATHS[path]
     monkeypatch.setattr(solver.sim, "sliced_springs", lambda is_cpu, n: sliced)
-    if path == "split" and TEST_DEVICE == "cpu":
+    if split and TEST_DEVICE == "cpu":
         monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)  # the split pass's tile sums: 256-wide blocks
+    extra = {"volume_every": 1, "predicted_volume_max_vertices": PREDICTED_VOLUME_ALWAYS} if predicted else {}
     sim = make_sim(mesh={"path": "icosphere:3", "size": 0.2},
-                   solver={"method": "jacobi", "iterations": 6, "substeps": 2, "guards": False})
-    assert sim.sliced_springs == sliced
-    assert sim.d_spring_other.shape[0] >= 2 * len(sim.topology.springs)
-    if path != "block_loop":
-        sim.block_loop, sim.fused = False, True
-        sim.jacobi_split = path == "split"
+                   solver={"method": "jacobi", "iterations": 6, "substeps": 2, "guards": False, **extra})
+    rows = sim.d_spring_rows.numpy()
+    assert sim.sliced_springs == sliced and (rows[:, 2] == (SLICE_ROWS if sliced else 1)).all()
+    entries = 2 * len(sim.topology.springs)
+    assert (sim.d_spring_other.shape[0] > entries) == sliced  # the slices' padding (642 = 20 slices + 2)
+    sim.block_loop, sim.fused, sim.jacobi_split = loop, True, split  # (a GPU runs Jacobi's block loop if told)
+    assert sim.predicted_volume == predicted
     inflate_then_release(sim, 0.2, 10, 10)
     return sim
 
 
-@pytest.mark.parametrize("path", ["thread_a_vertex", "split", "block_loop"])
+@pytest.mark.parametrize("path", list(PATHS))
 def test_sliced_springs_give_the_csr_layouts_bits(path, monkeypatch):
     csr, sliced = jacobi_run(False, path, monkeypatch), jacobi_run(True, path, monkeypatch)
     assert np.array_equal(csr.x.numpy(), sliced.x.numpy())
     assert np.array_equal(csr.v.numpy(), sliced.v.numpy())
     assert np.array_equal(csr.lam[0].numpy(), sliced.lam[0].numpy())
     assert csr.state().pressure == sliced.state().pressure
-    assert np.ptp(csr.x.numpy(), axis=0).min() > 0.1  # it inflated: the springs had work to do
+    # the springs had work to do: their multipliers are live and the shell has left its rest shape
+    assert np.count_nonzero(csr.lam[0].numpy()) > 0.9 * len(csr.topology.springs)
+    rest = csr.mesh.vertices - csr.mesh.vertices.mean(axis=0)
+    moved = csr.vertices() - csr.state().com
+    assert np.abs(np.linalg.norm(moved, axis=1) - np.linalg.norm(rest, axis=1)).max() > 0.01
 
 
 def test_the_layout_follows_the_pass():
-    """Sliced only where a GPU runs the pass a thread a vertex; CSR on the CPU and for the split pass."""
+    """Sliced only on a GPU above JACOBI_SPLIT_MAX_VERTICES (where the pass runs a thread a vertex:
+    the split pass, whose four lanes read neighbouring CSR entries, runs up to that size); CSR on the CPU."""
     limit = solver.sim.JACOBI_SPLIT_MAX_VERTICES
     assert solver.sim.sliced_springs(False, limit + 1) and not solver.sim.sliced_springs(False, limit)
     assert not solver.sim.sliced_springs(True, 10 * limit)
