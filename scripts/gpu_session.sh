@@ -22,6 +22,8 @@
 #   volumepass bench.volume_pass at 2.6k / 100k / 1M: the volume gather's two block sums as two tile sums or one -> $OUT/volumepass.tgz
 #   layout     bench.spring_layout at 2.6k / 100k / 1M: the Jacobi spring pass's CSR rows against SELL-32 slices
 #              (entries slot-major, a warp's loads one line) -> $OUT/layout.tgz; also notes whether Nsight Compute is there
+#   facelayout bench.face_layout at 2.6k / 100k / 1M: the face-row gathers (normal, drag's loads) over CSR rows against
+#              SELL-32 slices -> $OUT/facelayout.tgz
 #   ncu        Nsight Compute's counters (--set full: speed of light, memory tables, occupancy, warp stalls) for bench.spring_layout's
 #              csr and sliced passes at 1M (the first launches of each, outside and inside its graphs) -> $OUT/ncu.tgz
 #              (its CSV in ncu/ncu_spring_layout.csv; a counter-permission error shows in ncu.log)
@@ -55,6 +57,7 @@ peers_gpu() { mkdir -p "$1"; timeout ${PEER_S:-240} python3 -m bench.newton_peer
 forcepass_gpu() { timeout ${PROF_S:-200} python3 -m bench.force_pass --device cuda --out "$1"; }
 layout_gpu() { { command -v ncu nsys; ls -d /usr/local/cuda*/bin /opt/nvidia/nsight* 2>&1; } > "$1.tools.txt" 2>&1
   timeout ${PROF_S:-200} python3 -m bench.spring_layout --device cuda --out "$1"; mv "$1.tools.txt" "$1/"; }
+facelayout_gpu() { timeout ${PROF_S:-200} python3 -m bench.face_layout --device cuda --out "$1"; }
 ncu_gpu() { mkdir -p "$1"; timeout ${NCU_S:-300} ncu --target-processes all --kernel-name "regex:plain_pass|sliced_pass" \
   --launch-count ${NCU_LAUNCHES:-4} --set full --csv --page details \
   python3 -m bench.spring_layout --device cuda --meshes sphere:1000000 --rounds 1 --out "$1/bench" > "$1/ncu_spring_layout.csv"; }
@@ -88,6 +91,7 @@ for stage in "$@"; do
     volumepass) packed volumepass volumepass_gpu ;;
     layout) packed layout layout_gpu ;;
     ncu) packed ncu ncu_gpu ;;
+    facelayout) packed facelayout facelayout_gpu ;;
     stability)
       timeout ${STAB_S:-560} python3 -m bench.stability --device cuda --quick --jobs ${STAB_JOBS:-8} --no-charts --out "$OUT/stab" \
         > "$OUT/stability.log" 2>&1
