@@ -26,7 +26,8 @@
 #              SELL-32 slices -> $OUT/facelayout.tgz
 #   ncu        Nsight Compute's counters (--set full: speed of light, memory tables, occupancy, warp stalls) for bench.spring_layout's
 #              csr and sliced passes at 1M (the first launches of each, outside and inside its graphs) -> $OUT/ncu.tgz
-#              (its CSV in ncu/ncu_spring_layout.csv; a counter-permission error shows in ncu.log)
+#              (its CSV in ncu/ncu_spring_layout.csv, bench.ncu_summary's table of it in ncu/summary.txt; a
+#              counter-permission error shows in the CSV)
 #   stability  python -m bench.stability --device cuda --quick --jobs N -> $OUT/stability.tgz (H200: 137 s with 8 jobs)
 # Limits (s) and knobs from the environment: TEST_S, BENCH_S, BENCH_PART, BENCH_MIN, STAB_S, STAB_JOBS;
 # pass BENCH_COMMIT=<sha of this checkout> too: the device copy's .git can be stale.
@@ -59,8 +60,9 @@ layout_gpu() { { command -v ncu nsys; ls -d /usr/local/cuda*/bin /opt/nvidia/nsi
   timeout ${PROF_S:-200} python3 -m bench.spring_layout --device cuda --out "$1"; mv "$1.tools.txt" "$1/"; }
 facelayout_gpu() { timeout ${PROF_S:-200} python3 -m bench.face_layout --device cuda --out "$1"; }
 ncu_gpu() { mkdir -p "$1"; timeout ${NCU_S:-300} ncu --target-processes all --kernel-name "regex:plain_pass|sliced_pass" \
-  --launch-count ${NCU_LAUNCHES:-4} --set full --csv --page details \
-  python3 -m bench.spring_layout --device cuda --meshes sphere:1000000 --rounds 1 --out "$1/bench" > "$1/ncu_spring_layout.csv"; }
+  --launch-count ${NCU_LAUNCHES:-4} --set full --csv --page details --log-file "$1/ncu_spring_layout.csv" \
+  python3 -m bench.spring_layout --device cuda --meshes sphere:1000000 --rounds 1 --out "$1/bench" > "$1/bench.log" 2>&1
+  python3 -m bench.ncu_summary "$1/ncu_spring_layout.csv" > "$1/summary.txt" 2>&1; }
 volumepass_gpu() { timeout ${PROF_S:-200} python3 -m bench.volume_pass --device cuda --out "$1"; }
 # packed NAME FN: FN writes into $OUT/NAME, logging to $OUT/NAME.log; both then go into $OUT/NAME.tgz and are
 # removed ($OUT brings back 8 files at most)
