@@ -67,6 +67,13 @@ volumepass_gpu() { timeout ${PROF_S:-200} python3 -m bench.volume_pass --device 
 # packed NAME FN: FN writes into $OUT/NAME, logging to $OUT/NAME.log; both then go into $OUT/NAME.tgz and are
 # removed ($OUT brings back 8 files at most)
 packed() { "$2" "$OUT/$1" > "$OUT/$1.log" 2>&1; tar -C "$OUT" -czf "$OUT/$1.tgz" "$1" "$1.log" && rm -rf "$OUT/$1" "$OUT/$1.log"; }
+# the tree these stages time, as the caller named it (the device copy's .git can be stale, so it can't be checked
+# here): written to stages.txt, and refused when missing or not hex. Type the checkout's sha out: a made-up
+# placeholder mislabelled session 28's H100 results
+case "${BENCH_COMMIT:-}" in
+  ""|*[!0-9a-f]*) echo "BENCH_COMMIT must be the checkout's sha (hex), got '${BENCH_COMMIT:-}'" | tee -a "$OUT/stages.txt"; exit 2 ;;
+esac
+echo "tree $BENCH_COMMIT: $*" >> "$OUT/stages.txt"
 for stage in "$@"; do
   start=$(date +%s)
   case "$stage" in
