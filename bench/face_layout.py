@@ -5,7 +5,8 @@ over CSR rows (the solver's layout) and over SELL-32 slices of the same rows (me
 entry k of a warp's 32 vertices side by side), as CUDA graphs of REPS launches alternating round
 by round:
 
-- `normal`: forces.vertex_normal's area-weighted normal (positions, the walk's carry of k);
+- `normal`: forces.vertex_normal's area-weighted normal (positions, the walk's carry of k), the
+  solver's own gather over either layout's rows (forces.vertex_normal_span);
 - `drag`: a gather of positions and velocities a triangle, the force pass's heaviest part
   (forces.vertex_drag reads both), here the plain sum of each triangle's corner velocities
   weighted by its area vector.
@@ -20,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from solver import forces
 from solver.mesh import SLICE_ROWS, spring_rows
 
 from .common import log
@@ -31,25 +33,6 @@ wp.set_module_options({"enable_backward": False})
 REPS = 20
 MESHES = "icosphere:4,sphere:100000,sphere:1000000"
 VARIANTS = ("normal_csr", "normal_sliced", "drag_csr", "drag_sliced")
-
-
-@wp.func
-def row_normal(x: wp.array(dtype=wp.vec3), face_pair: wp.array(dtype=wp.vec2i), row: wp.vec3i, i: int):
-    """forces.vertex_normal over entries row[0], row[0] + row[2], ... < row[1]."""
-    xi = x[i]
-    acc = wp.vec3(0.0)
-    k_last = int(-1)
-    dk_last = wp.vec3(0.0)
-    for s in range(row[0], row[1], row[2]):
-        jk = face_pair[s]
-        dj = dk_last
-        if jk[0] != k_last:
-            dj = x[jk[0]] - xi
-        dk = x[jk[1]] - xi
-        acc += wp.cross(dj, dk)
-        k_last = jk[1]
-        dk_last = dk
-    return wp.normalize(acc)
 
 
 @wp.func
@@ -82,7 +65,8 @@ def row_drag(x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), face_pair: 
 def normal_pass(x: wp.array(dtype=wp.vec3), rows: wp.array(dtype=wp.vec3i), face_pair: wp.array(dtype=wp.vec2i),
                 out: wp.array(dtype=wp.vec3)):
     i = wp.tid()
-    out[i] = row_normal(x, face_pair, rows[i], i)
+    row = rows[i]
+    out[i] = forces.vertex_normal_span(x, face_pair, row[0], row[1], row[2], i)
 
 
 @wp.kernel

@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from solver.constraints import volume_partials, volume_terms
+from solver.constraints import volume_partials, volume_terms, volume_terms_span
 from solver.mesh import RING_BREAK, SLICE_ROWS, spring_rows
 from solver.reduce import block_partial, block_partial_row, block_width, n_blocks
 from solver.types import Body
@@ -82,28 +82,6 @@ def rows_carry_volume_terms(p: wp.array(dtype=wp.vec3), face_offsets: wp.array(d
     return g, share, weight
 
 
-@wp.func
-def sliced_volume_terms(p: wp.array(dtype=wp.vec3), ring_rows: wp.array(dtype=wp.vec3i), ring: wp.array(dtype=int),
-                        inv_mass_rest: wp.array(dtype=float), mass_scale: wp.float64, i: int):
-    """constraints.volume_terms over a walk in slices (ring_rows: first entry, end, stride)."""
-    g = wp.vec3(0.0)
-    j_prev = int(-1)
-    prev = wp.vec3(0.0)
-    row = ring_rows[i]
-    for s in range(row[0], row[1], row[2]):
-        j = ring[s]
-        if j >= 0:
-            cur = p[j]
-            if j_prev >= 0:
-                g += wp.cross(prev, cur)
-            prev = cur
-        j_prev = j
-    g = g / 6.0
-    share = wp.float64(wp.dot(p[i], g)) / wp.float64(3.0)
-    weight = wp.float64(inv_mass_rest[i] * wp.dot(g, g)) / mass_scale
-    return g, share, weight
-
-
 @wp.kernel
 def volume_partials_sliced(
     # Model:
@@ -123,7 +101,8 @@ def volume_partials_sliced(
     share = wp.float64(0.0)
     weight = wp.float64(0.0)
     if i < p.shape[0]:
-        g, share, weight = sliced_volume_terms(p, ring_rows, ring, inv_mass_rest, body[0].mass_scale, i)
+        row = ring_rows[i]
+        g, share, weight = volume_terms_span(p, ring, row[0], row[1], row[2], inv_mass_rest, body[0].mass_scale, i)
         grad[i] = g
     block_partial_row(wp.vec2d(share, weight), blk, lane, partials)
 

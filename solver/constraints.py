@@ -31,15 +31,14 @@ wp.set_module_options({"enable_backward": False})
 
 
 @wp.func
-def volume_terms(p: wp.array(dtype=wp.vec3), ring_offsets: wp.array(dtype=int), ring: wp.array(dtype=int),
-                 inv_mass_rest: wp.array(dtype=float), mass_scale: wp.float64, i: int):
-    """grad_i V = sum over vertex i's triangles (i, j, k) of p_j x p_k / 6, and vertex i's shares
-    of V (p.grad/3) and of sum w |grad V|^2. The triangles are the steps of the walk around the
-    one-ring (mesh.fan_walks): each neighbour is loaded once, not once a triangle it is in."""
+def volume_terms_span(p: wp.array(dtype=wp.vec3), ring: wp.array(dtype=int), first: int, end: int, stride: int,
+                      inv_mass_rest: wp.array(dtype=float), mass_scale: wp.float64, i: int):
+    """volume_terms over vertex i's walk entries first, first + stride, ... < end: its CSR span
+    (stride 1), or its row in a sliced layout (bench.volume_pass)."""
     g = wp.vec3(0.0)
     j_prev = int(-1)  # (RING_BREAK: the next entry starts a chain; a vertex of no faces has no entry)
     prev = wp.vec3(0.0)
-    for s in range(ring_offsets[i], ring_offsets[i + 1]):
+    for s in range(first, end, stride):
         j = ring[s]
         if j >= 0:
             cur = p[j]
@@ -50,6 +49,17 @@ def volume_terms(p: wp.array(dtype=wp.vec3), ring_offsets: wp.array(dtype=int), 
     g = g / 6.0
     share = wp.float64(wp.dot(p[i], g)) / wp.float64(3.0)
     weight = wp.float64(inv_mass_rest[i] * wp.dot(g, g)) / mass_scale
+    return g, share, weight
+
+
+@wp.func
+def volume_terms(p: wp.array(dtype=wp.vec3), ring_offsets: wp.array(dtype=int), ring: wp.array(dtype=int),
+                 inv_mass_rest: wp.array(dtype=float), mass_scale: wp.float64, i: int):
+    """grad_i V = sum over vertex i's triangles (i, j, k) of p_j x p_k / 6, and vertex i's shares
+    of V (p.grad/3) and of sum w |grad V|^2. The triangles are the steps of the walk around the
+    one-ring (mesh.fan_walks): each neighbour is loaded once, not once a triangle it is in."""
+    g, share, weight = volume_terms_span(p, ring, ring_offsets[i], ring_offsets[i + 1], 1, inv_mass_rest,
+                                         mass_scale, i)
     return g, share, weight
 
 

@@ -17,15 +17,15 @@ THIRD = wp.constant(1.0 / 3.0)  # each corner's share of a face
 
 
 @wp.func
-def vertex_normal(i: int, x: wp.array(dtype=wp.vec3), face_offsets: wp.array(dtype=int),
-                  face_pair: wp.array(dtype=wp.vec2i)):
-    """Area-weighted outward normal at vertex i (unit). The rows follow the walk around the fan
-    (mesh.fan_walks): a row's j is the last row's k, whose position is kept."""
+def vertex_normal_span(x: wp.array(dtype=wp.vec3), face_pair: wp.array(dtype=wp.vec2i), first: int, end: int,
+                       stride: int, i: int):
+    """vertex_normal over vertex i's rows first, first + stride, ... < end: its CSR span (stride 1),
+    or its row in a sliced layout (bench.face_layout)."""
     xi = x[i]
     acc = wp.vec3(0.0)
     k_last = int(-1)
     dk_last = wp.vec3(0.0)
-    for s in range(face_offsets[i], face_offsets[i + 1]):
+    for s in range(first, end, stride):
         jk = face_pair[s]
         dj = dk_last
         if jk[0] != k_last:
@@ -35,6 +35,14 @@ def vertex_normal(i: int, x: wp.array(dtype=wp.vec3), face_offsets: wp.array(dty
         k_last = jk[1]
         dk_last = dk
     return wp.normalize(acc)
+
+
+@wp.func
+def vertex_normal(i: int, x: wp.array(dtype=wp.vec3), face_offsets: wp.array(dtype=int),
+                  face_pair: wp.array(dtype=wp.vec2i)):
+    """Area-weighted outward normal at vertex i (unit). The rows follow the walk around the fan
+    (mesh.fan_walks): a row's j is the last row's k, whose position is kept."""
+    return vertex_normal_span(x, face_pair, face_offsets[i], face_offsets[i + 1], 1, i)
 
 
 @wp.func
