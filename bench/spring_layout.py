@@ -59,72 +59,50 @@ def sliced_layout(offsets: np.ndarray, width: int = 32):
     return slice_offsets, degree, pos
 
 
-@wp.kernel
-def sliced_pass(inv_mass: wp.array(dtype=float), slice_offsets: wp.array(dtype=int), degree: wp.array(dtype=int),
-                other: wp.array(dtype=int), index: wp.array(dtype=int), rest_length: wp.array(dtype=float),
-                scale: wp.array(dtype=float), alpha_t: float, p_in: wp.array(dtype=wp.vec3),
-                lam_in: wp.array(dtype=float), p_out: wp.array(dtype=wp.vec3), lam_out: wp.array(dtype=float)):
-    i = wp.tid()
-    c = i // SLICE
-    base = slice_offsets[c] + i - c * SLICE
-    p_i = p_in[i]
-    w_i = inv_mass[i]
-    acc = wp.vec3(0.0)
-    for k in range(degree[i]):
-        e = base + k * SLICE
-        j = other[e]
-        s = index[e]
-        lam = lam_in[s]
-        dlam, g = plain_spring(p_i, w_i, p_in[j], inv_mass[j], rest_length[s], scale[s], lam, alpha_t)
-        acc += g
-        if i < j:
-            lam_out[s] = lam + dlam
-    p_out[i] = p_i + acc
+def sliced_pass_kernel(rest_in_entry: bool, lam_in_entry: bool):
+    """The plain pass over SELL slices; the rest length and scale indexed by entry (`rest_in_entry`:
+    their copies in each entry) or by spring, the multiplier likewise (`lam_in_entry`: each end
+    keeps and writes its own copy; by spring, the lower-numbered end writes it). Where everything is
+    in the entry, the spring's index is not loaded."""
+
+    @wp.kernel(module="unique")
+    def kernel(inv_mass: wp.array(dtype=float), slice_offsets: wp.array(dtype=int), degree: wp.array(dtype=int),
+               other: wp.array(dtype=int), index: wp.array(dtype=int), rest_length: wp.array(dtype=float),
+               scale: wp.array(dtype=float), alpha_t: float, p_in: wp.array(dtype=wp.vec3),
+               lam_in: wp.array(dtype=float), p_out: wp.array(dtype=wp.vec3), lam_out: wp.array(dtype=float)):
+        i = wp.tid()
+        c = i // SLICE
+        base = slice_offsets[c] + i - c * SLICE
+        p_i = p_in[i]
+        w_i = inv_mass[i]
+        acc = wp.vec3(0.0)
+        for k in range(degree[i]):
+            e = base + k * SLICE
+            j = other[e]
+            s = int(0)
+            if wp.static(not (rest_in_entry and lam_in_entry)):
+                s = index[e]
+            r = s
+            if wp.static(rest_in_entry):
+                r = e
+            m = s
+            if wp.static(lam_in_entry):
+                m = e
+            lam = lam_in[m]
+            dlam, g = plain_spring(p_i, w_i, p_in[j], inv_mass[j], rest_length[r], scale[r], lam, alpha_t)
+            acc += g
+            if wp.static(lam_in_entry):
+                lam_out[e] = lam + dlam  # this end's copy
+            elif i < j:
+                lam_out[s] = lam + dlam
+        p_out[i] = p_i + acc
+
+    return kernel
 
 
-@wp.kernel
-def sliced_entries_pass(inv_mass: wp.array(dtype=float), slice_offsets: wp.array(dtype=int),
-                        degree: wp.array(dtype=int), other: wp.array(dtype=int), index: wp.array(dtype=int),
-                        entry_rest: wp.array(dtype=float), entry_scale: wp.array(dtype=float), alpha_t: float,
-                        p_in: wp.array(dtype=wp.vec3), lam_in: wp.array(dtype=float), p_out: wp.array(dtype=wp.vec3),
-                        lam_out: wp.array(dtype=float)):
-    i = wp.tid()
-    c = i // SLICE
-    base = slice_offsets[c] + i - c * SLICE
-    p_i = p_in[i]
-    w_i = inv_mass[i]
-    acc = wp.vec3(0.0)
-    for k in range(degree[i]):
-        e = base + k * SLICE
-        j = other[e]
-        s = index[e]
-        lam = lam_in[s]
-        dlam, g = plain_spring(p_i, w_i, p_in[j], inv_mass[j], entry_rest[e], entry_scale[e], lam, alpha_t)
-        acc += g
-        if i < j:
-            lam_out[s] = lam + dlam
-    p_out[i] = p_i + acc
-
-
-@wp.kernel
-def sliced_all_pass(inv_mass: wp.array(dtype=float), slice_offsets: wp.array(dtype=int), degree: wp.array(dtype=int),
-                    other: wp.array(dtype=int), entry_rest: wp.array(dtype=float), entry_scale: wp.array(dtype=float),
-                    alpha_t: float, p_in: wp.array(dtype=wp.vec3), entry_lam_in: wp.array(dtype=float),
-                    p_out: wp.array(dtype=wp.vec3), entry_lam_out: wp.array(dtype=float)):
-    i = wp.tid()
-    c = i // SLICE
-    base = slice_offsets[c] + i - c * SLICE
-    p_i = p_in[i]
-    w_i = inv_mass[i]
-    acc = wp.vec3(0.0)
-    for k in range(degree[i]):
-        e = base + k * SLICE
-        j = other[e]
-        lam = entry_lam_in[e]
-        dlam, g = plain_spring(p_i, w_i, p_in[j], inv_mass[j], entry_rest[e], entry_scale[e], lam, alpha_t)
-        acc += g
-        entry_lam_out[e] = lam + dlam  # this end's copy
-    p_out[i] = p_i + acc
+sliced_pass = sliced_pass_kernel(rest_in_entry=False, lam_in_entry=False)
+sliced_entries_pass = sliced_pass_kernel(rest_in_entry=True, lam_in_entry=False)
+sliced_all_pass = sliced_pass_kernel(rest_in_entry=True, lam_in_entry=True)
 
 
 def measure(mesh: str, device: str, rounds: int) -> dict:
@@ -160,7 +138,7 @@ def measure(mesh: str, device: str, rounds: int) -> dict:
                                      ALPHA_T, p_in, lam_in]),
             "sliced_entries": (sliced_entries_pass, [m, d_slices, d_degree, s_other, s_index, s_rest, s_scale,
                                                      ALPHA_T, p_in, lam_in]),
-            "sliced_all": (sliced_all_pass, [m, d_slices, d_degree, s_other, s_rest, s_scale, ALPHA_T, p_in,
+            "sliced_all": (sliced_all_pass, [m, d_slices, d_degree, s_other, s_index, s_rest, s_scale, ALPHA_T, p_in,
                                              s_lam_in])}
     fns = {k: (lambda k=k: wp.launch(args[k][0], n, inputs=args[k][1], outputs=list(outs[k]), device=device))
            for k in VARIANTS}
